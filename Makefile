@@ -1,0 +1,39 @@
+# oscar-mujoco: `make test` sets everything up from a fresh clone; `make demo` runs the demo.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+
+.PHONY: install test lint format demo bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch first, pinned to the CPU wheel, so that no dependency pulls a CUDA build
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+lint: $(STAMP)
+	$(PY) -m ruff format --check src tests benchmarks
+	$(PY) -m ruff check src tests benchmarks
+
+format: $(STAMP)
+	$(PY) -m ruff format src tests benchmarks
+	$(PY) -m ruff check --fix src tests benchmarks
+
+test: lint
+	# exit code 5 means pytest collected no tests: say so instead of failing obscurely
+	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; exit 0; fi; exit $$rc
+
+demo: $(STAMP)
+	$(VENV)/bin/oscar demo
+
+bench: $(STAMP)
+	$(PY) benchmarks/sim_throughput.py --quick
+
+clean:
+	rm -rf $(VENV) outputs .pytest_cache .ruff_cache

@@ -1,0 +1,453 @@
+"""CPU backend: N envs of one MuJoCo scene on `mujoco.batch.Batch` (threaded C stepping).
+
+The batch is persistent (one MjData per env) and every `step` ends with the position and
+velocity stages computed at the new state (`stage=mjSTAGE_VEL`), which the next step continues
+from, so the views are current at no extra physics cost. State fields are zero-copy torch
+views of the batch's rows; derived fields are zero-copy views of the arrays the batch copies
+out after every call.
+
+How each quantity is obtained (all exact, checked against MuJoCo's own functions in the tests):
+
+- Jacobian of the end-effector site p: every arm joint is a hinge on the chain to p, so column
+  i is J_p,i = a_i x (p - o_i), J_r,i = a_i with MuJoCo's world joint axes a_i (`xaxis`) and
+  anchors o_i (`xanchor`). This equals `mj_jacSite` and avoids `Batch.jac`, which reruns the
+  kinematics per env and breaks the persistent batch's stage continuation.
+- Mass matrix: the arm block of MuJoCo's sparse inertia `M` (crb + armature), gathered through
+  an index map built with `mj_fullM`. The arm is the first kinematic tree, so free bodies in the
+  scene never couple into the block.
+- Gravity torques: for hinge i on body b_i, g_i = -m_i (a_i x (c_i - o_i)) . g_world, with the
+  subtree mass m_i and subtree centre of mass c_i (`subtree_com`) of b_i: the gravity part of
+  `qfrc_bias`, including whatever is welded to the flange.
+- Bias torques: `qfrc_bias` (Coriolis, centrifugal, gravity) of the arm dofs.
+- Contact forces: a MuJoCo `contact` sensor per requested body (net force, world frame),
+  negated so that it is the force acting on the body.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+import torch
+from mujoco.batch import Batch, SimulationError
+
+from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
+from oscar.sim.backend import SimBackend
+
+_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+_NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+# contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
+_CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
+
+_DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
+_SETCONST_FIELDS = ("dof_armature", "body_mass", "body_inertia")
+
+
+def _torch_view(array: np.ndarray) -> torch.Tensor:
+    """Zero-copy torch view of a numpy array, also of the batch's read-only outputs."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+        return torch.from_numpy(array)
+
+
+class MujocoCpuBackend(SimBackend):
+    """N envs of a scene built around the Panda (`oscar.robot.panda.build_panda`)."""
+
+    def __init__(
+        self,
+        spec: mujoco.MjSpec,
+        num_envs: int,
+        ee_site: str = "ee",
+        contact_bodies: Sequence[str] = (),
+        home_qpos: np.ndarray | None = None,
+        nthread: int = 0,
+        max_joint_speed: float = 50.0,
+    ):
+        """Compile the scene and start the batch.
+
+        Args:
+          spec: the scene; copied, not modified.
+          num_envs: N, at least 1.
+          ee_site: the site whose pose, twist and Jacobian are the end effector's.
+          contact_bodies: bodies whose net contact force `contact_force` reports.
+          home_qpos: (7,) rad pose a diverged env is reset to; the model's qpos0 if None.
+          nthread: worker threads, 0 for all CPUs.
+          max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
+        """
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        spec = spec.copy()
+        self._contact_bodies = tuple(contact_bodies)
+        body_names = {b.name for b in spec.bodies}
+        for name in self._contact_bodies:
+            if name not in body_names:
+                raise KeyError(f"contact body {name!r} is not in the scene; bodies: {sorted(body_names - {''})}")
+            sensor = spec.add_sensor(
+                name=f"contact_{name}",
+                type=mujoco.mjtSensor.mjSENS_CONTACT,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                objname=name,
+            )
+            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = _CONTACT_FORCE, _REDUCE_NETFORCE, 1
+        self.model = spec.compile()
+        self.spec = spec
+        m = self.model
+        self.num_envs = num_envs
+        self.timestep = float(m.opt.timestep)
+        self.device = torch.device("cpu")
+        self.max_joint_speed = max_joint_speed
+
+        self._joint_ids = np.array([m.joint(n).id for n in JOINT_NAMES])
+        if not (np.array_equal(m.jnt_qposadr[self._joint_ids], np.arange(7))
+                and np.array_equal(m.jnt_dofadr[self._joint_ids], np.arange(7))):  # fmt: skip
+            raise ValueError("the arm's joints must be the scene's first 7 qpos and dofs")
+        if m.nu < 7:
+            raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")
+        self._link_ids = np.array([m.body(n).id for n in LINK_NAMES[1:]])  # body of joint i
+        self.ee_site = ee_site
+        self._ee = self._site_id(ee_site)
+        if not self._in_subtree(m.site_bodyid[self._ee], self._link_ids[-1]):
+            raise ValueError(f"ee site {ee_site!r} must be on link7 or a body welded below it")
+        self.home_qpos = np.array(m.qpos0[:7] if home_qpos is None else home_qpos, dtype=np.float64)
+        if self.home_qpos.shape != (7,):
+            raise ValueError(f"home_qpos must have shape (7,), got {self.home_qpos.shape}")
+
+        # subtree indicator (7, nbody): S[i, b] = 1 if body b moves with joint i
+        self._subtree = np.array(
+            [[self._in_subtree(b, link) for b in range(m.nbody)] for link in self._link_ids],
+            dtype=np.float64,
+        )
+        self._mass_index = torch.from_numpy(self._arm_mass_index(m))
+        self._gravity_vec = torch.tensor(m.opt.gravity, dtype=torch.float64)
+
+        self._batch = Batch(m, num_envs, nthread, persistent=True)
+        b = self._batch
+        self._qpos_np, self._qvel_np, self._ctrl_np = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        names = ("site_xpos", "site_xquat", "xanchor", "xaxis", "M", "qfrc_bias", "subtree_com",
+                 "xpos", "xquat")  # fmt: skip
+        self._out = {n: _torch_view(b.bind(n)) for n in names}
+        self._sensordata = _torch_view(b.bind("sensordata")) if m.nsensordata else None
+        self._qpos, self._qvel = _torch_view(self._qpos_np), _torch_view(self._qvel_np)
+        self._ctrl = _torch_view(self._ctrl_np)
+        self._warnings = b.warning[:, _BADQACC, 0].copy()
+
+        self._subtree_mass = torch.from_numpy(
+            np.broadcast_to(self._subtree @ m.body_mass, (num_envs, 7)).copy()
+        )
+        self._diverged = torch.zeros(num_envs, dtype=torch.bool)
+        self.num_diverged_total = 0
+        """Diverged envs since construction, summed over steps."""
+        self._cache: dict[str, torch.Tensor] = {}
+
+        self._batch.reset(stage=_NONE)
+        self._qpos_np[:, :7] = self.home_qpos
+        self._batch.forward(stage=_VEL)
+
+    # -- construction helpers ---------------------------------------------------------------
+    def _site_id(self, name: str) -> int:
+        try:
+            return self.model.site(name).id
+        except KeyError:
+            names = [self.model.site(i).name for i in range(self.model.nsite)]
+            raise KeyError(f"no site named {name!r}; sites: {names}") from None
+
+    def _body_id(self, name: str) -> int:
+        try:
+            return self.model.body(name).id
+        except KeyError:
+            names = [self.model.body(i).name for i in range(self.model.nbody)]
+            raise KeyError(f"no body named {name!r}; bodies: {names}") from None
+
+    def _in_subtree(self, body: int, root: int) -> bool:
+        """Whether `body` is `root` or welded/jointed somewhere below it."""
+        while body > 0:
+            if body == root:
+                return True
+            body = self.model.body_parentid[body]
+        return root == 0
+
+    @staticmethod
+    def _arm_mass_index(m: mujoco.MjModel) -> np.ndarray:
+        """(7, 7) indices of the arm block's entries in MuJoCo's sparse M."""
+        data = mujoco.MjData(m)
+        data.M[:] = np.arange(m.nM) + 1.0
+        dense = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, data, dense)
+        index = dense[:7, :7].astype(np.int64) - 1
+        if (index < 0).any():
+            raise ValueError("the arm's mass-matrix block is not dense: are the joints a chain?")
+        return index
+
+    # -- ids --------------------------------------------------------------------------------
+    def _ids(self, env_ids: torch.Tensor | np.ndarray | Sequence[int]) -> np.ndarray:
+        """Validated int64 env ids (any order, unique) as numpy."""
+        ids = np.asarray(env_ids.cpu() if isinstance(env_ids, torch.Tensor) else env_ids)
+        if ids.ndim != 1 or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
+            raise ValueError(f"env_ids must be a 1-D integer array, got shape {ids.shape} {ids.dtype}")
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            bad = ids[(ids < 0) | (ids >= self.num_envs)][0]
+            raise IndexError(f"env id {bad} out of range [0, {self.num_envs})")
+        if np.unique(ids).size != ids.size:
+            raise ValueError("env_ids must be unique")
+        return ids.astype(np.int64)
+
+    def _rows(self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str) -> np.ndarray:
+        array = np.asarray(values.detach().cpu() if isinstance(values, torch.Tensor) else values, np.float64)
+        if array.shape == shape:
+            array = np.broadcast_to(array, (n, *shape))
+        if array.shape != (n, *shape):
+            raise ValueError(f"{what} must have shape ({n}, {', '.join(map(str, shape))}), got {array.shape}")
+        return array
+
+    # -- driving ----------------------------------------------------------------------------
+    def step(self, ctrl: torch.Tensor, substeps: int = 4) -> None:
+        if ctrl.shape != (self.num_envs, 7):
+            raise ValueError(f"ctrl must have shape ({self.num_envs}, 7), got {tuple(ctrl.shape)}")
+        if substeps < 1:
+            raise ValueError(f"substeps must be at least 1, got {substeps}")
+        self._ctrl[:, :7] = ctrl
+        failed = np.zeros(0, np.int64)
+        try:
+            self._batch.step(nstep=substeps, stage=_VEL)
+        except SimulationError as err:  # those envs kept their previous state
+            failed = np.asarray(err.ids, np.int64)
+        self._cache.clear()
+        self._check_divergence(failed)
+
+    def _check_divergence(self, failed: np.ndarray) -> None:
+        warn = self._batch.warning[:, _BADQACC, 0]
+        bad = warn != self._warnings  # MuJoCo reset these envs itself after a bad acceleration
+        self._warnings[:] = warn
+        bad[failed] = True
+        bad |= ~np.isfinite(self._qpos_np).all(axis=1) | ~np.isfinite(self._qvel_np).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            bad |= (np.abs(self._qvel_np[:, :7]) > self.max_joint_speed).any(axis=1)
+        self._diverged[:] = torch.from_numpy(bad)
+        if bad.any():
+            ids = np.flatnonzero(bad)
+            self.num_diverged_total += ids.size
+            self.reset(ids, torch.from_numpy(np.broadcast_to(self.home_qpos, (ids.size, 7)).copy()))
+
+    def reset(
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        qpos: torch.Tensor,
+        qvel: torch.Tensor | None = None,
+        free_bodies: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> None:
+        ids = self._ids(env_ids)
+        qpos_np = self._rows(qpos, ids.size, (7,), "qpos")
+        qvel_np = None if qvel is None else self._rows(qvel, ids.size, (7,), "qvel")
+        writes = []
+        for name, (pos, quat) in (free_bodies or {}).items():
+            adr = self._free_qpos_adr(name)
+            writes.append((adr, self._rows(pos, ids.size, (3,), f"{name} pos"),
+                           self._rows(quat, ids.size, (4,), f"{name} quat")))  # fmt: skip
+        if ids.size == 0:
+            return
+        order = np.argsort(ids)
+        self._batch.reset(ids[order], stage=_NONE)
+        self._qpos_np[ids, :7] = qpos_np
+        if qvel_np is not None:
+            self._qvel_np[ids, :7] = qvel_np
+        for adr, pos, quat in writes:
+            self._qpos_np[ids, adr : adr + 3] = pos
+            self._qpos_np[ids, adr + 3 : adr + 7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+        self._warnings[ids] = self._batch.warning[ids, _BADQACC, 0]
+        self._batch.forward(ids[order], stage=_VEL)
+        self._cache.clear()
+
+    def _free_qpos_adr(self, name: str) -> int:
+        body = self._body_id(name)
+        m = self.model
+        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                return int(m.jnt_qposadr[j])
+        raise ValueError(f"body {name!r} has no free joint")
+
+    def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+        ids = None if env_ids is None else np.sort(self._ids(env_ids))
+        self._batch.forward(ids, stage=_VEL)
+        self._cache.clear()
+
+    # -- state views ------------------------------------------------------------------------
+    @property
+    def q(self) -> torch.Tensor:
+        return self._qpos[:, :7]
+
+    @property
+    def qd(self) -> torch.Tensor:
+        return self._qvel[:, :7]
+
+    @property
+    def qpos(self) -> torch.Tensor:
+        """(N, nq) the whole scene's positions (writable; call `forward` after writing)."""
+        return self._qpos
+
+    @property
+    def qvel(self) -> torch.Tensor:
+        """(N, nv) the whole scene's velocities (writable; call `forward` after writing)."""
+        return self._qvel
+
+    @property
+    def ee_pos(self) -> torch.Tensor:
+        return self._out["site_xpos"][:, self._ee]
+
+    @property
+    def ee_quat(self) -> torch.Tensor:
+        return self._out["site_xquat"][:, self._ee]
+
+    def _joint_frames(self) -> tuple[torch.Tensor, torch.Tensor]:
+        axis = self._out["xaxis"][:, self._joint_ids]  # (N, 7, 3)
+        anchor = self._out["xanchor"][:, self._joint_ids]  # (N, 7, 3) m
+        return axis, anchor
+
+    @property
+    def jacobian(self) -> torch.Tensor:
+        if "jacobian" not in self._cache:
+            axis, anchor = self._joint_frames()
+            lin = torch.linalg.cross(axis, self.ee_pos[:, None, :] - anchor, dim=-1)  # (N, 7, 3)
+            self._cache["jacobian"] = torch.cat((lin, axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
+        return self._cache["jacobian"]
+
+    @property
+    def ee_vel(self) -> torch.Tensor:
+        if "ee_vel" not in self._cache:
+            self._cache["ee_vel"] = torch.einsum("nij,nj->ni", self.jacobian, self.qd)
+        return self._cache["ee_vel"]
+
+    @property
+    def mass_matrix(self) -> torch.Tensor:
+        if "mass_matrix" not in self._cache:
+            self._cache["mass_matrix"] = self._out["M"][:, self._mass_index]
+        return self._cache["mass_matrix"]
+
+    @property
+    def gravity(self) -> torch.Tensor:
+        if "gravity" not in self._cache:
+            axis, anchor = self._joint_frames()
+            com = self._out["subtree_com"][:, self._link_ids]  # (N, 7, 3) m
+            moment = torch.linalg.cross(axis, com - anchor, dim=-1) * self._subtree_mass[..., None]
+            self._cache["gravity"] = -(moment @ self._gravity_vec)
+        return self._cache["gravity"]
+
+    @property
+    def bias(self) -> torch.Tensor:
+        return self._out["qfrc_bias"][:, :7]
+
+    @property
+    def diverged(self) -> torch.Tensor:
+        return self._diverged
+
+    @property
+    def time(self) -> torch.Tensor:
+        """(N,) s simulated time of each env since its last reset."""
+        return _torch_view(self._batch.bind("time"))
+
+    def body_pos(self, name: str) -> torch.Tensor:
+        return self._out["xpos"][:, self._body_id(name)]
+
+    def body_quat(self, name: str) -> torch.Tensor:
+        return self._out["xquat"][:, self._body_id(name)]
+
+    def site_pos(self, name: str) -> torch.Tensor:
+        """(N, 3) m world position of a named site."""
+        return self._out["site_xpos"][:, self._site_id(name)]
+
+    def contact_force(self, name: str) -> torch.Tensor:
+        if name not in self._contact_bodies:
+            raise KeyError(
+                f"no contact sensor on {name!r}; pass it in contact_bodies (have: {list(self._contact_bodies)})"
+            )
+        adr = int(self.model.sensor_adr[self.model.sensor(f"contact_{name}").id])
+        return -self._sensordata[:, adr : adr + 3]
+
+    # -- per-env model parameters (domain randomization) ------------------------------------
+    def set_dof_params(self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor) -> None:
+        """Set a per-joint parameter of the arm for some envs.
+
+        Args:
+          field: "dof_damping" (N m s/rad), "dof_frictionloss" (N m) or "dof_armature" (kg m^2).
+          env_ids: (n,) env indices.
+          values: (n, 7) or (7,) values.
+        """
+        if field not in _DOF_FIELDS:
+            raise ValueError(f"unknown dof field {field!r}; valid: {list(_DOF_FIELDS)}")
+        ids = self._ids(env_ids)
+        self._batch.expand(field)[ids, :7] = self._rows(values, ids.size, (7,), field)
+        self._after_model_write(field, ids)
+
+    def set_body_mass(
+        self, env_ids: torch.Tensor | np.ndarray, body: str, mass: torch.Tensor, scale_inertia: bool = True
+    ) -> None:
+        """Set a body's mass (kg) for some envs, its inertia scaled along (same shape, density)."""
+        ids = self._ids(env_ids)
+        new = self._rows(mass, ids.size, (), f"{body} mass")
+        if (new <= 0).any():
+            raise ValueError(f"{body} mass must be positive")
+        bid = self._body_id(body)
+        masses = self._batch.expand("body_mass")
+        if scale_inertia:
+            inertia = self._batch.expand("body_inertia")
+            inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
+        masses[ids, bid] = new
+        self._subtree_mass[torch.from_numpy(ids)] = torch.from_numpy(masses[ids] @ self._subtree.T)
+        self._after_model_write("body_mass", ids)
+
+    def body_mass(self, body: str) -> torch.Tensor:
+        """(N,) kg a body's mass in each env."""
+        masses = self._batch.expanded("body_mass")
+        bid = self._body_id(body)
+        return torch.from_numpy(np.array(masses[:, bid] if masses is not None else
+                                         np.full(self.num_envs, self.model.body_mass[bid])))  # fmt: skip
+
+    def set_body_inertia(self, env_ids: torch.Tensor | np.ndarray, body: str, inertia: torch.Tensor) -> None:
+        """Set a body's principal inertia (n, 3) kg m^2 for some envs."""
+        ids = self._ids(env_ids)
+        values = self._rows(inertia, ids.size, (3,), f"{body} inertia")
+        if (values <= 0).any():
+            raise ValueError(f"{body} inertia must be positive")
+        self._batch.expand("body_inertia")[ids, self._body_id(body)] = values
+        self._after_model_write("body_inertia", ids)
+
+    def default_body_inertia(self, body: str) -> np.ndarray:
+        """(3,) kg m^2 the compiled model's principal inertia of a body."""
+        return self.model.body_inertia[self._body_id(body)].copy()
+
+    def set_geom_friction(self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor) -> None:
+        """Set a geom's sliding friction (n,) for some envs (torsional, rolling kept)."""
+        ids = self._ids(env_ids)
+        try:
+            gid = self.model.geom(geom).id
+        except KeyError:
+            raise KeyError(f"no geom named {geom!r}") from None
+        values = self._rows(friction, ids.size, (), f"{geom} friction")
+        if (values < 0).any():
+            raise ValueError(f"{geom} friction must be non-negative")
+        self._batch.expand("geom_friction")[ids, gid, 0] = values
+
+    def model_field(self, name: str) -> np.ndarray:
+        """(N, ...) live per-env values of any expandable MjModel field, for what the helpers
+        above do not cover. Call `set_const(env_ids)` after writing a field mj_setConst reads."""
+        return self._batch.expand(name)
+
+    def set_const(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+        """Recompute the model constants derived from masses and armature (mj_setConst)."""
+        ids = None if env_ids is None else np.sort(self._ids(env_ids))
+        self._batch.set_const(ids)
+
+    def _after_model_write(self, field: str, ids: np.ndarray) -> None:
+        if field in _SETCONST_FIELDS and ids.size:
+            self._batch.set_const(np.sort(ids))
+
+    # -- one env as plain MuJoCo objects ----------------------------------------------------
+    def env_model(self, env: int, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
+        """Env `env`'s model with its per-env parameters (for rendering or any mj_ function)."""
+        return self._batch.get_model(int(self._ids([env])[0]), model)
+
+    def env_data(self, env: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
+        """Env `env`'s whole MjData, current after the last call."""
+        return self._batch.get_data(int(self._ids([env])[0]), data)
