@@ -162,6 +162,7 @@ def build_panda(config: PandaConfig | None = None) -> mujoco.MjSpec:
     # links carry explicit inertials; payload bodies without one get theirs from their geoms
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO
     spec.compiler.autolimits = True
+    spec.compiler.degree = False  # joint ranges in rad
     spec.option.timestep = cfg.timestep
     spec.option.integrator = _INTEGRATORS[cfg.integrator]
     spec.visual.global_.offwidth, spec.visual.global_.offheight = cfg.offscreen_size

@@ -153,7 +153,11 @@ def attach_pitcher(
             name=f"{name}_wall{k}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[wall / 2, half_width, height / 2],
-            pos=[(radius + wall / 2) * np.cos(angle), (radius + wall / 2) * np.sin(angle), height / 2],
+            pos=[
+                (radius + wall / 2) * np.cos(angle),
+                (radius + wall / 2) * np.sin(angle),
+                height / 2,
+            ],
             quat=[np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)],
             mass=part_mass,
             **common,

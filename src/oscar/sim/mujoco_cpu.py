@@ -38,7 +38,21 @@ from oscar.sim.backend import SimBackend
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 _NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+    """A slice selecting the same entries as consecutive ids, else the ids."""
+    if np.array_equal(ids, np.arange(ids[0], ids[0] + ids.size)):
+        return slice(int(ids[0]), int(ids[0]) + ids.size)
+    return ids
+
+
+# warnings after which MuJoCo resets an env's data itself
+_BAD_STATE = _as_slice(
+    np.array(
+        [int(getattr(mujoco.mjtWarning, f"mjWARN_{w}")) for w in ("BADQPOS", "BADQVEL", "BADQACC")]
+    )
+)
 # contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
 _CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
 
@@ -64,7 +78,7 @@ class MujocoCpuBackend(SimBackend):
         contact_bodies: Sequence[str] = (),
         home_qpos: np.ndarray | None = None,
         nthread: int = 0,
-        max_joint_speed: float = 50.0,
+        max_joint_speed: float = 200.0,
     ):
         """Compile the scene and start the batch.
 
@@ -84,14 +98,20 @@ class MujocoCpuBackend(SimBackend):
         body_names = {b.name for b in spec.bodies}
         for name in self._contact_bodies:
             if name not in body_names:
-                raise KeyError(f"contact body {name!r} is not in the scene; bodies: {sorted(body_names - {''})}")
+                raise KeyError(
+                    f"contact body {name!r} is not in the scene; bodies: {sorted(body_names - {''})}"
+                )
             sensor = spec.add_sensor(
                 name=f"contact_{name}",
                 type=mujoco.mjtSensor.mjSENS_CONTACT,
                 objtype=mujoco.mjtObj.mjOBJ_BODY,
                 objname=name,
             )
-            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = _CONTACT_FORCE, _REDUCE_NETFORCE, 1
+            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = (
+                _CONTACT_FORCE,
+                _REDUCE_NETFORCE,
+                1,
+            )
         self.model = spec.compile()
         self.spec = spec
         m = self.model
@@ -107,6 +127,8 @@ class MujocoCpuBackend(SimBackend):
         if m.nu < 7:
             raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")
         self._link_ids = np.array([m.body(n).id for n in LINK_NAMES[1:]])  # body of joint i
+        # plain slices when the ids are consecutive (they are for build_panda): views, no gather
+        self._joint_index, self._link_index = _as_slice(self._joint_ids), _as_slice(self._link_ids)
         self.ee_site = ee_site
         self._ee = self._site_id(ee_site)
         if not self._in_subtree(m.site_bodyid[self._ee], self._link_ids[-1]):
@@ -132,7 +154,7 @@ class MujocoCpuBackend(SimBackend):
         self._sensordata = _torch_view(b.bind("sensordata")) if m.nsensordata else None
         self._qpos, self._qvel = _torch_view(self._qpos_np), _torch_view(self._qvel_np)
         self._ctrl = _torch_view(self._ctrl_np)
-        self._warnings = b.warning[:, _BADQACC, 0].copy()
+        self._warnings = b.warning[:, _BAD_STATE, 1].copy()
 
         self._subtree_mass = torch.from_numpy(
             np.broadcast_to(self._subtree @ m.body_mass, (num_envs, 7)).copy()
@@ -173,7 +195,7 @@ class MujocoCpuBackend(SimBackend):
     def _arm_mass_index(m: mujoco.MjModel) -> np.ndarray:
         """(7, 7) indices of the arm block's entries in MuJoCo's sparse M."""
         data = mujoco.MjData(m)
-        data.M[:] = np.arange(m.nM) + 1.0
+        data.M[:] = np.arange(data.M.size) + 1.0
         dense = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, data, dense)
         index = dense[:7, :7].astype(np.int64) - 1
@@ -186,7 +208,9 @@ class MujocoCpuBackend(SimBackend):
         """Validated int64 env ids (any order, unique) as numpy."""
         ids = np.asarray(env_ids.cpu() if isinstance(env_ids, torch.Tensor) else env_ids)
         if ids.ndim != 1 or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
-            raise ValueError(f"env_ids must be a 1-D integer array, got shape {ids.shape} {ids.dtype}")
+            raise ValueError(
+                f"env_ids must be a 1-D integer array, got shape {ids.shape} {ids.dtype}"
+            )
         if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
             bad = ids[(ids < 0) | (ids >= self.num_envs)][0]
             raise IndexError(f"env id {bad} out of range [0, {self.num_envs})")
@@ -194,12 +218,18 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError("env_ids must be unique")
         return ids.astype(np.int64)
 
-    def _rows(self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str) -> np.ndarray:
-        array = np.asarray(values.detach().cpu() if isinstance(values, torch.Tensor) else values, np.float64)
+    def _rows(
+        self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str
+    ) -> np.ndarray:
+        array = np.asarray(
+            values.detach().cpu() if isinstance(values, torch.Tensor) else values, np.float64
+        )
         if array.shape == shape:
             array = np.broadcast_to(array, (n, *shape))
         if array.shape != (n, *shape):
-            raise ValueError(f"{what} must have shape ({n}, {', '.join(map(str, shape))}), got {array.shape}")
+            raise ValueError(
+                f"{what} must have shape ({n}, {', '.join(map(str, shape))}), got {array.shape}"
+            )
         return array
 
     # -- driving ----------------------------------------------------------------------------
@@ -218,13 +248,14 @@ class MujocoCpuBackend(SimBackend):
         self._check_divergence(failed)
 
     def _check_divergence(self, failed: np.ndarray) -> None:
-        warn = self._batch.warning[:, _BADQACC, 0]
-        bad = warn != self._warnings  # MuJoCo reset these envs itself after a bad acceleration
+        warn = self._batch.warning[:, _BAD_STATE, 1]
+        bad = (warn != self._warnings).any(axis=1)  # MuJoCo reset these envs itself
         self._warnings[:] = warn
         bad[failed] = True
-        bad |= ~np.isfinite(self._qpos_np).all(axis=1) | ~np.isfinite(self._qvel_np).all(axis=1)
+        # MuJoCo's own checks catch non-finite states (the warnings above); this catches the
+        # exploding ones, and NaN too, since NaN <= x is False
         with np.errstate(invalid="ignore"):
-            bad |= (np.abs(self._qvel_np[:, :7]) > self.max_joint_speed).any(axis=1)
+            bad |= ~(np.abs(self._qvel_np[:, :7]).max(axis=1) <= self.max_joint_speed)
         self._diverged[:] = torch.from_numpy(bad)
         if bad.any():
             ids = np.flatnonzero(bad)
@@ -255,8 +286,10 @@ class MujocoCpuBackend(SimBackend):
             self._qvel_np[ids, :7] = qvel_np
         for adr, pos, quat in writes:
             self._qpos_np[ids, adr : adr + 3] = pos
-            self._qpos_np[ids, adr + 3 : adr + 7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        self._warnings[ids] = self._batch.warning[ids, _BADQACC, 0]
+            self._qpos_np[ids, adr + 3 : adr + 7] = quat / np.linalg.norm(
+                quat, axis=1, keepdims=True
+            )
+        self._warnings[ids] = self._batch.warning[ids][:, _BAD_STATE, 1]
         self._batch.forward(ids[order], stage=_VEL)
         self._cache.clear()
 
@@ -301,22 +334,30 @@ class MujocoCpuBackend(SimBackend):
         return self._out["site_xquat"][:, self._ee]
 
     def _joint_frames(self) -> tuple[torch.Tensor, torch.Tensor]:
-        axis = self._out["xaxis"][:, self._joint_ids]  # (N, 7, 3)
-        anchor = self._out["xanchor"][:, self._joint_ids]  # (N, 7, 3) m
+        axis = self._out["xaxis"][:, self._joint_index]  # (N, 7, 3)
+        anchor = self._out["xanchor"][:, self._joint_index]  # (N, 7, 3) m
         return axis, anchor
+
+    def _moment_arms(self) -> None:
+        """Jacobian and gravity torques together: both are a_i x (point - o_i)."""
+        axis, anchor = self._joint_frames()  # (N, 7, 3) each
+        com = self._out["subtree_com"][:, self._link_index]  # (N, 7, 3) m
+        points = torch.stack((self.ee_pos[:, None, :].expand_as(com), com), dim=1)  # (N, 2, 7, 3)
+        arms = torch.linalg.cross(axis[:, None].expand_as(points), points - anchor[:, None], dim=-1)
+        self._cache["jacobian"] = torch.cat((arms[:, 0], axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
+        moment = arms[:, 1] * self._subtree_mass[..., None]  # (N, 7, 3) kg m
+        self._cache["gravity"] = -(moment @ self._gravity_vec)  # (N, 7) N m
 
     @property
     def jacobian(self) -> torch.Tensor:
         if "jacobian" not in self._cache:
-            axis, anchor = self._joint_frames()
-            lin = torch.linalg.cross(axis, self.ee_pos[:, None, :] - anchor, dim=-1)  # (N, 7, 3)
-            self._cache["jacobian"] = torch.cat((lin, axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
+            self._moment_arms()
         return self._cache["jacobian"]
 
     @property
     def ee_vel(self) -> torch.Tensor:
         if "ee_vel" not in self._cache:
-            self._cache["ee_vel"] = torch.einsum("nij,nj->ni", self.jacobian, self.qd)
+            self._cache["ee_vel"] = torch.bmm(self.jacobian, self.qd.unsqueeze(-1)).squeeze(-1)
         return self._cache["ee_vel"]
 
     @property
@@ -328,10 +369,7 @@ class MujocoCpuBackend(SimBackend):
     @property
     def gravity(self) -> torch.Tensor:
         if "gravity" not in self._cache:
-            axis, anchor = self._joint_frames()
-            com = self._out["subtree_com"][:, self._link_ids]  # (N, 7, 3) m
-            moment = torch.linalg.cross(axis, com - anchor, dim=-1) * self._subtree_mass[..., None]
-            self._cache["gravity"] = -(moment @ self._gravity_vec)
+            self._moment_arms()
         return self._cache["gravity"]
 
     @property
@@ -366,7 +404,9 @@ class MujocoCpuBackend(SimBackend):
         return -self._sensordata[:, adr : adr + 3]
 
     # -- per-env model parameters (domain randomization) ------------------------------------
-    def set_dof_params(self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor) -> None:
+    def set_dof_params(
+        self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
+    ) -> None:
         """Set a per-joint parameter of the arm for some envs.
 
         Args:
@@ -381,7 +421,11 @@ class MujocoCpuBackend(SimBackend):
         self._after_model_write(field, ids)
 
     def set_body_mass(
-        self, env_ids: torch.Tensor | np.ndarray, body: str, mass: torch.Tensor, scale_inertia: bool = True
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        body: str,
+        mass: torch.Tensor,
+        scale_inertia: bool = True,
     ) -> None:
         """Set a body's mass (kg) for some envs, its inertia scaled along (same shape, density)."""
         ids = self._ids(env_ids)
@@ -404,7 +448,9 @@ class MujocoCpuBackend(SimBackend):
         return torch.from_numpy(np.array(masses[:, bid] if masses is not None else
                                          np.full(self.num_envs, self.model.body_mass[bid])))  # fmt: skip
 
-    def set_body_inertia(self, env_ids: torch.Tensor | np.ndarray, body: str, inertia: torch.Tensor) -> None:
+    def set_body_inertia(
+        self, env_ids: torch.Tensor | np.ndarray, body: str, inertia: torch.Tensor
+    ) -> None:
         """Set a body's principal inertia (n, 3) kg m^2 for some envs."""
         ids = self._ids(env_ids)
         values = self._rows(inertia, ids.size, (3,), f"{body} inertia")
@@ -417,7 +463,9 @@ class MujocoCpuBackend(SimBackend):
         """(3,) kg m^2 the compiled model's principal inertia of a body."""
         return self.model.body_inertia[self._body_id(body)].copy()
 
-    def set_geom_friction(self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor) -> None:
+    def set_geom_friction(
+        self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
+    ) -> None:
         """Set a geom's sliding friction (n,) for some envs (torsional, rolling kept)."""
         ids = self._ids(env_ids)
         try:

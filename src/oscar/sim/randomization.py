@@ -42,7 +42,9 @@ class Range:
         if self.high < self.low:
             raise ValueError(f"range high {self.high} is below low {self.low}")
         if self.log and self.low <= 0:
-            raise ValueError(f"a log-uniform range needs positive bounds, got [{self.low}, {self.high}]")
+            raise ValueError(
+                f"a log-uniform range needs positive bounds, got [{self.low}, {self.high}]"
+            )
 
     def sample(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
         """float64 samples of the given shape."""
@@ -126,7 +128,9 @@ def apply_joint_randomization(
     links = [backend.model.body(name).id for name in LINK_NAMES[1:]]
     base = backend.model.body_inertia[links]  # (7, 3) the compiled, unrandomized values
     ids = env_ids.cpu().numpy()
-    inertia[ids[:, None], np.asarray(links)[None, :]] = base[None] + sampled["min_inertia"].numpy()[:, None, None]
+    inertia[ids[:, None], np.asarray(links)[None, :]] = (
+        base[None] + sampled["min_inertia"].numpy()[:, None, None]
+    )
     # armature last: its set_const also refreshes the constants derived from the new inertia
     backend.set_dof_params("dof_armature", env_ids, sampled["armature"])
     return sampled

@@ -1,0 +1,1 @@
+"""Short, self-contained demonstrations that write a table and a video."""
