@@ -76,7 +76,8 @@ def main() -> None:
             backend.append(time_backend(be, steps))
         rows.append((n, max(bare), max(backend)))
     print(
-        f"CPU threads: {os.cpu_count()}, torch threads: {torch.get_num_threads()}, substeps: {SUBSTEPS}"
+        f"CPU threads: {os.cpu_count()}, torch threads: {torch.get_num_threads()},"
+        f" substeps: {SUBSTEPS}"
     )
     print(f"{'envs':>6} {'bare steps/s':>14} {'backend steps/s':>16} {'ratio':>7}")
     for n, bare, backend in rows:

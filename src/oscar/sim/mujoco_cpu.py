@@ -99,7 +99,8 @@ class MujocoCpuBackend(SimBackend):
         for name in self._contact_bodies:
             if name not in body_names:
                 raise KeyError(
-                    f"contact body {name!r} is not in the scene; bodies: {sorted(body_names - {''})}"
+                    f"contact body {name!r} is not in the scene;"
+                    f" bodies: {sorted(body_names - {''})}"
                 )
             sensor = spec.add_sensor(
                 name=f"contact_{name}",
@@ -398,7 +399,8 @@ class MujocoCpuBackend(SimBackend):
     def contact_force(self, name: str) -> torch.Tensor:
         if name not in self._contact_bodies:
             raise KeyError(
-                f"no contact sensor on {name!r}; pass it in contact_bodies (have: {list(self._contact_bodies)})"
+                f"no contact sensor on {name!r}; pass it in contact_bodies"
+                f" (have: {list(self._contact_bodies)})"
             )
         adr = int(self.model.sensor_adr[self.model.sensor(f"contact_{name}").id])
         return -self._sensordata[:, adr : adr + 3]
@@ -445,8 +447,11 @@ class MujocoCpuBackend(SimBackend):
         """(N,) kg a body's mass in each env."""
         masses = self._batch.expanded("body_mass")
         bid = self._body_id(body)
-        return torch.from_numpy(np.array(masses[:, bid] if masses is not None else
-                                         np.full(self.num_envs, self.model.body_mass[bid])))  # fmt: skip
+        if masses is None:
+            return torch.full(
+                (self.num_envs,), float(self.model.body_mass[bid]), dtype=torch.float64
+            )
+        return torch.from_numpy(masses[:, bid].copy())
 
     def set_body_inertia(
         self, env_ids: torch.Tensor | np.ndarray, body: str, inertia: torch.Tensor
