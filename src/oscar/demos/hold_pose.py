@@ -9,8 +9,9 @@ with MuJoCo's gravity torques g(q) of the arm plus payload and its joint-space m
 a critically damped joint impedance of bandwidth w around the start pose q0, decoupled by M (a
 diagonal joint PD is not: the Panda's wrist inertias are strongly coupled), computed once per
 20 ms policy step and held over 4 physics substeps of 5 ms (w dt must stay well below 1 for a
-held torque to be stable). Every second a random torque pulse kicks the joints (0.1 s long, sized to give each joint an angular
-acceleration of up to `kick_accel`); the table shows the end effector pushed away and coming back.
+held torque to be stable). Every second a random torque pulse kicks the joints (0.1 s long,
+sized to give each joint an angular acceleration of up to `kick_accel`); the table shows the end
+effector pushed away and coming back.
 """
 
 from __future__ import annotations
