@@ -56,6 +56,12 @@ class SimBackend(abc.ABC):
         """
 
     @abc.abstractmethod
+    def set_free_body(
+        self, env_ids: torch.Tensor, name: str, pos: torch.Tensor, quat: torch.Tensor
+    ) -> None:
+        """Place a free body (pos (n, 3) m, quat (n, 4)) at rest in envs `env_ids`."""
+
+    @abc.abstractmethod
     def forward(self, env_ids: torch.Tensor | None = None) -> None:
         """Recompute the views from the current state (after writing state by hand)."""
 
@@ -104,6 +110,11 @@ class SimBackend(abc.ABC):
     @abc.abstractmethod
     def bias(self) -> torch.Tensor:
         """(N, 7) N m full bias torques: Coriolis, centrifugal and gravity (MuJoCo qfrc_bias)."""
+
+    @property
+    @abc.abstractmethod
+    def applied_torque(self) -> torch.Tensor:
+        """(N, 7) N m joint torques the actuators applied in the last substep."""
 
     @property
     @abc.abstractmethod

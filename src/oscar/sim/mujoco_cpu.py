@@ -150,7 +150,7 @@ class MujocoCpuBackend(SimBackend):
         b = self._batch
         self._qpos_np, self._qvel_np, self._ctrl_np = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         names = ("site_xpos", "site_xquat", "xanchor", "xaxis", "M", "qfrc_bias", "subtree_com",
-                 "xpos", "xquat")  # fmt: skip
+                 "xpos", "xquat", "actuator_force")  # fmt: skip
         self._out = {n: _torch_view(b.bind(n)) for n in names}
         self._sensordata = _torch_view(b.bind("sensordata")) if m.nsensordata else None
         self._qpos, self._qvel = _torch_view(self._qpos_np), _torch_view(self._qvel_np)
@@ -275,7 +275,7 @@ class MujocoCpuBackend(SimBackend):
         qvel_np = None if qvel is None else self._rows(qvel, ids.size, (7,), "qvel")
         writes = []
         for name, (pos, quat) in (free_bodies or {}).items():
-            adr = self._free_qpos_adr(name)
+            adr = int(self.model.jnt_qposadr[self._free_joint(name)])
             writes.append((adr, self._rows(pos, ids.size, (3,), f"{name} pos"),
                            self._rows(quat, ids.size, (4,), f"{name} quat")))  # fmt: skip
         if ids.size == 0:
@@ -294,12 +294,33 @@ class MujocoCpuBackend(SimBackend):
         self._batch.forward(ids[order], stage=_VEL)
         self._cache.clear()
 
-    def _free_qpos_adr(self, name: str) -> int:
+    def set_free_body(
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        name: str,
+        pos: torch.Tensor,
+        quat: torch.Tensor,
+    ) -> None:
+        """Place a free body (pos (n, 3) m, quat (n, 4)) at rest in some envs, then forward."""
+        ids = self._ids(env_ids)
+        joint = self._free_joint(name)
+        adr, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
+        pos_np = self._rows(pos, ids.size, (3,), f"{name} pos")
+        quat_np = self._rows(quat, ids.size, (4,), f"{name} quat")
+        self._qpos_np[ids, adr : adr + 3] = pos_np
+        self._qpos_np[ids, adr + 3 : adr + 7] = quat_np / np.linalg.norm(quat_np, axis=1, keepdims=True)
+        self._qvel_np[ids, dof : dof + 6] = 0.0
+        if ids.size:
+            self._batch.forward(np.sort(ids), stage=_VEL)
+        self._cache.clear()
+
+    def _free_joint(self, name: str) -> int:
+        """Id of the free joint of body `name`."""
         body = self._body_id(name)
         m = self.model
         for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
             if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-                return int(m.jnt_qposadr[j])
+                return j
         raise ValueError(f"body {name!r} has no free joint")
 
     def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
@@ -325,6 +346,11 @@ class MujocoCpuBackend(SimBackend):
     def qvel(self) -> torch.Tensor:
         """(N, nv) the whole scene's velocities (writable; call `forward` after writing)."""
         return self._qvel
+
+    @property
+    def mocap_pos(self) -> torch.Tensor:
+        """(N, nmocap, 3) m positions of mocap bodies (writable; markers for videos)."""
+        return _torch_view(self._batch.bind("mocap_pos"))
 
     @property
     def ee_pos(self) -> torch.Tensor:
@@ -376,6 +402,12 @@ class MujocoCpuBackend(SimBackend):
     @property
     def bias(self) -> torch.Tensor:
         return self._out["qfrc_bias"][:, :7]
+
+    @property
+    def applied_torque(self) -> torch.Tensor:
+        """(N, 7) N m joint torques the actuators applied in the last substep (motor torques after
+        clipping to the limits, or the servos' output)."""
+        return self._out["actuator_force"][:, :7]
 
     @property
     def diverged(self) -> torch.Tensor:
