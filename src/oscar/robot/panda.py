@@ -104,9 +104,15 @@ class PandaConfig:
     servo_kp: float = 400.0
     """Position-servo stiffness (N m/rad), the original's 400. Only for actuation="position"."""
     servo_dampratio: float = 1.0
-    """Position-servo damping as a ratio of critical damping, which MuJoCo computes from each
-    joint's reflected inertia at the reference pose (`dampratio`). The original used kd equal to
-    the randomized joint damping (0.001-0.1), which is badly underdamped; we use 1."""
+    """Position-servo damping as a ratio of critical damping: kv_i = 2 zeta sqrt(kp M_ii) with
+    the arm's joint inertia M_ii at `servo_reference_qpos`. The original used kd equal to the
+    randomized joint damping (0.001-0.1), which is badly underdamped; we use 1. (MuJoCo's own
+    `dampratio` takes M at qpos0, the arm pointing straight up, which leaves joints 1 and 3 at a
+    ratio near 0.15 in the folded task poses.)"""
+    servo_reference_qpos: tuple[float, ...] = field(
+        default_factory=lambda: tuple(DEFAULT_QPOS["trace"])
+    )
+    """(7,) rad pose whose joint inertia sets the servo damping (the tasks' default pose)."""
     gravcomp: bool = False
     """Let MuJoCo cancel gravity on the arm and whatever is attached to it (`gravcomp`), as the
     original disables gravity for its position-controlled baselines. Payloads attached later
@@ -214,6 +220,8 @@ def build_panda(config: PandaConfig | None = None) -> mujoco.MjSpec:
     flange = bodies["link7"].add_body(name=FLANGE, pos=list(FLANGE_POS), quat=list(FLANGE_QUAT))
     flange.add_site(name=EE_SITE, size=[0.005, 0.0, 0.0], rgba=[1.0, 0.3, 0.1, 1.0])
 
+    if cfg.actuation == "position":
+        servo_kv = 2.0 * cfg.servo_dampratio * np.sqrt(cfg.servo_kp * _joint_inertia(spec, cfg))
     for i, joint in enumerate(JOINT_NAMES):
         act = spec.add_actuator(name=f"act{i + 1}", target=joint)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
@@ -222,7 +230,7 @@ def build_panda(config: PandaConfig | None = None) -> mujoco.MjSpec:
             act.set_to_motor()
             act.ctrlrange = [-limit, limit]
         else:
-            act.set_to_position(kp=cfg.servo_kp, dampratio=cfg.servo_dampratio)
+            act.set_to_position(kp=cfg.servo_kp, kv=float(servo_kv[i]))
             act.ctrlrange = [JOINT_LOWER[i], JOINT_UPPER[i]]
         act.ctrllimited = True
         act.forcerange = [-limit, limit]
@@ -230,6 +238,17 @@ def build_panda(config: PandaConfig | None = None) -> mujoco.MjSpec:
     if cfg.gravcomp:
         set_gravcomp(spec, "link0")
     return spec
+
+
+def _joint_inertia(spec: mujoco.MjSpec, cfg: PandaConfig) -> np.ndarray:
+    """(7,) kg m^2 diagonal of the arm's joint-space inertia at the servo reference pose."""
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    data.qpos[:7] = cfg.servo_reference_qpos
+    mujoco.mj_forward(model, data)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)
+    return np.diag(full)[:7].copy()
 
 
 def add_lookat_camera(

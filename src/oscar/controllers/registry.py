@@ -1,0 +1,104 @@
+"""Controllers by name: the paper's seven action spaces."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from oscar.controllers.base import Controller
+from oscar.controllers.ik import IKConfig, IKController
+from oscar.controllers.joint import (
+    JointPositionConfig,
+    JointPositionController,
+    JointTorqueConfig,
+    JointTorqueController,
+    JointVelocityConfig,
+    JointVelocityController,
+)
+from oscar.controllers.osc import (
+    OSCConfig,
+    OSCController,
+    osc_config,
+    osc_fixed_config,
+    oscar_config,
+)
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    """How to build one named controller."""
+
+    cls: type[Controller]
+    """The controller class."""
+    config_type: type
+    """The config dataclass it takes."""
+    default_config: Callable[[], Any]
+    """Factory of the named variant's default config."""
+
+
+CONTROLLERS: dict[str, ControllerEntry] = {
+    "joint_position": ControllerEntry(
+        JointPositionController, JointPositionConfig, JointPositionConfig
+    ),
+    "joint_velocity": ControllerEntry(
+        JointVelocityController, JointVelocityConfig, JointVelocityConfig
+    ),
+    "joint_torque": ControllerEntry(JointTorqueController, JointTorqueConfig, JointTorqueConfig),
+    "ik": ControllerEntry(IKController, IKConfig, IKConfig),
+    "osc_fixed": ControllerEntry(OSCController, OSCConfig, osc_fixed_config),
+    "osc": ControllerEntry(OSCController, OSCConfig, osc_config),
+    "oscar": ControllerEntry(OSCController, OSCConfig, oscar_config),
+}
+"""Registry: name -> entry. osc_fixed is the paper's "OSC (no VICES)", osc the paper's OSC
+(VICES), oscar the same law on a learned dynamics model."""
+
+
+def controller_names() -> list[str]:
+    """The valid controller names."""
+    return list(CONTROLLERS)
+
+
+def default_config(name: str) -> Any:
+    """A fresh default config of the named controller."""
+    return _entry(name).default_config()
+
+
+def _entry(name: str) -> ControllerEntry:
+    try:
+        return CONTROLLERS[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; valid: {controller_names()}") from None
+
+
+def make_controller(
+    name: str,
+    config: Any = None,
+    num_envs: int = 1,
+    device: torch.device | str = "cpu",
+    dtype: torch.dtype = torch.float64,
+) -> Controller:
+    """Build a controller by name.
+
+    Args:
+      name: one of `controller_names()`.
+      config: the controller's config dataclass; the named variant's default if None. For the
+        OSC family, a given config is used as is (its impedance/model fields decide the law).
+      num_envs: N.
+      device, dtype: where and in what precision it computes.
+
+    Raises:
+      ValueError: unknown name (the message lists the valid ones).
+      TypeError: a config of the wrong type.
+    """
+    entry = _entry(name)
+    cfg = entry.default_config() if config is None else config
+    if not isinstance(cfg, entry.config_type):
+        raise TypeError(
+            f"controller {name!r} takes a {entry.config_type.__name__}, got {type(cfg).__name__}"
+        )
+    if entry.cls is OSCController:
+        return OSCController(cfg, num_envs, device, dtype, name=name)
+    return entry.cls(cfg, num_envs, device, dtype)
