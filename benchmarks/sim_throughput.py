@@ -4,7 +4,9 @@ The backend step writes the torques, steps 4 substeps, checks for divergence, an
 view a controller reads is materialized: q, qd, end-effector pose and twist, Jacobian (N, 6, 7),
 mass matrix (N, 7, 7), gravity and bias torques. Bare stepping writes ctrl and calls
 `Batch.step(nstep=4)` on an identical batch, nothing else. The two are timed in alternation, best
-of several repeats, so that load from other processes hits both alike.
+of several repeats, so that load from other processes hits both alike. Torch runs
+single-threaded, as `TaskEnv.step` runs it: its OpenMP workers would otherwise spin on the
+cores MuJoCo's batch threads step on.
 
     python benchmarks/sim_throughput.py [--quick]
 """
@@ -56,6 +58,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats (about a minute)")
     args = parser.parse_args()
+    torch.set_num_threads(1)
     repeats = 3 if args.quick else 7
     sizes = (64, 512, 2048)
     rows = []

@@ -31,7 +31,8 @@ from oscar.sim.randomization import apply_joint_randomization, joint_randomizati
 
 @dataclass
 class HoldPoseDemoConfig:
-    """Options of the hold-pose demo."""
+    """The simulator demos: the arm holding its pose while kicked, then scripted path tracing
+    (videos and tables in --out)."""
 
     num_envs: int = 4
     """Number of envs simulated together."""

@@ -172,6 +172,8 @@ def build_panda(config: PandaConfig | None = None) -> mujoco.MjSpec:
     spec.option.timestep = cfg.timestep
     spec.option.integrator = _INTEGRATORS[cfg.integrator]
     spec.visual.global_.offwidth, spec.visual.global_.offheight = cfg.offscreen_size
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
     world = spec.worldbody
     if cfg.floor:
         world.add_geom(

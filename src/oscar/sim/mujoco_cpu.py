@@ -164,6 +164,7 @@ class MujocoCpuBackend(SimBackend):
         self.num_diverged_total = 0
         """Diverged envs since construction, summed over steps."""
         self._cache: dict[str, torch.Tensor] = {}
+        self._written: set[str] = set()  # model fields given per-env values (for checkpoints)
 
         self._batch.reset(stage=_NONE)
         self._qpos_np[:, :7] = self.home_qpos
@@ -308,7 +309,9 @@ class MujocoCpuBackend(SimBackend):
         pos_np = self._rows(pos, ids.size, (3,), f"{name} pos")
         quat_np = self._rows(quat, ids.size, (4,), f"{name} quat")
         self._qpos_np[ids, adr : adr + 3] = pos_np
-        self._qpos_np[ids, adr + 3 : adr + 7] = quat_np / np.linalg.norm(quat_np, axis=1, keepdims=True)
+        self._qpos_np[ids, adr + 3 : adr + 7] = quat_np / np.linalg.norm(
+            quat_np, axis=1, keepdims=True
+        )
         self._qvel_np[ids, dof : dof + 6] = 0.0
         if ids.size:
             self._batch.forward(np.sort(ids), stage=_VEL)
@@ -437,6 +440,18 @@ class MujocoCpuBackend(SimBackend):
         adr = int(self.model.sensor_adr[self.model.sensor(f"contact_{name}").id])
         return -self._sensordata[:, adr : adr + 3]
 
+    def sensor(self, name: str) -> torch.Tensor:
+        """(N, dim) live values of a sensor the scene's spec defines itself (e.g. a contact
+        sensor between two bodies), as MuJoCo writes them (acceleration-stage sensors: from
+        the last substep)."""
+        try:
+            sid = self.model.sensor(name).id
+        except KeyError:
+            names = [self.model.sensor(i).name for i in range(self.model.nsensor)]
+            raise KeyError(f"no sensor named {name!r}; sensors: {names}") from None
+        adr, dim = int(self.model.sensor_adr[sid]), int(self.model.sensor_dim[sid])
+        return self._sensordata[:, adr : adr + dim]
+
     # -- per-env model parameters (domain randomization) ------------------------------------
     def set_dof_params(
         self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
@@ -452,6 +467,7 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError(f"unknown dof field {field!r}; valid: {list(_DOF_FIELDS)}")
         ids = self._ids(env_ids)
         self._batch.expand(field)[ids, :7] = self._rows(values, ids.size, (7,), field)
+        self._written.add(field)
         self._after_model_write(field, ids)
 
     def set_body_mass(
@@ -472,6 +488,7 @@ class MujocoCpuBackend(SimBackend):
             inertia = self._batch.expand("body_inertia")
             inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
         masses[ids, bid] = new
+        self._written.update(("body_mass", "body_inertia") if scale_inertia else ("body_mass",))
         self._subtree_mass[torch.from_numpy(ids)] = torch.from_numpy(masses[ids] @ self._subtree.T)
         self._after_model_write("body_mass", ids)
 
@@ -494,6 +511,7 @@ class MujocoCpuBackend(SimBackend):
         if (values <= 0).any():
             raise ValueError(f"{body} inertia must be positive")
         self._batch.expand("body_inertia")[ids, self._body_id(body)] = values
+        self._written.add("body_inertia")
         self._after_model_write("body_inertia", ids)
 
     def default_body_inertia(self, body: str) -> np.ndarray:
@@ -513,10 +531,12 @@ class MujocoCpuBackend(SimBackend):
         if (values < 0).any():
             raise ValueError(f"{geom} friction must be non-negative")
         self._batch.expand("geom_friction")[ids, gid, 0] = values
+        self._written.add("geom_friction")
 
     def model_field(self, name: str) -> np.ndarray:
         """(N, ...) live per-env values of any expandable MjModel field, for what the helpers
         above do not cover. Call `set_const(env_ids)` after writing a field mj_setConst reads."""
+        self._written.add(name)
         return self._batch.expand(name)
 
     def set_const(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
@@ -527,6 +547,37 @@ class MujocoCpuBackend(SimBackend):
     def _after_model_write(self, field: str, ids: np.ndarray) -> None:
         if field in _SETCONST_FIELDS and ids.size:
             self._batch.set_const(np.sort(ids))
+
+    # -- checkpointing ----------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """The integration state of every env (MuJoCo's full mjSTATE rows), the per-env model
+        parameters written so far, and the divergence bookkeeping."""
+        expanded = {name: np.array(self._batch.expand(name)) for name in sorted(self._written)}
+        return {
+            "state": np.array(self._batch.state),
+            "expanded": expanded,
+            "subtree_mass": self._subtree_mass.clone(),
+            "warnings": self._warnings.copy(),
+            "num_diverged_total": self.num_diverged_total,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a `state_dict` of a backend of the same scene and size."""
+        if state["state"].shape != self._batch.state.shape:
+            raise ValueError(
+                f"state of shape {state['state'].shape} does not fit this backend's {self._batch.state.shape}"
+            )
+        for name, values in state["expanded"].items():
+            self._batch.expand(name)[...] = values
+            self._written.add(name)
+        if any(name in _SETCONST_FIELDS for name in state["expanded"]):
+            self._batch.set_const()
+        self._batch.state[...] = state["state"]
+        self._subtree_mass[...] = state["subtree_mass"]
+        self._warnings[...] = state["warnings"]
+        self.num_diverged_total = state["num_diverged_total"]
+        self._batch.forward(stage=_VEL)
+        self._cache.clear()
 
     # -- one env as plain MuJoCo objects ----------------------------------------------------
     def env_model(self, env: int, model: mujoco.MjModel | None = None) -> mujoco.MjModel:

@@ -1,0 +1,1 @@
+"""Learned dynamics: DeLaN base, bounded residual, latent extrinsics, learner (paper III)."""

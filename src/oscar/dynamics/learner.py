@@ -1,0 +1,282 @@
+"""Losses and the online/offline learner of the dynamics model.
+
+Per valid sample (q, qd, qdd, tau), with the model's predictions tau_hat = H qdd + c + g,
+qdd_hat = H^-1 (tau - c - g) and dE/dt_hat = qd^T H qdd + 1/2 qd^T Hdot qd + qd^T g:
+
+    L_inv   = sum_j (tau_hat_j - tau_j)^2 / s_tau_j^2
+    L_fwd   = sum_j (qdd_hat_j - qdd_j)^2 / s_qdd_j^2
+    L_power = (dE/dt_hat - qd^T tau)^2 / s_P^2
+    loss    = w_inv mean(L_inv) + w_fwd mean(L_fwd) + w_power mean(L_power)
+
+The means run over valid samples only: a sample is invalid where any |qd_j| exceeds the joint
+velocity limit, or where the batch's optional "mask" is False. The scales s are 1 (the
+original: unnormalized, so the 87 N m joints dominate) or, with `normalize_joints`, running
+standard deviations of each target over all valid samples seen (saved with the learner).
+
+`DynamicsLearner.update(batch)` takes one Adam step (lr 1e-4, weight decay 1e-5, gradient
+norm clipped to 2: the original's) on the trainable parameters and returns the losses. The
+PPO subclass calls it once per minibatch; the pretraining script calls it in a loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import torch
+
+from oscar.dynamics.model import DynamicsModel
+from oscar.robot.panda import VELOCITY_LIMIT
+
+BATCH_KEYS = ("q", "qd", "qdd", "tau")
+OPTIONAL_KEYS = ("history", "mask")
+
+
+@dataclass
+class LearnerConfig:
+    """Optimizer and loss settings (defaults: the original's online DeLaN update)."""
+
+    lr: float = 1e-4
+    """Adam learning rate (original 1e-4, constant)."""
+    weight_decay: float = 1e-5
+    """Adam (L2) weight decay (original 1e-5)."""
+    max_grad_norm: float = 2.0
+    """Global gradient-norm clip (original 2.0); 0 disables."""
+    inverse_weight: float = 1.0
+    """Weight of the inverse-dynamics (torque) loss."""
+    forward_weight: float = 1.0
+    """Weight of the forward-dynamics (acceleration) loss."""
+    power_weight: float = 1.0
+    """Weight of the power-conservation loss."""
+    normalize_joints: bool = False
+    """Divide each joint's squared error by the running variance of its target (and the power
+    error by that of qd^T tau), so that the shoulder joints do not dominate."""
+    velocity_limit: tuple[float, ...] | None = field(default=tuple(VELOCITY_LIMIT.tolist()))
+    """(n,) rad/s; samples with any |qd_j| above it are masked (None: no masking)."""
+    max_samples: int | None = None
+    """Train on a random subset of at most this many samples of each batch (None: all)."""
+
+    def validate(self) -> None:
+        for name in ("lr", "weight_decay", "max_grad_norm", "inverse_weight", "forward_weight",
+                     "power_weight"):  # fmt: skip
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.max_samples is not None and self.max_samples < 1:
+            raise ValueError(f"max_samples must be >= 1 or None, got {self.max_samples}")
+
+
+def pretrain_learner_config(**overrides) -> LearnerConfig:
+    """Offline pretraining: a larger learning rate and per-joint normalization."""
+    return LearnerConfig(**{"lr": 1e-3, "normalize_joints": True, **overrides})
+
+
+class RunningMoments:
+    """Count, mean and sum of squared deviations of a (d,) quantity over weighted samples."""
+
+    def __init__(self, dim: int, dtype: torch.dtype, device: torch.device):
+        self.count = torch.zeros((), dtype=torch.float64, device=device)
+        self.mean = torch.zeros(dim, dtype=torch.float64, device=device)
+        self.m2 = torch.zeros(dim, dtype=torch.float64, device=device)
+        self.dtype = dtype
+
+    def update(self, x: torch.Tensor, w: torch.Tensor) -> None:
+        """Merge samples x (N, d) with weights w (N,) in {0, 1} (Chan et al.)."""
+        x, w = x.detach().double(), w.detach().double().unsqueeze(-1)
+        n = w.sum()
+        if not bool(n > 0):
+            return
+        mean = (w * x).sum(0) / n
+        m2 = (w * (x - mean) ** 2).sum(0)
+        total = self.count + n
+        delta = mean - self.mean
+        self.mean = self.mean + delta * n / total
+        self.m2 = self.m2 + m2 + delta**2 * self.count * n / total
+        self.count = total
+
+    def variance(self, floor: float = 1e-8) -> torch.Tensor:
+        """(d,) variance (1 before any sample), at least floor times its mean over d."""
+        if not bool(self.count > 0):
+            return torch.ones_like(self.mean).to(self.dtype)
+        var = self.m2 / self.count
+        return torch.clamp(var, min=floor * float(var.mean()) + 1e-30).to(self.dtype)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {"count": self.count.clone(), "mean": self.mean.clone(), "m2": self.m2.clone()}
+
+    def load_state_dict(self, state: Mapping[str, torch.Tensor]) -> None:
+        self.count = state["count"].clone().to(self.count)
+        self.mean = state["mean"].clone().to(self.mean)
+        self.m2 = state["m2"].clone().to(self.m2)
+
+
+class DynamicsLearner:
+    """Trains a `DynamicsModel` with its own Adam optimizer (see the module docstring)."""
+
+    def __init__(self, model: DynamicsModel, config: LearnerConfig | None = None):
+        cfg = config or LearnerConfig()
+        cfg.validate()
+        self.model, self.config = model, cfg
+        n = model.n
+        device = model.base.eye.device
+        if cfg.velocity_limit is not None and len(cfg.velocity_limit) != n:
+            raise ValueError(f"velocity_limit needs {n} values, got {len(cfg.velocity_limit)}")
+        self.velocity_limit = (
+            None
+            if cfg.velocity_limit is None
+            else torch.tensor(cfg.velocity_limit, dtype=model.dtype, device=device)
+        )
+        params = model.trainable_parameters()
+        self.optimizer = (
+            torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay) if params else None
+        )
+        self.params = params
+        self.stats = {
+            "tau": RunningMoments(n, model.dtype, device),
+            "qdd": RunningMoments(n, model.dtype, device),
+            "power": RunningMoments(1, model.dtype, device),
+        }
+        self.updates = 0
+        self._generator = torch.Generator(device=device).manual_seed(0)
+
+    # -- batches --------------------------------------------------------------------------
+    def _batch(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        missing = [k for k in BATCH_KEYS if k not in batch]
+        if missing:
+            raise KeyError(f"batch is missing {missing}; needs {list(BATCH_KEYS)}, optional "
+                           f"{list(OPTIONAL_KEYS)}")  # fmt: skip
+        unknown = [k for k in batch if k not in BATCH_KEYS + OPTIONAL_KEYS]
+        if unknown:
+            raise KeyError(
+                f"unknown batch keys {unknown}; valid: {list(BATCH_KEYS + OPTIONAL_KEYS)}"
+            )
+        if self.model.uses_extrinsics and "history" not in batch:
+            raise KeyError("this model uses extrinsics: the batch needs a 'history' window")
+        dtype = self.model.dtype
+        out = {k: batch[k].to(dtype) for k in BATCH_KEYS}
+        if self.model.uses_extrinsics:
+            out["history"] = batch["history"]
+        if "mask" in batch:
+            out["mask"] = batch["mask"].to(torch.bool)
+        B = out["q"].shape[0]
+        cap = self.config.max_samples
+        if cap is not None and B > cap:
+            idx = torch.randperm(B, generator=self._generator, device=out["q"].device)[:cap]
+            out = {k: v[idx] for k, v in out.items()}
+        return out
+
+    def valid_mask(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """(B,) bool: within the velocity limits and the batch's own mask."""
+        qd = batch["qd"]
+        valid = torch.ones(qd.shape[0], dtype=torch.bool, device=qd.device)
+        if self.velocity_limit is not None:
+            valid &= (qd.abs() <= self.velocity_limit).all(-1)
+        if "mask" in batch:
+            valid &= batch["mask"]
+        return valid
+
+    # -- losses ---------------------------------------------------------------------------
+    def losses(self, batch: Mapping[str, torch.Tensor], update_stats: bool = False):
+        """Dict of loss tensors (with gradients): loss, inverse, forward, power, valid."""
+        b = self._batch(batch)
+        q, qd, qdd, tau = b["q"], b["qd"], b["qdd"], b["tau"]
+        valid = self.valid_mask(b)
+        w = valid.to(q.dtype)
+        power_true = (qd * tau).sum(-1)
+        if update_stats and self.config.normalize_joints:
+            self.stats["tau"].update(tau, w)
+            self.stats["qdd"].update(qdd, w)
+            self.stats["power"].update(power_true.unsqueeze(-1), w)
+        z = self.model.encode(b["history"]) if self.model.uses_extrinsics else None
+        pred = self.model.predict(q, qd, qdd, tau, z)
+        if self.config.normalize_joints:
+            s_tau, s_qdd = self.stats["tau"].variance(), self.stats["qdd"].variance()
+            s_p = self.stats["power"].variance()[0]
+        else:
+            s_tau = s_qdd = s_p = 1.0
+        count = w.sum().clamp(min=1.0)
+        zero = torch.zeros_like(qdd)  # select, not multiply: a masked sample may be non-finite
+        inv_err = torch.where(valid.unsqueeze(-1), pred.tau - tau, zero)
+        fwd_err = torch.where(valid.unsqueeze(-1), pred.qdd - qdd, zero)
+        p_err = torch.where(valid, pred.power - power_true, zero[:, 0])
+        inv = (inv_err**2 / s_tau).sum() / count
+        fwd = (fwd_err**2 / s_qdd).sum() / count
+        power = (p_err**2 / s_p).sum() / count
+        cfg = self.config
+        loss = cfg.inverse_weight * inv + cfg.forward_weight * fwd + cfg.power_weight * power
+        return {"loss": loss, "inverse": inv, "forward": fwd, "power": power,
+                "valid": w.mean()}  # fmt: skip
+
+    def update(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+        """One optimizer step on a batch; returns the losses (before the step) as floats."""
+        if self.optimizer is None:
+            raise RuntimeError("every parameter of the model is frozen: nothing to update")
+        self.model.train()
+        terms = self.losses(batch, update_stats=True)
+        self.optimizer.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        if self.config.max_grad_norm > 0:
+            norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.max_grad_norm)
+        else:
+            norm = torch.linalg.vector_norm(
+                torch.stack([p.grad.norm() for p in self.params if p.grad is not None])
+            )
+        self.optimizer.step()
+        self.updates += 1
+        out = {k: float(v.detach()) for k, v in terms.items()}
+        out["grad_norm"] = float(norm)
+        if self.model.residual is not None and self.model.residual.needs_check:
+            out["fallback"] = self.model.last_fallback_fraction
+        return out
+
+    @torch.no_grad()
+    def evaluate(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+        """The losses on a batch without a step (model in eval mode, statistics unchanged)."""
+        was = self.model.training
+        self.model.eval()
+        try:
+            return {k: float(v) for k, v in self.losses(batch).items()}
+        finally:
+            self.model.train(was)
+
+    # -- checkpoints ----------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Model, optimizer, normalization statistics, update count and sampling RNG."""
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+            "stats": {k: v.state_dict() for k, v in self.stats.items()},
+            "updates": self.updates,
+            "generator": self._generator.get_state(),
+        }
+
+    def load_state_dict(self, state: Mapping) -> None:
+        self.model.load_state_dict(state["model"])
+        if self.optimizer is not None and state["optimizer"] is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        for k, v in state["stats"].items():
+            self.stats[k].load_state_dict(v)
+        self.updates = int(state["updates"])
+        self._generator.set_state(state["generator"])
+
+
+def normalized_mse(pred: torch.Tensor, target: torch.Tensor) -> float:
+    """Mean over joints of MSE_j / Var_j(target): 0 is perfect, 1 is predicting the mean."""
+    err = ((pred - target) ** 2).mean(0)
+    var = target.var(0, unbiased=False).clamp(min=1e-12)
+    return float((err / var).mean())
+
+
+def relative_frobenius(pred: torch.Tensor, target: torch.Tensor) -> float:
+    """Mean over samples of ||pred - target||_F / ||target||_F for (B, n, n) matrices."""
+    num = torch.linalg.matrix_norm(pred - target)
+    return float((num / torch.linalg.matrix_norm(target)).mean())
+
+
+__all__ = [
+    "DynamicsLearner",
+    "LearnerConfig",
+    "RunningMoments",
+    "normalized_mse",
+    "pretrain_learner_config",
+    "relative_frobenius",
+]

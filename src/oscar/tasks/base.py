@@ -1,0 +1,438 @@
+"""The batched task environment: the one place where a policy step happens.
+
+`TaskEnv` owns the simulator backend, the controller, the observation, reward and reset logic,
+and implements rsl_rl 5.5's `VecEnv` contract: `get_observations()` returns a TensorDict with the
+groups `policy`, `critic` and `dynamics`; `step(actions)` returns (obs, rewards (N,), dones (N,),
+extras) with `extras["time_outs"]` and `extras["log"]`; finished envs reset themselves inside
+`step` (the runner never calls `reset`).
+
+One policy step (`step`), as data:
+
+1. The policy's normalized command (N, A) in [-1, 1] goes to the controller (`set_command`).
+2. The controller returns joint torques (N, 7), or joint targets for the position-servo family,
+   from the state and the dynamics source (MuJoCo's true model for the baselines, the learned
+   model conditioned on the history window for OSCAR), once per policy step.
+3. The backend steps `substeps` physics steps with them held (the original's timing).
+4. The joint-acceleration estimate and the state-action history are updated; the task advances
+   its own state (goals, bookkeeping) and computes named reward terms against the goal the
+   action was chosen for.
+5. Envs at their time limit (time-outs) or that diverged (terminations) record their episode
+   metrics and are reset: arm pose with noise, joint-parameter randomization from the task's
+   named distribution, the task's own reset, controller, history and frame stack.
+6. Observations are assembled: per-frame task terms, frame-stacked (oldest first, zeros after a
+   reset), clipped; the critic also sees privileged terms; the `dynamics` group carries the
+   sample the dynamics learner trains on (q, qd, qdd estimate, applied torque, the history
+   window at the step's start), so PPO's storage keeps it with each transition.
+
+Subclasses (one per task) implement the scene and the task hooks marked below.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from oscar.controllers import RobotState, TrueDynamics, make_controller
+from oscar.controllers import default_config as default_controller_config
+from oscar.controllers.base import Controller
+from oscar.dynamics.acceleration import AccelerationEstimator
+from oscar.dynamics.extrinsics import HistoryBuffer
+from oscar.robot.panda import DEFAULT_QPOS, JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT, PandaConfig
+from oscar.sim.mujoco_cpu import MujocoCpuBackend
+from oscar.sim.randomization import JointRandomization, apply_joint_randomization
+
+
+@dataclass
+class EnvConfig:
+    """What every task env shares: size, controller, timing, observation processing."""
+
+    num_envs: int = 64
+    """Number of parallel envs N."""
+    controller: str = "osc"
+    """Controller name (`oscar.controllers.controller_names()`)."""
+    controller_config: Any = None
+    """The controller's config dataclass; the named variant's default (with the task's default
+    pose as the OSC posture) if None."""
+    substeps: int = 4
+    """Physics steps per policy step (4 x 5 ms = 20 ms, 50 Hz)."""
+    frame_stack: int = 3
+    """Frames of task observations stacked for the policy (the original's 3)."""
+    obs_clip: float = 5.0
+    """Observations are clipped to +- this before the policy's normalizer (the original's 5)."""
+    history_length: int = 25
+    """Steps of [cos q, sin q, qd, tau / tau_max] in the dynamics history window."""
+    reset_noise: float = 0.25
+    """rad uniform noise on every joint of the default pose at reset (clipped to the limits)."""
+    privileged_critic: bool = True
+    """Give the critic the randomized parameters (log joint friction, damping, armature, inertia
+    offset, and the task's own) on top of the policy observations."""
+    seed: int = 0
+    """Seed of every random draw of the env (resets, randomization, paths)."""
+    nthread: int = 0
+    """Physics threads, 0 for all CPUs."""
+
+
+@dataclass
+class TaskConfig:
+    """What a task distribution sets; each task subclasses it with its own fields."""
+
+    name: str = ""
+    """Task name (registry key)."""
+    distribution: str = "train"
+    """Distribution name: "train", "zero_shot", "finetune" (or "pretrain")."""
+    episode_length: int = 600
+    """Policy steps per episode (time limit)."""
+    default_qpos: tuple[float, ...] = field(default_factory=lambda: tuple(DEFAULT_QPOS["trace"]))
+    """(7,) rad the task's default arm pose: reset centre and OSC posture."""
+    joints: JointRandomization = field(default_factory=JointRandomization)
+    """Ranges of the randomized joint parameters."""
+
+
+@dataclass
+class Scene:
+    """What a task's scene builder returns."""
+
+    spec: mujoco.MjSpec
+    """The scene (the Panda built by `build_panda` plus the task's bodies)."""
+    ee_site: str
+    """The end-effector site the controller drives and the task measures."""
+    contact_bodies: tuple[str, ...] = ()
+    """Bodies whose contact forces the task reads."""
+
+
+DYNAMICS_FIELDS = ("q", "qd", "qdd", "tau", "valid", "history")
+"""Order of the fields in the flat `dynamics` observation group: q, qd (7 each, at the end of the
+step), qdd (7, the step's acceleration estimate), tau (7, the applied torque), valid (1, 0 for a
+diverged step or the first observation), history (T x 28, the window before the step)."""
+
+
+def split_dynamics(flat: torch.Tensor, history_length: int) -> dict[str, torch.Tensor]:
+    """(B, 29 + 28 T) flat dynamics observations -> the dynamics learner's batch."""
+    expected = 29 + 28 * history_length
+    if flat.shape[-1] != expected:
+        raise ValueError(
+            f"dynamics observations must have {expected} columns, got {flat.shape[-1]}"
+        )
+    out = {k: flat[:, 7 * i : 7 * (i + 1)] for i, k in enumerate(("q", "qd", "qdd", "tau"))}
+    out["mask"] = flat[:, 28] > 0.5
+    out["history"] = flat[:, 29:].reshape(flat.shape[0], history_length, 28)
+    return out
+
+
+class TaskEnv(VecEnv, abc.ABC):
+    """Batched env of one task and distribution, with one controller (rsl_rl `VecEnv`)."""
+
+    def __init__(self, cfg: EnvConfig, task: TaskConfig, dynamics: Any = None):
+        """Build the scene, the backend and the controller, and reset every env.
+
+        Args:
+          cfg: env options.
+          task: the task distribution (a subclass's config).
+          dynamics: the dynamics source of a controller that reads a model (oscar): a learned
+            model (`oscar.dynamics.DynamicsModel`), "oracle" for MuJoCo's true values, or None
+            (an error for oscar). Ignored by the other controllers.
+        """
+        if cfg.num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {cfg.num_envs}")
+        if cfg.frame_stack < 1 or cfg.substeps < 1 or task.episode_length < 2:
+            raise ValueError("frame_stack and substeps must be >= 1 and episode_length >= 2")
+        self.cfg = cfg
+        self.task = task
+        self.num_envs = cfg.num_envs
+        self.device = torch.device("cpu")
+        self.max_episode_length = task.episode_length
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.default_qpos = torch.tensor(task.default_qpos, dtype=torch.float64)
+
+        ctrl_cfg = cfg.controller_config
+        if ctrl_cfg is None:  # the named variant, its posture at the task's default pose
+            ctrl_cfg = default_controller_config(cfg.controller)
+            if any(f.name == "rest_qpos" for f in dataclasses.fields(ctrl_cfg)):
+                ctrl_cfg = dataclasses.replace(ctrl_cfg, rest_qpos=tuple(task.default_qpos))
+        self.controller: Controller = make_controller(cfg.controller, ctrl_cfg, self.num_envs)
+        self.num_actions = self.controller.command_dim
+
+        panda = PandaConfig(
+            actuation="torque" if self.controller.output == "torque" else "position",
+            gravcomp=self.controller.gravcomp,
+        )
+        scene = self._build_scene(panda)
+        if self.controller.gravcomp:
+            from oscar.robot.panda import set_gravcomp
+
+            set_gravcomp(scene.spec)
+        self.backend = MujocoCpuBackend(
+            scene.spec,
+            self.num_envs,
+            ee_site=scene.ee_site,
+            contact_bodies=scene.contact_bodies,
+            home_qpos=np.asarray(task.default_qpos),
+            nthread=cfg.nthread,
+        )
+        self.policy_dt = cfg.substeps * self.backend.timestep
+        self.dynamics = self._dynamics_source(dynamics)
+        self.torque_limit = torch.from_numpy(TORQUE_LIMIT)
+        self.history = HistoryBuffer(self.num_envs, cfg.history_length, TORQUE_LIMIT)
+        self.accel = AccelerationEstimator(self.num_envs, 7, dt=self.policy_dt)
+        self._frames: torch.Tensor | None = None  # (N, F, D) stacked task observations
+        self.joint_params = {
+            "friction": torch.zeros(self.num_envs, 7, dtype=torch.float64),
+            "damping": torch.zeros(self.num_envs, 7, dtype=torch.float64),
+            "armature": torch.zeros(self.num_envs, 7, dtype=torch.float64),
+            "min_inertia": torch.zeros(self.num_envs, dtype=torch.float64),
+        }
+        self._sample = {  # the last step's dynamics sample
+            "q": torch.zeros(self.num_envs, 7),
+            "qd": torch.zeros(self.num_envs, 7),
+            "qdd": torch.zeros(self.num_envs, 7),
+            "tau": torch.zeros(self.num_envs, 7),
+            "valid": torch.zeros(self.num_envs, 1),
+            "history": torch.zeros(self.num_envs, cfg.history_length * 28),
+        }
+        self.num_diverged = 0
+        """Envs reset because their simulation diverged, since construction."""
+        self._reset_envs(torch.arange(self.num_envs))
+        self._obs = self._observations()
+
+    # -- task hooks ---------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _build_scene(self, panda: PandaConfig) -> Scene:
+        """The task's scene, on a Panda built with `panda` (actuation matching the controller)."""
+
+    @abc.abstractmethod
+    def _reset_task(self, env_ids: torch.Tensor) -> None:
+        """Sample the task's parameters for `env_ids` and place its objects; the arm is already
+        reset (its views are current)."""
+
+    @abc.abstractmethod
+    def _advance(self) -> None:
+        """Called after physics, before rewards: update the task's state (e.g. goals)."""
+
+    @abc.abstractmethod
+    def _task_observations(self) -> dict[str, torch.Tensor]:
+        """Named per-frame observation terms, each (N, d), in a fixed order."""
+
+    def _privileged_observations(self) -> dict[str, torch.Tensor]:
+        """Named terms only the critic sees, each (N, d); the task's randomized parameters."""
+        return {}
+
+    @abc.abstractmethod
+    def _rewards(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(N,) reward of the step and its named terms (N,) each, for logging."""
+
+    @abc.abstractmethod
+    def _episode_metrics(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Metrics of the episodes of `env_ids` that just ended, (n,) each, logged at the end."""
+
+    # -- dynamics source ----------------------------------------------------------------------
+    def _dynamics_source(self, dynamics: Any) -> Any:
+        if not self.controller.uses_dynamics_model:
+            return None
+        if dynamics is None:
+            raise ValueError(
+                f"controller {self.cfg.controller!r} needs a dynamics model: pass a learned "
+                "model (oscar.dynamics.DynamicsModel) or dynamics='oracle' for MuJoCo's values"
+            )
+        if isinstance(dynamics, str):
+            if dynamics != "oracle":
+                raise ValueError(
+                    f"unknown dynamics source {dynamics!r}; valid: 'oracle' or a model"
+                )
+            return TrueDynamics(self.backend, check=False)
+        from oscar.dynamics.conditioned import ConditionedDynamics
+
+        return ConditionedDynamics(dynamics)
+
+    # -- the policy step ----------------------------------------------------------------------
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """One policy step for all envs (see the module docstring).
+
+        Torch runs single-threaded inside the step: its tensors are small, and its OpenMP
+        workers would otherwise spin on the cores MuJoCo's batch threads are stepping on (on 2
+        cores that halves the env's throughput). The caller's thread count is restored after.
+        """
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return self._step(actions)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        if actions.shape != (self.num_envs, self.num_actions):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, {self.num_actions}), got {tuple(actions.shape)}"
+            )
+        be = self.backend
+        # 1-2. command, then the controller's output from the state at the step's start
+        state = RobotState.from_backend(be, clone=False)
+        window = self.history.window.flatten(1).clone()  # the history the step's model sees
+        q0, qd0 = be.q.clone(), be.qd.clone()
+        self.controller.set_command(actions, state)
+        if self.dynamics is not None and hasattr(self.dynamics, "condition"):
+            self.dynamics.condition(self.history.window)
+        ctrl = self.controller.torques(state, self.dynamics)
+        if self.controller.output == "torque":
+            ctrl = torch.clamp(ctrl, -self.torque_limit, self.torque_limit)
+        # 3. physics, torques held
+        be.step(ctrl.to(torch.float64), self.cfg.substeps)
+        # 4. estimates, history, task state, rewards
+        tau = be.applied_torque.clone()
+        qdd = self.accel.update(be.qd)
+        self.history.push(q0, qd0, tau)
+        valid = (~be.diverged).float()[:, None]  # a diverged step's sample is garbage
+        self._sample = {"q": be.q.float(), "qd": be.qd.float(), "qdd": qdd.float(),
+                        "tau": tau.float(), "valid": valid, "history": window.float()}  # fmt: skip
+        self.episode_length_buf += 1
+        self._advance()
+        reward, terms = self._rewards()
+        diverged = be.diverged.clone()
+        reward = torch.where(diverged, torch.zeros_like(reward), reward)
+        # 5. episode ends and resets
+        time_outs = self.episode_length_buf >= self.max_episode_length
+        dones = time_outs | diverged
+        log: dict[str, Any] = {f"Reward/{k}": v.mean() for k, v in terms.items()}
+        log["Env/diverged"] = diverged.sum().float()
+        done_ids = dones.nonzero().squeeze(-1)
+        if done_ids.numel():
+            for key, value in self._episode_metrics(done_ids).items():
+                log[f"Metric/{key}"] = value.float()
+            self.num_diverged += int(diverged.sum())
+            self._reset_envs(done_ids)
+        # 6. observations
+        self._obs = self._observations()
+        extras = {"time_outs": time_outs & ~diverged, "log": log}
+        return self._obs, reward.float(), dones, extras
+
+    # -- resets -------------------------------------------------------------------------------
+    def _reset_envs(self, env_ids: torch.Tensor) -> None:
+        n = env_ids.numel()
+        noise = self.cfg.reset_noise * (
+            2 * torch.rand(n, 7, generator=self.generator, dtype=torch.float64) - 1
+        )
+        q = torch.clamp(
+            self.default_qpos + noise, torch.from_numpy(JOINT_LOWER), torch.from_numpy(JOINT_UPPER)
+        )
+        sampled = apply_joint_randomization(self.backend, env_ids, self.task.joints, self.generator)
+        for key, value in sampled.items():
+            self.joint_params[key][env_ids] = value
+        self.backend.reset(env_ids, q)
+        self._reset_task(env_ids)
+        self.episode_length_buf[env_ids] = 0
+        self.history.reset(env_ids)
+        self.accel.reset(env_ids, self.backend.qd[env_ids])
+        state = RobotState.from_backend(self.backend, clone=False)
+        self.controller.reset(env_ids, state)
+        if self._frames is not None:
+            self._frames[env_ids] = 0.0
+
+    # -- observations -------------------------------------------------------------------------
+    def _stack(self, frame: torch.Tensor) -> torch.Tensor:
+        if self._frames is None:
+            self._frames = torch.zeros(self.num_envs, self.cfg.frame_stack, frame.shape[1])
+        self._frames = torch.roll(self._frames, -1, dims=1)
+        self._frames[:, -1] = frame
+        return self._frames.flatten(1)
+
+    def _observations(self) -> TensorDict:
+        terms = self._task_observations()
+        frame = torch.cat([t.float() for t in terms.values()], dim=-1)
+        policy = self._stack(frame).clamp(-self.cfg.obs_clip, self.cfg.obs_clip)
+        critic = policy
+        if self.cfg.privileged_critic:
+            priv = {**self._joint_observations(), **self._privileged_observations()}
+            extra = torch.cat([t.float() for t in priv.values()], dim=-1)
+            critic = torch.cat((policy, extra.clamp(-self.cfg.obs_clip, self.cfg.obs_clip)), dim=-1)
+        dynamics = torch.cat([self._sample[k] for k in DYNAMICS_FIELDS], dim=-1)
+        return TensorDict(
+            {"policy": policy, "critic": critic, "dynamics": dynamics}, batch_size=[self.num_envs]
+        )
+
+    def _joint_observations(self) -> dict[str, torch.Tensor]:
+        """The randomized joint parameters, as log10 (order one after normalization)."""
+        p = self.joint_params
+        return {
+            "log_friction": torch.log10(p["friction"]),
+            "log_damping": torch.log10(p["damping"]),
+            "log_armature": torch.log10(p["armature"]),
+            "log_min_inertia": torch.log10(p["min_inertia"])[:, None],
+        }
+
+    @property
+    def observation_terms(self) -> list[str]:
+        """Names of the per-frame policy terms, in order."""
+        return list(self._task_observations())
+
+    def dynamics_batch(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Split a flat `dynamics` observation batch (B, D) into the learner's batch: q, qd,
+        qdd, tau (B, 7), mask (B,) and history (B, T, 28)."""
+        return split_dynamics(flat, self.cfg.history_length)
+
+    # -- checkpointing ------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs to continue bit for bit: the simulator's state and
+        per-env parameters, and every tensor the env, its task, controller, history buffer and
+        acceleration estimator hold (episode progress, goals, frame stack, RNG)."""
+        return {
+            "backend": self.backend.state_dict(),
+            "env": _tensors_of(self),
+            "controller": _tensors_of(self.controller),
+            "history": _tensors_of(self.history),
+            "accel": _tensors_of(self.accel),
+            "generator": self.generator.get_state(),
+            "num_diverged": self.num_diverged,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict` of an env built with the same configuration."""
+        self.backend.load_state_dict(state["backend"])
+        for obj, key in ((self, "env"), (self.controller, "controller"), (self.history, "history"),
+                         (self.accel, "accel")):  # fmt: skip
+            _load_tensors(obj, state[key])
+        self.generator.set_state(state["generator"])
+        self.num_diverged = state["num_diverged"]
+
+    def close(self) -> None:
+        """Nothing to release on the CPU backend; kept for API symmetry."""
+
+
+def _tensors_of(obj: Any) -> dict[str, Any]:
+    """The tensor-valued state of an object: its tensor attributes, dicts of tensors, and
+    int/float counters (copies)."""
+    out: dict[str, Any] = {}
+    for name, value in vars(obj).items():
+        if isinstance(value, torch.Tensor):
+            out[name] = value.clone()
+        elif (
+            isinstance(value, dict)
+            and value
+            and all(isinstance(v, torch.Tensor) for v in value.values())
+        ):
+            out[name] = {k: v.clone() for k, v in value.items()}
+        elif isinstance(value, TensorDict):
+            out[name] = value.clone()
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            out[name] = value
+    return out
+
+
+def _load_tensors(obj: Any, state: dict[str, Any]) -> None:
+    for name, value in state.items():
+        if isinstance(value, torch.Tensor | TensorDict):
+            setattr(obj, name, value.clone())
+        elif isinstance(value, dict):
+            setattr(obj, name, {k: v.clone() for k, v in value.items()})
+        else:
+            setattr(obj, name, value)

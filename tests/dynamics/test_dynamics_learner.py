@@ -1,0 +1,127 @@
+"""The learner: loss decreases, checkpoints restore exactly, freezing, masking, normalization."""
+
+import copy
+
+import pytest
+import torch
+
+from oscar.dynamics.learner import DynamicsLearner, LearnerConfig, RunningMoments
+from oscar.robot.panda import VELOCITY_LIMIT
+
+
+def batch_of(random_states, b=64, seed=1, dtype=torch.float32):
+    q, qd, qdd, tau = random_states(b, dtype=dtype, seed=seed)
+    return {"q": q, "qd": 0.5 * qd, "qdd": qdd, "tau": tau}
+
+
+def params(module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def test_update_reduces_the_loss(make_model, random_states):
+    model = make_model("base", dtype=torch.float32)
+    learner = DynamicsLearner(model, LearnerConfig(lr=3e-3))
+    batch = batch_of(random_states)
+    first = learner.evaluate(batch)["loss"]
+    for _ in range(100):
+        out = learner.update(batch)
+    assert set(out) >= {"loss", "inverse", "forward", "power", "grad_norm", "valid"}
+    assert learner.evaluate(batch)["loss"] < 0.5 * first
+    assert learner.updates == 100
+
+
+def test_state_dict_round_trip_is_exact(make_model, random_states):
+    model = make_model("mult_free_z", dtype=torch.float32)
+    cfg = LearnerConfig(lr=1e-3, normalize_joints=True, max_samples=48)
+    learner = DynamicsLearner(model, cfg)
+    hist = torch.randn(64, model.encoder.config.history_length, 28)
+    batch = {**batch_of(random_states), "history": hist}
+    for _ in range(3):
+        learner.update(batch)
+    state = copy.deepcopy(learner.state_dict())
+    twin = DynamicsLearner(make_model("mult_free_z", dtype=torch.float32, seed=7), cfg)
+    twin.load_state_dict(state)
+    stale = DynamicsLearner(make_model("mult_free_z", dtype=torch.float32, seed=7), cfg)
+    stale.model.load_state_dict(state["model"])  # same weights, fresh optimizer and statistics
+    out_a, out_b, out_c = learner.update(batch), twin.update(batch), stale.update(batch)
+    assert out_a == out_b
+    for a, b in zip(learner.model.parameters(), twin.model.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert out_c != out_a  # the optimizer state and statistics do matter
+    assert twin.updates == learner.updates == 4
+
+
+def test_frozen_base_stays_bit_for_bit(make_model, random_states):
+    model = make_model("mult_free_z", dtype=torch.float32, freeze_base=True)
+    learner = DynamicsLearner(model, LearnerConfig(lr=1e-3))
+    base0, res0 = params(model.base), params(model.residual)
+    hist = torch.randn(64, model.encoder.config.history_length, 28)
+    for _ in range(5):
+        learner.update({**batch_of(random_states), "history": hist})
+    assert all(torch.equal(a, b) for a, b in zip(base0, params(model.base), strict=True))
+    assert all(not torch.equal(a, b) for a, b in zip(res0, params(model.residual), strict=True))
+    assert not any(p.requires_grad for p in model.base.parameters())
+    opt_params = {id(p) for g in learner.optimizer.param_groups for p in g["params"]}
+    assert not opt_params & {id(p) for p in model.base.parameters()}
+    model.train()
+    assert not model.base.training and model.residual.training
+
+
+def test_samples_over_the_velocity_limit_are_masked(make_model, random_states):
+    model = make_model("base", dtype=torch.float32)
+    learner = DynamicsLearner(model, LearnerConfig())
+    good = batch_of(random_states, b=32)
+    bad = batch_of(random_states, b=8, seed=5)
+    bad["qd"][:, 4] = float(VELOCITY_LIMIT[4]) * 1.01  # one joint just over its limit
+    bad["tau"] = bad["tau"] * 1e6
+    mixed = {k: torch.cat((good[k], bad[k])) for k in good}
+    a, b = learner.losses(good), learner.losses(mixed)
+    for k in ("loss", "inverse", "forward", "power"):
+        assert torch.allclose(a[k], b[k], rtol=1e-6)
+    assert float(b["valid"]) == pytest.approx(32 / 40)
+    unmasked = DynamicsLearner(model, LearnerConfig(velocity_limit=None)).losses(mixed)
+    assert float(unmasked["loss"].detach()) > 1e6 * float(a["loss"].detach())
+    # an explicit mask works the same way
+    masked = {**mixed, "mask": torch.arange(40) < 32}
+    c = DynamicsLearner(model, LearnerConfig(velocity_limit=None)).losses(masked)
+    assert torch.allclose(a["loss"], c["loss"], rtol=1e-6)
+
+
+def test_per_joint_normalization(make_model, random_states):
+    model = make_model("base", dtype=torch.float64)
+    learner = DynamicsLearner(model, LearnerConfig(normalize_joints=True, velocity_limit=None))
+    batch = batch_of(random_states, b=200, dtype=torch.float64)
+    batch["tau"][:, 0] *= 100.0  # a shoulder-like joint with a much larger torque scale
+    learner.losses(batch, update_stats=True)
+    var = learner.stats["tau"].variance()
+    assert torch.allclose(var, batch["tau"].var(0, unbiased=False), rtol=1e-10)
+    pred = model.predict(batch["q"], batch["qd"], batch["qdd"], batch["tau"])
+    expected = (((pred.tau - batch["tau"]) ** 2) / var).sum(-1).mean()
+    assert torch.allclose(learner.losses(batch)["inverse"], expected, rtol=1e-10)
+
+
+def test_running_moments_merge_batches():
+    m = RunningMoments(3, torch.float64, torch.device("cpu"))
+    x = torch.randn(100, 3, dtype=torch.float64) * torch.tensor([1.0, 10.0, 0.1]) + 5.0
+    w = (torch.arange(100) % 3 != 0).double()
+    for chunk in range(4):
+        sl = slice(25 * chunk, 25 * chunk + 25)
+        m.update(x[sl], w[sl])
+    kept = x[w.bool()]
+    assert torch.allclose(m.variance(), kept.var(0, unbiased=False), rtol=1e-12)
+    assert torch.allclose(m.mean, kept.mean(0), rtol=1e-12)
+
+
+def test_bad_batches_and_frozen_models_are_reported(make_model, random_states):
+    model = make_model("mult_free_z", dtype=torch.float32)
+    learner = DynamicsLearner(model)
+    batch = batch_of(random_states)
+    with pytest.raises(KeyError, match="history"):
+        learner.update(batch)
+    with pytest.raises(KeyError, match="missing \\['qdd'\\]"):
+        learner.update({k: v for k, v in batch.items() if k != "qdd"})
+    with pytest.raises(KeyError, match="unknown batch keys \\['qddd'\\]"):
+        learner.update({**batch, "qddd": batch["qdd"]})
+    frozen = make_model("base", dtype=torch.float32, freeze_base=True)
+    with pytest.raises(RuntimeError, match="frozen"):
+        DynamicsLearner(frozen).update(batch)
