@@ -1,23 +1,216 @@
-"""The `oscar` command line: one subcommand per job, options from typed dataclasses (tyro)."""
+"""The `oscar` command line: one subcommand per job of the paper's procedure (tyro).
+
+oscar pretrain [--preset quick]                         task-agnostic DeLaN pretraining
+oscar train --task trace --controller oscar --pretrained RUN
+oscar finetune RUN --distribution finetune --num-envs 4
+oscar eval RUN --distribution zero_shot --episodes 40 [--video out.mp4]
+oscar demo                                              simulator and tracing demos
+"""
 
 from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
 
 import tyro
 
 from oscar.demos.hold_pose import HoldPoseDemoConfig, run_hold_pose
+from oscar.demos.trace import TraceDemoConfig, run_trace_demo
+from oscar.experiments.quick import QuickConfig
+
+
+@dataclass
+class PretrainArgs:
+    """Task-agnostic pretraining: the DeLaN base trained from scratch beside a policy that
+    follows random straight segments (the bare arm, fixed dynamics)."""
+
+    preset: Literal["quick", "paper"] = "quick"
+    """quick: this CPU, minutes; paper: 2048 envs and the original's iterations (a GPU)."""
+    iterations: int | None = None
+    """Total PPO iterations (the preset's if not given)."""
+    num_envs: int | None = None
+    """Parallel envs (the preset's if not given)."""
+    seed: int = 1
+    """Seed."""
+    run_dir: str | None = None
+    """Run directory (a new one under runs/ if not given)."""
+    resume: bool = False
+    """Continue the run in --run-dir where it stopped."""
+
+
+@dataclass
+class TrainArgs:
+    """Train a policy on a task with a controller; oscar starts from a pretrained base."""
+
+    task: str = "trace"
+    """Task: pretrain, trace (and the others registered)."""
+    controller: str = "osc"
+    """joint_position, joint_velocity, joint_torque, ik, osc_fixed, osc, oscar."""
+    preset: Literal["quick", "paper"] = "quick"
+    """quick: this CPU, minutes; paper: 2048 envs and the original's iterations (a GPU)."""
+    pretrained: str | None = None
+    """oscar: the `oscar pretrain` run whose base model to load and freeze (none: random
+    base, the "no pretraining" ablation)."""
+    residual: Literal["multiplicative", "additive", "none"] = "multiplicative"
+    """oscar: residual form (additive and none are ablations)."""
+    extrinsics: bool = True
+    """oscar: condition the residual on the history's latent extrinsics (--no-extrinsics)."""
+    freeze_base: bool = True
+    """oscar: keep the pretrained base frozen (--no-freeze-base finetunes it; with
+    --residual none this is the base-only ablation)."""
+    iterations: int | None = None
+    """Total PPO iterations (the preset's if not given)."""
+    num_envs: int | None = None
+    """Parallel envs (the preset's if not given)."""
+    seed: int = 1
+    """Seed."""
+    run_dir: str | None = None
+    """Run directory (a new one under runs/ if not given)."""
+    resume: bool = False
+    """Continue the run in --run-dir where it stopped."""
+
+
+@dataclass
+class FinetuneArgs:
+    """Continue a trained run under a shifted distribution with few envs (the original's
+    finetune PPO: horizon 1024, minibatches of 512, fresh optimizers)."""
+
+    run: tyro.conf.Positional[str]
+    """The trained run's directory."""
+    distribution: str = "finetune"
+    """The distribution to finetune on."""
+    num_envs: int = 4
+    """Parallel envs (the original: 4)."""
+    iterations: int = 20
+    """Finetune iterations (each 1024 steps per env)."""
+    run_dir: str | None = None
+    """Where the finetune run writes (default: <run>/finetune_<distribution>)."""
+
+
+@dataclass
+class EvalArgs:
+    """Evaluate a run's deterministic policy; writes <run>/eval.json."""
+
+    run: tyro.conf.Positional[str]
+    """The run directory."""
+    distribution: str = "train"
+    """Distribution to evaluate on (train, zero_shot, finetune)."""
+    episodes: int = 40
+    """Episodes in total."""
+    num_envs: int = 4
+    """Parallel envs."""
+    video: str | None = None
+    """Write a video of env 0's first episode to this mp4 path."""
+
+
+def pretrain(args: PretrainArgs) -> None:
+    from oscar.rl.config import preset
+    from oscar.rl.runner import train
+
+    cfg = preset(args.preset, task="pretrain", controller="oscar", phase="pretrain", seed=args.seed)
+    cfg = _sized(cfg, args.iterations, args.num_envs, args.run_dir)
+    train(cfg, resume=args.resume)
+
+
+def train_cmd(args: TrainArgs) -> None:
+    from oscar.controllers import controller_names
+    from oscar.rl.config import DynamicsTrainConfig, preset
+    from oscar.rl.runner import RunError, train
+    from oscar.tasks import task_names
+
+    if args.task not in task_names():
+        raise RunError(f"unknown task {args.task!r}; valid: {task_names()}")
+    if args.controller not in controller_names():
+        raise RunError(f"unknown controller {args.controller!r}; valid: {controller_names()}")
+    if args.pretrained is not None and args.controller != "oscar":
+        raise RunError("--pretrained only applies to --controller oscar")
+    dynamics = DynamicsTrainConfig(residual=args.residual, extrinsics=args.extrinsics and args.residual != "none",
+                                   freeze_base=args.freeze_base)  # fmt: skip
+    cfg = preset(args.preset, task=args.task, controller=args.controller, seed=args.seed,
+                 pretrained=args.pretrained, dynamics=dynamics,
+                 phase="pretrain" if args.task == "pretrain" else "train")  # fmt: skip
+    cfg = _sized(cfg, args.iterations, args.num_envs, args.run_dir)
+    train(cfg, resume=args.resume)
+
+
+def finetune(args: FinetuneArgs) -> None:
+    from oscar.rl.config import finetune_ppo
+    from oscar.rl.runner import load_config, train
+
+    source = load_config(Path(args.run))
+    run_dir = args.run_dir or str(Path(args.run) / f"finetune_{args.distribution}")
+    cfg = dataclasses.replace(
+        source,
+        phase="finetune",
+        distribution=args.distribution,
+        num_envs=args.num_envs,
+        iterations=args.iterations,
+        ppo=finetune_ppo(source.ppo),
+        init_from=str(args.run),
+        pretrained=None,  # the dynamics model comes with the checkpoint
+        run_dir=run_dir,
+    )
+    train(cfg)
+
+
+def evaluate_cmd(args: EvalArgs) -> None:
+    from oscar.rl.evaluate import evaluate
+
+    summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video)
+    print(json.dumps(summary, indent=2))
+
+
+def quick(cfg) -> None:
+    from oscar.experiments.quick import run_quick
+
+    run_quick(cfg)
 
 
 def demo(cfg: HoldPoseDemoConfig) -> None:
-    """Hold the Panda's pose under gravity compensation while its joints are kicked; writes a
-    table to the terminal and `outputs/demo/hold_pose.mp4`."""
+    """The simulator demos: the Panda holds its pose under gravity compensation while its joints
+    are kicked (`hold_pose.mp4`), then a scripted OSC expert traces a circle and the cursive
+    stroke (`trace_circle.mp4`, `trace_cursive.mp4`); tables on the terminal, videos in
+    `--out` (outputs/demo)."""
     run_hold_pose(cfg)
+    run_trace_demo(TraceDemoConfig(out=cfg.out, video=cfg.video, seed=cfg.seed))
 
 
-COMMANDS = {"demo": demo}
+def _sized(cfg, iterations, num_envs, run_dir):
+    changes = {k: v for k, v in (("iterations", iterations), ("num_envs", num_envs),
+                                 ("run_dir", run_dir)) if v is not None}  # fmt: skip
+    return dataclasses.replace(cfg, **changes)
 
 
-def main() -> None:
-    tyro.extras.subcommand_cli_from_dict(COMMANDS)
+COMMANDS = {  # name: (options, job)
+    "pretrain": (PretrainArgs, pretrain),
+    "train": (TrainArgs, train_cmd),
+    "finetune": (FinetuneArgs, finetune),
+    "eval": (EvalArgs, evaluate_cmd),
+    "demo": (HoldPoseDemoConfig, demo),
+    "quick": (QuickConfig, quick),
+}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Parse the command line and run the job; user errors print one line and exit 2
+    (OSCAR_DEBUG=1 shows the traceback)."""
+    import os
+
+    from oscar.rl.runner import RunError
+
+    args = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in COMMANDS.items()}, args=argv)
+    job = next(v[1] for v in COMMANDS.values() if isinstance(args, v[0]))
+    try:
+        job(args)
+    except (RunError, ValueError) as err:
+        if os.environ.get("OSCAR_DEBUG"):
+            raise
+        print(f"oscar: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""Experiment pipelines, reports and plots built on the training runs."""

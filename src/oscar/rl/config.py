@@ -1,0 +1,229 @@
+"""Typed training configuration and its one conversion to rsl_rl's dict.
+
+Defaults are the original OSCAR's PPO (`shared/reference/oscar-original.md` section 5). Presets
+are functions returning fresh configs: `quick` (this 2-core machine, minutes) and `paper` (2048
+envs and the original's epoch counts, for a GPU).
+
+Action bounds: the policy is rsl_rl's Gaussian with a learned state-independent std (initial 1,
+as the original's sigma); the env clips commands to [-1, 1] (the controllers map [-1, 1] onto
+their physical ranges). The original squashes samples with tanh; rsl_rl 5.5 has no squashed
+Gaussian, and clipping in the env with the unsquashed log-probability is the standard rsl_rl /
+Isaac Lab arrangement: it keeps PPO's ratio exact for the sampled pre-clip action, and the
+deterministic policy is the clipped mean.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+
+@dataclass
+class PPOConfig:
+    """PPO and network hyperparameters."""
+
+    num_steps_per_env: int = 32
+    """Rollout horizon per env per iteration (original 32)."""
+    num_learning_epochs: int = 4
+    """Passes over the rollout per iteration (original mini-epochs 4)."""
+    num_mini_batches: int = 4
+    """Minibatches per pass (original: 16384 of 65536 samples = 4)."""
+    learning_rate: float = 3e-4
+    """Initial Adam learning rate (original 3e-4)."""
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """KL-adaptive learning rate (original) or fixed."""
+    desired_kl: float = 0.016
+    """KL target of the adaptive schedule (original 0.016)."""
+    gamma: float = 0.99
+    """Discount (original 0.99)."""
+    lam: float = 0.95
+    """GAE lambda (original 0.95)."""
+    clip_param: float = 0.2
+    """PPO ratio clip (original 0.2)."""
+    value_loss_coef: float = 1.0
+    """Value loss weight (original critic_coef 2 times 0.5)."""
+    entropy_coef: float = 0.0
+    """Entropy bonus (original 0)."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip of actor and critic (original 1.0)."""
+    use_clipped_value_loss: bool = False
+    """Clip the value loss (original clip_value False)."""
+    actor_hidden_dims: tuple[int, ...] = (256, 128, 64)
+    """Actor MLP (original 256-128-64, separate from the critic)."""
+    critic_hidden_dims: tuple[int, ...] = (256, 128, 64)
+    """Critic MLP."""
+    activation: str = "elu"
+    """Hidden activation (original ELU)."""
+    init_std: float = 1.0
+    """Initial action std (original sigma 1)."""
+    obs_normalization: bool = True
+    """Running mean/std normalization of the observations, inside the models (original)."""
+    save_interval: int = 50
+    """Iterations between checkpoints (original 50)."""
+
+
+@dataclass
+class DynamicsTrainConfig:
+    """The learned dynamics model of OSCAR runs and how it is trained online."""
+
+    residual: Literal["multiplicative", "additive", "none"] = "multiplicative"
+    """Residual on top of the base: the paper's multiplicative one, the additive ablation, or
+    none (the base alone)."""
+    extrinsics: bool = True
+    """Condition the residual on the latent extrinsics of the history window."""
+    freeze_base: bool = True
+    """Freeze the (pretrained) base during task training (the paper). With residual="none" and
+    freeze_base=False the base itself is finetuned (an ablation)."""
+    lr: float = 1e-4
+    """Adam learning rate of the dynamics learner (original 1e-4)."""
+    normalize_joints: bool = False
+    """Per-joint loss normalization (off: the original's unnormalized losses)."""
+    max_samples: int | None = None
+    """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
+
+
+@dataclass
+class TrainConfig:
+    """One training run: task, controller, sizes, PPO, dynamics, bookkeeping."""
+
+    task: str = "trace"
+    """Task name (`oscar.tasks.task_names()`)."""
+    distribution: str = "train"
+    """Task distribution to train on."""
+    controller: str = "osc"
+    """Controller name (`oscar.controllers.controller_names()`)."""
+    num_envs: int = 256
+    """Parallel envs."""
+    iterations: int = 100
+    """Total PPO iterations of the run (a resumed run continues up to this total)."""
+    seed: int = 1
+    """Seed of torch, the env and PPO."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters."""
+    dynamics: DynamicsTrainConfig = field(default_factory=DynamicsTrainConfig)
+    """Learned-dynamics settings (oscar only)."""
+    pretrained: str | None = None
+    """Run directory of an `oscar pretrain` run whose base model oscar starts from (None: a
+    randomly initialized base, the "no pretraining" ablation)."""
+    phase: Literal["pretrain", "train", "finetune"] = "train"
+    """Which of the paper's phases this run is."""
+    init_from: str | None = None
+    """Checkpoint a finetune run starts from (its policy, normalizers and dynamics model)."""
+    run_dir: str | None = None
+    """Where the run writes; runs/<task>_<controller>_<seed>_<time> if None."""
+    torch_threads: int = 0
+    """Torch threads for the PPO update (0: all cores); env steps always run single-threaded."""
+    video_every: int = 0
+    """Record a short video of env 0 every this many iterations (0: never)."""
+
+
+def quick_preset(**overrides: Any) -> TrainConfig:
+    """Minutes on a 2-core CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps)."""
+    return _override(TrainConfig(num_envs=256, iterations=60), overrides)
+
+
+def paper_preset(**overrides: Any) -> TrainConfig:
+    """The original's scale, for a GPU: 2048 envs, 4000 iterations (8000 for pour and push)."""
+    cfg = TrainConfig(num_envs=2048, iterations=4000)
+    if overrides.get("task") in ("pour", "push"):
+        cfg.iterations = 8000
+    return _override(cfg, overrides)
+
+
+def finetune_ppo(ppo: PPOConfig) -> PPOConfig:
+    """The original's finetune PPO: horizon 1024 with 4 envs, minibatches of 512 (8 per pass)."""
+    return dataclasses.replace(ppo, num_steps_per_env=1024, num_mini_batches=8)
+
+
+PRESETS = {"quick": quick_preset, "paper": paper_preset}
+
+
+def preset(name: str, **overrides: Any) -> TrainConfig:
+    """A fresh preset config by name."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; valid: {sorted(PRESETS)}")
+    return PRESETS[name](**overrides)
+
+
+def _override(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
+    names = {f.name for f in dataclasses.fields(cfg)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown TrainConfig fields {unknown}; valid: {sorted(names)}")
+    return dataclasses.replace(cfg, **overrides)
+
+
+def to_rsl_rl_dict(cfg: TrainConfig, algorithm: str = "oscar.rl.ppo:OscarPPO") -> dict[str, Any]:
+    """rsl_rl 5.5's runner config for a run, built fresh (rsl_rl mutates what it is given)."""
+    p = copy.deepcopy(cfg.ppo)
+    distribution = {
+        "class_name": "GaussianDistribution",
+        "init_std": p.init_std,
+        "std_type": "scalar",
+    }
+    return {
+        "num_steps_per_env": p.num_steps_per_env,
+        "save_interval": p.save_interval,
+        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "check_for_nan": True,
+        "run_name": f"{cfg.task}/{cfg.controller}/seed{cfg.seed}",
+        "logger": "tensorboard",
+        "algorithm": {
+            "class_name": algorithm,
+            "num_learning_epochs": p.num_learning_epochs,
+            "num_mini_batches": p.num_mini_batches,
+            "learning_rate": p.learning_rate,
+            "schedule": p.schedule,
+            "desired_kl": p.desired_kl,
+            "gamma": p.gamma,
+            "lam": p.lam,
+            "clip_param": p.clip_param,
+            "value_loss_coef": p.value_loss_coef,
+            "entropy_coef": p.entropy_coef,
+            "max_grad_norm": p.max_grad_norm,
+            "use_clipped_value_loss": p.use_clipped_value_loss,
+        },
+        "actor": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(p.actor_hidden_dims),
+            "activation": p.activation,
+            "obs_normalization": p.obs_normalization,
+            "distribution_cfg": distribution,
+        },
+        "critic": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(p.critic_hidden_dims),
+            "activation": p.activation,
+            "obs_normalization": p.obs_normalization,
+        },
+    }
+
+
+def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
+    """A JSON-able dict of a config (tuples as lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Inverse of `config_to_dict`; unknown keys are an error, not silently dropped."""
+    data = dict(data)
+    ppo = _build(PPOConfig, data.pop("ppo", {}))
+    dyn = _build(DynamicsTrainConfig, data.pop("dynamics", {}))
+    cfg = _build(TrainConfig, data)
+    return dataclasses.replace(cfg, ppo=ppo, dynamics=dyn)
+
+
+def _build(cls: type, data: dict[str, Any]) -> Any:
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid: {sorted(names)}")
+    kwargs = {}
+    for key, value in data.items():
+        default = getattr(cls(), key) if key in names else None
+        kwargs[key] = (
+            tuple(value) if isinstance(default, tuple) and isinstance(value, list) else value
+        )
+    return cls(**kwargs)
