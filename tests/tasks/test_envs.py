@@ -28,10 +28,11 @@ def test_every_task_distribution_controller_builds_steps_and_resets(task, distri
         assert all(torch.isfinite(v).all() for v in obs.values())
         assert reward.shape == (2,) and torch.isfinite(reward).all()
         assert dones.shape == (2,) and extras["time_outs"].shape == (2,)
-        metric = extras["log"].get("Metric/tracking_error_mm")
+        metrics = {k: v for k, v in extras["log"].items() if k.startswith("Metric/")}
+        metric = next(iter(metrics.values()), None)
         if (step + 1) % episode == 0:
             assert dones.all() and extras["time_outs"].all()  # time-out resets every env
-            assert metric is not None and metric.shape == (2,)
+            assert metric is not None and all(v.shape == (2,) for v in metrics.values())
             metric_events += 1
         else:
             assert not extras["time_outs"].any()

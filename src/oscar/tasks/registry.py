@@ -8,6 +8,7 @@ from typing import Any
 
 from oscar.tasks.base import EnvConfig, TaskConfig, TaskEnv
 from oscar.tasks.pretrain import pretrain_config
+from oscar.tasks.push import PushEnv, push_config
 from oscar.tasks.trace import TraceEnv, trace_config
 
 
@@ -26,6 +27,7 @@ class TaskEntry:
 TASKS: dict[str, TaskEntry] = {
     "pretrain": TaskEntry(TraceEnv, pretrain_config, ("train",)),
     "trace": TaskEntry(TraceEnv, trace_config, ("train", "zero_shot", "finetune")),
+    "push": TaskEntry(PushEnv, push_config, ("train", "zero_shot", "finetune")),
 }
 
 
