@@ -40,6 +40,8 @@ class PretrainArgs:
     """Run directory (a new one under runs/ if not given)."""
     resume: bool = False
     """Continue the run in --run-dir where it stopped."""
+    torch_threads: int = 1
+    """Torch threads for the updates (0: all cores; 1 is fastest on a busy 2-core CPU)."""
 
 
 @dataclass
@@ -72,6 +74,8 @@ class TrainArgs:
     """Run directory (a new one under runs/ if not given)."""
     resume: bool = False
     """Continue the run in --run-dir where it stopped."""
+    torch_threads: int = 1
+    """Torch threads for the updates (0: all cores; 1 is fastest on a busy 2-core CPU)."""
 
 
 @dataclass
@@ -111,7 +115,8 @@ def pretrain(args: PretrainArgs) -> None:
     from oscar.rl.config import preset
     from oscar.rl.runner import train
 
-    cfg = preset(args.preset, task="pretrain", controller="oscar", phase="pretrain", seed=args.seed)
+    cfg = preset(args.preset, task="pretrain", controller="oscar", phase="pretrain", seed=args.seed,
+                 torch_threads=args.torch_threads)  # fmt: skip
     cfg = _sized(cfg, args.iterations, args.num_envs, args.run_dir)
     train(cfg, resume=args.resume)
 
@@ -132,7 +137,8 @@ def train_cmd(args: TrainArgs) -> None:
                                    freeze_base=args.freeze_base)  # fmt: skip
     cfg = preset(args.preset, task=args.task, controller=args.controller, seed=args.seed,
                  pretrained=args.pretrained, dynamics=dynamics,
-                 phase="pretrain" if args.task == "pretrain" else "train")  # fmt: skip
+                 phase="pretrain" if args.task == "pretrain" else "train",
+                 torch_threads=args.torch_threads)  # fmt: skip
     cfg = _sized(cfg, args.iterations, args.num_envs, args.run_dir)
     train(cfg, resume=args.resume)
 

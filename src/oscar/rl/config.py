@@ -113,8 +113,12 @@ class TrainConfig:
     """Checkpoint a finetune run starts from (its policy, normalizers and dynamics model)."""
     run_dir: str | None = None
     """Where the run writes; runs/<task>_<controller>_<seed>_<time> if None."""
-    torch_threads: int = 0
-    """Torch threads for the PPO update (0: all cores); env steps always run single-threaded."""
+    torch_threads: int = 1
+    """Torch threads outside env steps (PPO and dynamics updates); 0: torch's default (all
+    cores). 1 by default on the CPU: with the simulator's threads or other processes on the
+    cores, torch's OpenMP workers spin-wait on each other (measured here: a DeLaN update at
+    batch 2048 took 0.32 s on 1 thread and 2.7 s on 2 threads of a loaded 2-core machine).
+    Env steps always run torch single-threaded."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
 
