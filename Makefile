@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install test lint format demo bench clean
+.PHONY: install test test-slow lint format demo sim-demo bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,10 +30,17 @@ test: lint
 	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; exit 0; fi; exit $$rc
 
 demo: $(STAMP)
+	$(VENV)/bin/oscar quick
+
+sim-demo: $(STAMP)
 	$(VENV)/bin/oscar demo
 
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
 bench: $(STAMP)
-	$(PY) benchmarks/sim_throughput.py --quick
+	for b in sim_throughput osc_tracking env_throughput scripted_policies train_iteration delan_panda; do \
+		$(PY) benchmarks/$$b.py --quick || exit 1; done
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache .ruff_cache
