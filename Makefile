@@ -30,6 +30,7 @@ test: lint
 	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; exit 0; fi; exit $$rc
 
 demo: $(STAMP)
+	rm -rf outputs/quick  # the demo rewrites its own folder
 	$(VENV)/bin/oscar quick
 
 sim-demo: $(STAMP)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from oscar.tasks.base import EnvConfig, TaskConfig, TaskEnv
+from oscar.tasks.pour import PourEnv, pour_config
 from oscar.tasks.pretrain import pretrain_config
 from oscar.tasks.push import PushEnv, push_config
 from oscar.tasks.trace import TraceEnv, trace_config
@@ -28,6 +29,7 @@ TASKS: dict[str, TaskEntry] = {
     "pretrain": TaskEntry(TraceEnv, pretrain_config, ("train",)),
     "trace": TaskEntry(TraceEnv, trace_config, ("train", "zero_shot", "finetune")),
     "push": TaskEntry(PushEnv, push_config, ("train", "zero_shot", "finetune")),
+    "pour": TaskEntry(PourEnv, pour_config, ("train", "zero_shot", "finetune")),
 }
 
 
