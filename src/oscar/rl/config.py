@@ -82,6 +82,12 @@ class DynamicsTrainConfig:
     """Per-joint loss normalization (off: the original's unnormalized losses)."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
+    velocity_mask_scale: float = 10.0
+    """Samples with a joint faster than this times the Panda's velocity limit are masked. The
+    original masks at the limit itself (1.0) because PhysX clamps joint velocities there, so
+    faster samples are clamping artifacts; MuJoCo does not clamp, so faster samples are valid
+    physics and only absurd ones are dropped (at 1.0 an untrained model's pretraining keeps
+    0.2 % of its samples)."""
 
 
 @dataclass
@@ -124,7 +130,11 @@ class TrainConfig:
 
 
 def quick_preset(**overrides: Any) -> TrainConfig:
-    """Minutes on a 2-core CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps)."""
+    """Minutes on a 2-core CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps). The
+    pretraining phase learns its dynamics model with a 10x learning rate (1e-3) and per-joint
+    normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations."""
+    if overrides.get("phase") == "pretrain" and "dynamics" not in overrides:
+        overrides = {**overrides, "dynamics": DynamicsTrainConfig(lr=1e-3, normalize_joints=True)}
     return _override(TrainConfig(num_envs=256, iterations=60), overrides)
 
 

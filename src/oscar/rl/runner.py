@@ -36,6 +36,7 @@ from rsl_rl.runners import OnPolicyRunner
 from oscar.dynamics.learner import DynamicsLearner, LearnerConfig, relative_frobenius
 from oscar.dynamics.model import DynamicsModel, DynamicsModelConfig
 from oscar.rl.config import TrainConfig, config_from_dict, config_to_dict, to_rsl_rl_dict
+from oscar.robot.panda import VELOCITY_LIMIT
 from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config
 
 CONFIG_FILE, VERSIONS_FILE, METRICS_FILE = "config.json", "versions.json", "metrics.json"
@@ -269,8 +270,9 @@ def build_env(cfg: TrainConfig, num_envs: int | None = None, distribution: str |
         if cfg.pretrained is not None:
             model.load_base(pretrained_base(cfg.pretrained))
         if model.trainable_parameters():
+            limit = tuple(cfg.dynamics.velocity_mask_scale * v for v in VELOCITY_LIMIT.tolist())
             lcfg = LearnerConfig(lr=cfg.dynamics.lr, normalize_joints=cfg.dynamics.normalize_joints,
-                                 max_samples=cfg.dynamics.max_samples)  # fmt: skip
+                                 max_samples=cfg.dynamics.max_samples, velocity_limit=limit)  # fmt: skip
             learner = DynamicsLearner(model, lcfg)
     dist = distribution or cfg.distribution
     env = make_env(

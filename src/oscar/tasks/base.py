@@ -69,6 +69,11 @@ class EnvConfig:
     """Observations are clipped to +- this before the policy's normalizer (the original's 5)."""
     history_length: int = 25
     """Steps of [cos q, sin q, qd, tau / tau_max] in the dynamics history window."""
+    accel_smoothing: float = 1.0
+    """Weight of the new finite difference in the joint-acceleration estimate (the dynamics
+    target): 1 is the plain difference (qd_t - qd_{t-1}) / dt, the exact mean acceleration over
+    the held-torque step; the original's EMA is 0.5, whose lag costs a torque nMSE floor of 0.04
+    against 0.0005 for the plain difference (benchmarks/delan_panda.py on MuJoCo data)."""
     reset_noise: float = 0.25
     """rad uniform noise on every joint of the default pose at reset (clipped to the limits)."""
     privileged_critic: bool = True
@@ -182,7 +187,9 @@ class TaskEnv(VecEnv, abc.ABC):
         self.dynamics = self._dynamics_source(dynamics)
         self.torque_limit = torch.from_numpy(TORQUE_LIMIT)
         self.history = HistoryBuffer(self.num_envs, cfg.history_length, TORQUE_LIMIT)
-        self.accel = AccelerationEstimator(self.num_envs, 7, dt=self.policy_dt)
+        self.accel = AccelerationEstimator(
+            self.num_envs, 7, dt=self.policy_dt, smoothing=cfg.accel_smoothing
+        )
         self._frames: torch.Tensor | None = None  # (N, F, D) stacked task observations
         self.joint_params = {
             "friction": torch.zeros(self.num_envs, 7, dtype=torch.float64),
