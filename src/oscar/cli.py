@@ -24,9 +24,8 @@ from oscar.experiments.quick import QuickConfig
 
 
 @dataclass
-class PretrainArgs:
-    """Task-agnostic pretraining: the DeLaN base trained from scratch beside a policy that
-    follows random straight segments (the bare arm, fixed dynamics)."""
+class RunArgs:
+    """Options every training run shares."""
 
     preset: Literal["quick", "paper"] = "quick"
     """quick: this CPU, minutes; paper: 2048 envs and the original's iterations (a GPU)."""
@@ -45,18 +44,22 @@ class PretrainArgs:
 
 
 @dataclass
-class TrainArgs:
+class PretrainArgs(RunArgs):
+    """Task-agnostic pretraining: the DeLaN base trained from scratch beside a policy that
+    follows random straight segments (the bare arm, fixed dynamics)."""
+
+
+@dataclass
+class TrainArgs(RunArgs):
     """Train a policy on a task with a controller; oscar starts from a pretrained base."""
 
     task: str = "trace"
-    """Task: pretrain, trace (and the others registered)."""
+    """Task: pretrain, trace, push, pour."""
     controller: str = "osc"
     """joint_position, joint_velocity, joint_torque, ik, osc_fixed, osc, oscar."""
-    preset: Literal["quick", "paper"] = "quick"
-    """quick: this CPU, minutes; paper: 2048 envs and the original's iterations (a GPU)."""
     pretrained: str | None = None
-    """oscar: the `oscar pretrain` run whose base model to load and freeze (none: random
-    base, the "no pretraining" ablation)."""
+    """oscar: the `oscar pretrain` run whose base model to load and freeze (none: the base
+    trains from scratch, the "no pretraining" ablation)."""
     residual: Literal["multiplicative", "additive", "none"] = "multiplicative"
     """oscar: residual form (additive and none are ablations)."""
     extrinsics: bool = True
@@ -64,18 +67,6 @@ class TrainArgs:
     freeze_base: bool = True
     """oscar: keep the pretrained base frozen (--no-freeze-base finetunes it; with
     --residual none this is the base-only ablation)."""
-    iterations: int | None = None
-    """Total PPO iterations (the preset's if not given)."""
-    num_envs: int | None = None
-    """Parallel envs (the preset's if not given)."""
-    seed: int = 1
-    """Seed."""
-    run_dir: str | None = None
-    """Run directory (a new one under runs/ if not given)."""
-    resume: bool = False
-    """Continue the run in --run-dir where it stopped."""
-    torch_threads: int = 1
-    """Torch threads for the updates (0: all cores; 1 is fastest on a busy 2-core CPU)."""
 
 
 @dataclass
@@ -117,7 +108,7 @@ def pretrain(args: PretrainArgs) -> None:
 
     cfg = preset(args.preset, task="pretrain", controller="oscar", phase="pretrain", seed=args.seed,
                  torch_threads=args.torch_threads)  # fmt: skip
-    cfg = _sized(cfg, args.iterations, args.num_envs, args.run_dir)
+    cfg = _sized(cfg, args)
     train(cfg, resume=args.resume)
 
 
@@ -139,7 +130,7 @@ def train_cmd(args: TrainArgs) -> None:
                  pretrained=args.pretrained, dynamics=dynamics,
                  phase="pretrain" if args.task == "pretrain" else "train",
                  torch_threads=args.torch_threads)  # fmt: skip
-    cfg = _sized(cfg, args.iterations, args.num_envs, args.run_dir)
+    cfg = _sized(cfg, args)
     train(cfg, resume=args.resume)
 
 
@@ -185,9 +176,13 @@ def demo(cfg: HoldPoseDemoConfig) -> None:
     run_trace_demo(TraceDemoConfig(out=cfg.out, video=cfg.video, seed=cfg.seed))
 
 
-def _sized(cfg, iterations, num_envs, run_dir):
-    changes = {k: v for k, v in (("iterations", iterations), ("num_envs", num_envs),
-                                 ("run_dir", run_dir)) if v is not None}  # fmt: skip
+def _sized(cfg, args: RunArgs):
+    """The preset's config with the sizes the command line gives."""
+    changes = {
+        k: getattr(args, k)
+        for k in ("iterations", "num_envs", "run_dir")
+        if getattr(args, k) is not None
+    }
     return dataclasses.replace(cfg, **changes)
 
 
