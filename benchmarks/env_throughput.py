@@ -58,6 +58,8 @@ def main() -> None:
         rows.append(("trace", "train", "osc", n, *measure("trace", "train", "osc", n, args.quick)))
     for n in (64, 512):
         rows.append(("push", "train", "osc", n, *measure("push", "train", "osc", n, args.quick)))
+    rows.append(("pour", "train", "osc", 512, *measure("pour", "train", "osc", 512, args.quick)))
+    rows.append(("pour", "finetune", "osc", 4, *measure("pour", "finetune", "osc", 4, args.quick)))
     print(
         f"{'task':>8} {'dist':>9} {'controller':>10} {'envs':>6} {'env steps/s':>12} {'bare steps/s':>13} {'ratio':>6}"
     )
@@ -70,6 +72,9 @@ def main() -> None:
     print(f"trace_env_steps_per_s_512 = {by[('trace', 512)][4]:.0f}")
     print(f"push_env_vs_bare_512 = {by[('push', 512)][4] / by[('push', 512)][5]:.3f}")
     print(f"push_env_steps_per_s_512 = {by[('push', 512)][4]:.0f}")
+    print(f"pour_env_vs_bare_512 = {by[('pour', 512)][4] / by[('pour', 512)][5]:.3f}")
+    print(f"pour_env_steps_per_s_512 = {by[('pour', 512)][4]:.0f}")
+    print(f"pour_finetune_env_steps_per_s_4 = {by[('pour', 4)][4]:.0f}")
 
 
 if __name__ == "__main__":

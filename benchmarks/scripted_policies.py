@@ -13,6 +13,7 @@ import argparse
 import torch
 
 from oscar.tasks import EnvConfig, make_env
+from oscar.tasks.pour import offset_expert, pour_expert, pour_metrics
 from oscar.tasks.push import push_expert, push_metrics
 from oscar.tasks.scripted import random_policy, rollout_metric, trace_expert
 
@@ -56,6 +57,23 @@ def main() -> None:
     row = "{:>6} {:>12} {:>10} {:>9} {:>9.3f} {:>6.3f} {:>6.3f} {:>6.3f}"
     for dist, name, *values in push_rows:
         print(row.format("push", dist, "osc", name, *values))
+    pour_rows = []
+    for dist, policy, name in (
+        ("train", pour_expert, "scripted"),
+        ("train", offset_expert, "offset"),
+        ("zero_shot", pour_expert, "scripted"),
+        ("finetune", pour_expert, "scripted"),
+        ("train", random_policy, "random"),
+    ):
+        env = make_env("pour", dist, EnvConfig(num_envs=n, controller="osc", seed=0))
+        m = pour_metrics(env, policy)
+        pour_rows.append((dist, name, m["fill_fraction"].mean().item(), m["fill_fraction"].std().item(),
+                          m["miss_fraction"].mean().item(), m["cup_upright"].mean().item()))  # fmt: skip
+    head = ("task", "distribution", "controller", "policy", "filled", "std", "missed", "upright")
+    print("{:>6} {:>12} {:>10} {:>9} {:>9} {:>6} {:>6} {:>7}".format(*head), f" ({n} each)")
+    row = "{:>6} {:>12} {:>10} {:>9} {:>9.3f} {:>6.3f} {:>6.3f} {:>7.3f}"
+    for dist, name, *values in pour_rows:
+        print(row.format("pour", dist, "osc", name, *values))
     by = {(r[1], r[3]): r[4] for r in rows}
     print(f"trace_scripted_err_mm_train = {by[('train', 'scripted')]:.2f}")
     print(f"trace_scripted_err_mm_zero_shot = {by[('zero_shot', 'scripted')]:.2f}")
@@ -66,6 +84,9 @@ def main() -> None:
     print(f"push_scripted_completed_finetune = {push[('finetune', 'scripted')][2]:.3f}")
     print(f"push_scripted_goal_train = {push[('train', 'scripted')][4]:.3f}")
     print(f"push_random_completed_train = {push[('train', 'random')][2]:.3f}")
+    pour = {(r[0], r[1]): r for r in pour_rows}
+    print(f"pour_scripted_fill_train = {pour[('train', 'scripted')][2]:.3f}")
+    print(f"pour_offset_fill_train = {pour[('train', 'offset')][2]:.3f}")
 
 
 if __name__ == "__main__":
