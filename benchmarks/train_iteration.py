@@ -47,7 +47,10 @@ def main() -> None:
     )
     args = parser.parse_args()
     n_it = 2 if args.quick else 5
-    rows = {c: time_iterations(c, args.envs, n_it, args.pretrained) for c in ("osc", "oscar")}
+    rows = {
+        c: time_iterations(c, args.envs, n_it, args.pretrained, args.dynamics_samples)
+        for c in ("osc", "oscar")
+    }
     print(
         f"trace, {args.envs} envs, horizon 32, {n_it} timed iterations, torch threads {torch.get_num_threads()}"
     )
