@@ -35,9 +35,10 @@ class QuickConfig:
     """Folder for the runs, the table, the plot and the video."""
     num_envs: int = 128
     """Parallel envs of every training run."""
-    pretrain_iterations: int = 20
-    """PPO iterations of the pretraining run."""
-    train_iterations: int = 20
+    pretrain_iterations: int = 80
+    """PPO iterations of the pretraining run (its model error falls below 0.3 by about 80 at
+    256 envs; fewer leave OSCAR with a model too poor to track)."""
+    train_iterations: int = 40
     """PPO iterations of each task training run."""
     eval_episodes: int = 4
     """Evaluation episodes per distribution."""
