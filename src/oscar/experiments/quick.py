@@ -36,8 +36,9 @@ class QuickConfig:
     num_envs: int = 128
     """Parallel envs of every training run."""
     pretrain_iterations: int = 80
-    """PPO iterations of the pretraining run (its model error falls below 0.3 by about 80 at
-    256 envs; fewer leave OSCAR with a model too poor to track)."""
+    """PPO iterations of the pretraining run. Measured on this machine (256 envs): the base's
+    mass-matrix error is still ~0.65 after 80 iterations, falls below 0.3 after ~130 and reaches
+    0.08 after 400 (22 min), so at the quick size OSCAR starts from a poor model and trails OSC."""
     train_iterations: int = 40
     """PPO iterations of each task training run."""
     eval_episodes: int = 4
