@@ -43,7 +43,9 @@ class TwoLinkArm:
     def coriolis(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
         """(B, 2) N m Coriolis and centrifugal torques."""
         h = self.m2 * self.l1 * self.lc2 * torch.sin(q[:, 1])
-        return torch.stack((-h * (2.0 * qd[:, 0] * qd[:, 1] + qd[:, 1] ** 2), h * qd[:, 0] ** 2), -1)
+        return torch.stack(
+            (-h * (2.0 * qd[:, 0] * qd[:, 1] + qd[:, 1] ** 2), h * qd[:, 0] ** 2), -1
+        )
 
     def gravity(self, q: torch.Tensor) -> torch.Tensor:
         """(B, 2) N m gravity torques."""

@@ -57,17 +57,42 @@ def run_quick(cfg: QuickConfig) -> dict:
     pre = train_run(preset("quick", task="pretrain", controller="oscar", phase="pretrain",
                            iterations=cfg.pretrain_iterations, run_dir=str(out / "pretrain"), **base))  # fmt: skip
     runs = {
-        "oscar": train_run(preset("quick", task="trace", controller="oscar", pretrained=str(pre),
-                                  dynamics=DynamicsTrainConfig(), iterations=cfg.train_iterations,
-                                  run_dir=str(out / "trace_oscar"), **base)),  # fmt: skip
-        "osc": train_run(preset("quick", task="trace", controller="osc", iterations=cfg.train_iterations,
-                                run_dir=str(out / "trace_osc"), **base)),  # fmt: skip
+        "oscar": train_run(
+            preset(
+                "quick",
+                task="trace",
+                controller="oscar",
+                pretrained=str(pre),
+                dynamics=DynamicsTrainConfig(),
+                iterations=cfg.train_iterations,
+                run_dir=str(out / "trace_oscar"),
+                **base,
+            )
+        ),  # fmt: skip
+        "osc": train_run(
+            preset(
+                "quick",
+                task="trace",
+                controller="osc",
+                iterations=cfg.train_iterations,
+                run_dir=str(out / "trace_osc"),
+                **base,
+            )
+        ),  # fmt: skip
     }
     table: dict[str, dict] = {}
     for name, run in runs.items():
         for dist in ("train", "zero_shot"):
-            video = out / f"{name}_zero_shot.mp4" if (name == "oscar" and dist == "zero_shot") else None
-            res = evaluate(run, dist, episodes=cfg.eval_episodes, num_envs=min(4, cfg.eval_episodes), video=video)
+            video = (
+                out / f"{name}_zero_shot.mp4" if (name == "oscar" and dist == "zero_shot") else None
+            )
+            res = evaluate(
+                run,
+                dist,
+                episodes=cfg.eval_episodes,
+                num_envs=min(4, cfg.eval_episodes),
+                video=video,
+            )
             table.setdefault(name, {})[dist] = {
                 "tracking_error_mm": res["tracking_error_mm"]["mean"],
                 "tracking_error_mm_std": res["tracking_error_mm"]["std"],
@@ -83,11 +108,15 @@ def run_quick(cfg: QuickConfig) -> dict:
     learning_curves({"pretrain": pre}, ["model/H_rel_err", "model/gravity_err_nm"], out / "pretrain_model_error.png",
                     labels={"model/H_rel_err": "H relative error", "model/gravity_err_nm": "gravity error (N m)"})  # fmt: skip
     write_json(out / "comparison.json", table)
-    print(f"\n{'controller':>10} {'train err mm':>13} {'zero-shot err mm':>17} {'train return':>13}")
+    print(
+        f"\n{'controller':>10} {'train err mm':>13} {'zero-shot err mm':>17} {'train return':>13}"
+    )
     for name, row in table.items():
         print(f"{name:>10} {row['train']['tracking_error_mm']:>13.1f} {row['zero_shot']['tracking_error_mm']:>17.1f}"
               f" {row['train']['return']:>13.1f}")  # fmt: skip
-    print(f"plots: {plot}, {out / 'pretrain_model_error.png'}; video: {out / 'oscar_zero_shot.mp4'}")
+    print(
+        f"plots: {plot}, {out / 'pretrain_model_error.png'}; video: {out / 'oscar_zero_shot.mp4'}"
+    )
     print(f"quick pipeline done in {(time.time() - start) / 60:.1f} min")
     return dataclasses.asdict(cfg) | {"table": table}
 
