@@ -23,8 +23,8 @@ import torch
 from oscar.experiments.plots import learning_curves
 from oscar.rl.config import DynamicsTrainConfig, preset
 from oscar.rl.evaluate import evaluate
-from oscar.rl.runner import write_json
 from oscar.rl.runner import train as train_run
+from oscar.rl.runner import write_json
 
 
 @dataclass
@@ -105,8 +105,15 @@ def run_quick(cfg: QuickConfig) -> dict:
         labels={"Metric/tracking_error_mm": "tracking error (mm)", "mean_return": "episode return"},
         title=f"trace, {cfg.num_envs} envs, {cfg.train_iterations} iterations",
     )
-    learning_curves({"pretrain": pre}, ["model/H_rel_err", "model/gravity_err_nm"], out / "pretrain_model_error.png",
-                    labels={"model/H_rel_err": "H relative error", "model/gravity_err_nm": "gravity error (N m)"})  # fmt: skip
+    learning_curves(
+        {"pretrain": pre},
+        ["model/H_rel_err", "model/gravity_err_nm"],
+        out / "pretrain_model_error.png",
+        labels={
+            "model/H_rel_err": "H relative error",
+            "model/gravity_err_nm": "gravity error (N m)",
+        },
+    )
     write_json(out / "comparison.json", table)
     print(
         f"\n{'controller':>10} {'train err mm':>13} {'zero-shot err mm':>17} {'train return':>13}"
