@@ -20,10 +20,11 @@ from oscar.rl.runner import OscarRunner, build_env
 
 
 def time_iterations(
-    controller: str, envs: int, iterations: int, pretrained: str | None
+    controller: str, envs: int, iterations: int, pretrained: str | None, samples: int | None = None
 ) -> dict[str, float]:
     cfg = TrainConfig(task="trace", controller=controller, num_envs=envs, seed=1,
                       pretrained=pretrained if controller == "oscar" else None)  # fmt: skip
+    cfg.dynamics.max_samples = samples
     torch.manual_seed(cfg.seed)
     runner = OscarRunner(build_env(cfg), to_rsl_rl_dict(cfg), log_dir=None)
     runner.learn(1)  # warm-up
@@ -45,7 +46,14 @@ def main() -> None:
     parser.add_argument(
         "--pretrained", default=None, help="an `oscar pretrain` run for oscar's base"
     )
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (training's default: 1)"
+    )
+    parser.add_argument(
+        "--dynamics-samples", type=int, default=None, help="subsample each dynamics step"
+    )
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     n_it = 2 if args.quick else 5
     rows = {
         c: time_iterations(c, args.envs, n_it, args.pretrained, args.dynamics_samples)
