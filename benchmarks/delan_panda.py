@@ -316,7 +316,7 @@ def two_link(steps: int, seed: int) -> dict[str, float]:
 
 
 # -- speed ------------------------------------------------------------------------------------
-def speed(repeats: int) -> dict[str, float]:
+def speed(repeats: int, compiled: bool) -> dict[str, float]:
     """ms per no-grad (H, c, g) at 2048 and per learner update at 16384, best of repeats."""
     g = torch.Generator().manual_seed(0)
 
@@ -333,15 +333,17 @@ def speed(repeats: int) -> dict[str, float]:
     hist16 = torch.randn(16384, HISTORY, 28, generator=g)
     z2 = osc.encode(torch.randn(2048, HISTORY, 28, generator=g)).detach()
     learners = {"base": DynamicsLearner(base), "oscar": DynamicsLearner(osc)}
-    cases = [(f"{m}", m, "base") for m in DERIVATIVE_METHODS] + [
-        ("tangent oscar", "tangent", "oscar")
-    ]
+    cases = [(f"{m}", m, "base") for m in DERIVATIVE_METHODS]
+    cases.append(("tangent oscar", "tangent", "oscar"))
+    if compiled:  # the same base model, its loss through torch.compile (compiled in warm-up)
+        learners["compiled"] = DynamicsLearner(base, LearnerConfig(compile=True))
+        cases.append(("tangent compiled", "tangent", "compiled"))
     results: dict[str, list[float]] = {}
     for threads in (1, 2):
         torch.set_num_threads(threads)
         for rep in range(repeats + 1):  # interleaved; the first round warms up
             for name, method, kind in cases:
-                model = base if kind == "base" else osc
+                model = osc if kind == "oscar" else base
                 model.derivatives = method
                 z = z2 if kind == "oscar" else None
                 with torch.no_grad():
@@ -352,8 +354,9 @@ def speed(repeats: int) -> dict[str, float]:
                 t = time.perf_counter()
                 learners[kind].update(b)
                 step = time.perf_counter() - t
-                if rep:
+                if rep and kind != "compiled":  # (its forward pass is the eager one)
                     results.setdefault(f"forward_ms_2048 {name} t{threads}", []).append(fwd)
+                if rep:
                     results.setdefault(f"train_step_ms_16384 {name} t{threads}", []).append(step)
     torch.set_num_threads(1)
     base.derivatives = osc.derivatives = "tangent"
@@ -377,7 +380,7 @@ def main() -> None:
         "--minutes",
         type=float,
         default=10.0,
-        help="training budget in minutes (half base, half residual variants)",
+        help="minutes of base training; the residual variants share half as many",
     )
     parser.add_argument(
         "--target",
@@ -386,22 +389,29 @@ def main() -> None:
         help="training acceleration: the EMA estimate or MuJoCo's",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--speed-only", action="store_true", help="only the speed section")
     parser.add_argument("--json", type=str, default=None, help="write all results here")
-    args = parser.parse_args()  # fmt: skip
+    args = parser.parse_args()
     torch.set_num_threads(1)  # 2 shared cores: one thread is faster and steadier for training
-    minutes = min(args.minutes, 1.5) if args.quick else args.minutes
-    envs, steps, test_envs, test_steps = (6, 1500, 2, 1000) if args.quick else (16, 4000, 4, 2000)
+    minutes = min(args.minutes, 1.0) if args.quick else args.minutes
+    envs, steps, test_envs, test_steps = (8, 1500, 2, 1000) if args.quick else (32, 5000, 4, 2500)
     twolink_steps = 1500 if args.quick else 6000
     res_variants = ["oscar (mult free + z)"]
     if not args.quick:
         res_variants += ["mult psd + z", "additive + z", "mult free, no z", "no residual, finetune"]
     results: dict = {"args": vars(args)}
+    if args.speed_only:
+        for k, v in speed(2 if args.quick else 5, compiled=not args.quick).items():
+            log(f"  {k:44s} {v:8.1f}")
+        return
 
     log(f"== two-link arm: DeLaN 3x128, {twolink_steps} steps of 512")
     tl = two_link(twolink_steps, args.seed)
     results["twolink"] = tl
-    log(f"  torque nMSE {tl['torque_nmse']:.2e}, H rel err {tl['H_rel_err']:.4f}, "
-        f"g nMSE {tl['gravity_nmse']:.2e}, c nMSE {tl['coriolis_nmse']:.2e} ({tl['seconds']:.0f} s)")  # fmt: skip
+    log(
+        f"  torque nMSE {tl['torque_nmse']:.2e}, H rel err {tl['H_rel_err']:.4f}, g nMSE "
+        f"{tl['gravity_nmse']:.2e}, c nMSE {tl['coriolis_nmse']:.2e}, {tl['seconds']:.0f} s"
+    )
 
     log(f"== Panda data: {envs} x {steps} train steps, {test_envs} x {test_steps} held-out")
     train_set, info = collect(envs, steps, args.seed, payload=False)
@@ -417,11 +427,11 @@ def main() -> None:
     log(f"  (rms of the true qacc {acc['true_rms']:.2f} rad/s^2; torque_nmse: the exact model "
         f"fed the estimate)")  # fmt: skip
 
-    base_seconds = 60 * minutes * (0.5 if not args.quick else 0.6)
+    base_seconds = 60 * minutes
     log(f"== Panda base: training {base_seconds / 60:.1f} min on target '{args.target}'")
     torch.manual_seed(args.seed)
     base = DynamicsModel(pretrain_config())
-    n_steps = train(base, pretrain_learner_config(), train_set, base_seconds, args.target, 1024,
+    n_steps = train(base, pretrain_learner_config(), train_set, base_seconds, args.target, 512,
                     args.seed, lambda m: evaluate(m, test_set, 4000), "base")  # fmt: skip
     panda = evaluate(base, test_set)
     panda["steps"] = n_steps
@@ -436,7 +446,7 @@ def main() -> None:
     log(f"  payload masses train {pay_train.mass.numpy().round(2)}, held-out "
         f"{pay_test.mass.numpy().round(2)}")  # fmt: skip
     rows = [("frozen base alone", {**evaluate(base, pay_test), "steps": 0})]
-    res_seconds = 60 * minutes * (0.5 if not args.quick else 0.4) / len(res_variants)
+    res_seconds = 60 * minutes * 0.5 / len(res_variants)
     factories = {
         "oscar (mult free + z)": lambda: oscar_config(),
         "mult psd + z": lambda: oscar_config(residual_net=ResidualConfig(factor="psd")),
@@ -450,8 +460,8 @@ def main() -> None:
         model = DynamicsModel(factories[name]())
         model.load_base(base.state_dict())
         log(f"  training '{name}' for {res_seconds / 60:.1f} min")
-        n = train(model, pretrain_learner_config(), pay_train, res_seconds, args.target, 1024,
-                  args.seed + 1)  # fmt: skip
+        cfg = pretrain_learner_config(lr=3e-3)
+        n = train(model, cfg, pay_train, res_seconds, args.target, 512, args.seed + 1)
         r = evaluate(model, pay_test)
         r["steps"] = n
         if model.residual is not None and model.residual.needs_check:
@@ -463,7 +473,7 @@ def main() -> None:
         log(f"  '{name}': fraction of held-out samples whose free factor was dropped: {f:.4f}")
 
     log("== speed (ms, best of interleaved repeats)")
-    sp = speed(2 if args.quick else 5)
+    sp = speed(2 if args.quick else 5, compiled=not args.quick)
     results["speed"] = sp
     for k, v in sp.items():
         log(f"  {k:44s} {v:8.1f}")

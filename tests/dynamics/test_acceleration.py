@@ -37,7 +37,8 @@ def test_matches_the_closed_form_filter_of_a_sinusoid():
             y = y + alpha * (1 - alpha) ** j * a[k - 1 - j]
         torch.testing.assert_close(out[k - 1], y, rtol=1e-11, atol=1e-11)
     # steady state against the true qdd = A w cos(w t + phi): the EMA of the interval mean is
-    # the phasor A w e^{i(w t + phi)} times sinc(w dt / 2) e^{-i w dt / 2} alpha / (1 - (1 - alpha) e^{-i w dt})
+    # the phasor A w e^{i(w t + phi)} times the interval mean's sinc(w dt / 2) e^{-i w dt / 2}
+    # and the filter's alpha / (1 - (1 - alpha) e^{-i w dt})
     x = omega * DT
     sinc = torch.sin(x / 2) / (x / 2)
     z = torch.exp(torch.complex(torch.zeros_like(x), -x))

@@ -125,3 +125,35 @@ def test_bad_batches_and_frozen_models_are_reported(make_model, random_states):
     frozen = make_model("base", dtype=torch.float32, freeze_base=True)
     with pytest.raises(RuntimeError, match="frozen"):
         DynamicsLearner(frozen).update(batch)
+
+
+def test_config_factories_return_fresh_variants():
+    from oscar.dynamics.model import (
+        additive_residual_config,
+        no_extrinsics_config,
+        no_residual_freeze_config,
+        oscar_config,
+        pretrain_config,
+    )
+
+    a, b = oscar_config(), oscar_config()
+    assert a is not b and a.base is not b.base  # no shared mutable defaults
+    assert (a.use_residual, a.use_extrinsics, a.freeze_base) == (True, True, True)
+    assert additive_residual_config().residual == "additive"
+    assert not no_extrinsics_config().use_extrinsics and no_extrinsics_config().use_residual
+    assert no_residual_freeze_config().freeze_base and not pretrain_config().freeze_base
+    assert oscar_config(freeze_base=False).freeze_base is False
+
+
+@pytest.mark.slow
+def test_compiled_loss_matches_eager(make_model, random_states):
+    """torch.compile of the loss gives the same losses and update (tens of seconds to compile)."""
+    batch = batch_of(random_states, b=256)
+    eager = DynamicsLearner(make_model("base", dtype=torch.float32), LearnerConfig(lr=1e-3))
+    cfg = LearnerConfig(lr=1e-3, compile=True)
+    comp = DynamicsLearner(make_model("base", dtype=torch.float32), cfg)
+    for _ in range(2):
+        a, b = eager.update(batch), comp.update(batch)
+        assert a["loss"] == pytest.approx(b["loss"], rel=1e-5)
+    for p, r in zip(eager.model.parameters(), comp.model.parameters(), strict=True):
+        torch.testing.assert_close(p, r, rtol=1e-4, atol=1e-6)

@@ -55,6 +55,9 @@ class LearnerConfig:
     """(n,) rad/s; samples with any |qd_j| above it are masked (None: no masking)."""
     max_samples: int | None = None
     """Train on a random subset of at most this many samples of each batch (None: all)."""
+    compile: bool = False
+    """Run the loss (model forward and derivatives) through `torch.compile`: about 20 % faster
+    per step on the CPU after a compile of tens of seconds per new batch shape."""
 
     def validate(self) -> None:
         for name in ("lr", "weight_decay", "max_grad_norm", "inverse_weight", "forward_weight",
@@ -66,8 +69,13 @@ class LearnerConfig:
 
 
 def pretrain_learner_config(**overrides) -> LearnerConfig:
-    """Offline pretraining: a larger learning rate and per-joint normalization."""
-    return LearnerConfig(**{"lr": 1e-3, "normalize_joints": True, **overrides})
+    """Offline pretraining: per-joint normalization, a large initial learning rate (1e-2, for
+    use with a decaying schedule such as the benchmark's cosine over its time budget) and the
+    forward loss weighted 0.1 (on the Panda, whose H has lambda_min ~ 0.004 kg m^2 without
+    armature, the normalized acceleration error otherwise dominates the gradient; measured in
+    benchmarks/delan_panda.py)."""
+    kw = {"lr": 1e-2, "normalize_joints": True, "forward_weight": 0.1}
+    return LearnerConfig(**{**kw, **overrides})
 
 
 class RunningMoments:
@@ -136,6 +144,7 @@ class DynamicsLearner:
             "power": RunningMoments(1, model.dtype, device),
         }
         self.updates = 0
+        self._loss_fn = torch.compile(self._loss_terms) if cfg.compile else self._loss_terms
         self._generator = torch.Generator(device=device).manual_seed(0)
 
     # -- batches --------------------------------------------------------------------------
@@ -178,33 +187,39 @@ class DynamicsLearner:
     def losses(self, batch: Mapping[str, torch.Tensor], update_stats: bool = False):
         """Dict of loss tensors (with gradients): loss, inverse, forward, power, valid."""
         b = self._batch(batch)
-        q, qd, qdd, tau = b["q"], b["qd"], b["qdd"], b["tau"]
         valid = self.valid_mask(b)
-        w = valid.to(q.dtype)
-        power_true = (qd * tau).sum(-1)
         if update_stats and self.config.normalize_joints:
-            self.stats["tau"].update(tau, w)
-            self.stats["qdd"].update(qdd, w)
-            self.stats["power"].update(power_true.unsqueeze(-1), w)
-        z = self.model.encode(b["history"]) if self.model.uses_extrinsics else None
-        pred = self.model.predict(q, qd, qdd, tau, z)
+            w = valid.to(b["q"].dtype)
+            self.stats["tau"].update(b["tau"], w)
+            self.stats["qdd"].update(b["qdd"], w)
+            self.stats["power"].update((b["qd"] * b["tau"]).sum(-1, keepdim=True), w)
         if self.config.normalize_joints:
-            s_tau, s_qdd = self.stats["tau"].variance(), self.stats["qdd"].variance()
-            s_p = self.stats["power"].variance()[0]
+            scales = (self.stats["tau"].variance(), self.stats["qdd"].variance(),
+                      self.stats["power"].variance())  # fmt: skip
         else:
-            s_tau = s_qdd = s_p = 1.0
+            one = b["q"].new_ones(1)
+            scales = (one, one, one)
+        inv, fwd, power, frac = self._loss_fn(
+            b["q"], b["qd"], b["qdd"], b["tau"], b.get("history"), valid, *scales
+        )
+        cfg = self.config
+        loss = cfg.inverse_weight * inv + cfg.forward_weight * fwd + cfg.power_weight * power
+        return {"loss": loss, "inverse": inv, "forward": fwd, "power": power, "valid": frac}
+
+    def _loss_terms(self, q, qd, qdd, tau, history, valid, s_tau, s_qdd, s_p):
+        """The three mean losses over valid samples and the valid fraction (compilable)."""
+        z = self.model.encode(history) if history is not None else None
+        pred = self.model.predict(q, qd, qdd, tau, z)
+        w = valid.to(q.dtype)
         count = w.sum().clamp(min=1.0)
         zero = torch.zeros_like(qdd)  # select, not multiply: a masked sample may be non-finite
         inv_err = torch.where(valid.unsqueeze(-1), pred.tau - tau, zero)
         fwd_err = torch.where(valid.unsqueeze(-1), pred.qdd - qdd, zero)
-        p_err = torch.where(valid, pred.power - power_true, zero[:, 0])
+        p_err = torch.where(valid, pred.power - (qd * tau).sum(-1), zero[:, 0])
         inv = (inv_err**2 / s_tau).sum() / count
         fwd = (fwd_err**2 / s_qdd).sum() / count
         power = (p_err**2 / s_p).sum() / count
-        cfg = self.config
-        loss = cfg.inverse_weight * inv + cfg.forward_weight * fwd + cfg.power_weight * power
-        return {"loss": loss, "inverse": inv, "forward": fwd, "power": power,
-                "valid": w.mean()}  # fmt: skip
+        return inv, fwd, power, w.mean()
 
     def update(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
         """One optimizer step on a batch; returns the losses (before the step) as floats."""
