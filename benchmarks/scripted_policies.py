@@ -33,13 +33,12 @@ def main() -> None:
     ):
         env = make_env(task, dist, EnvConfig(num_envs=n, controller=ctrl, seed=0))
         err = rollout_metric(env, policy, key="tracking_error_mm")
-        rms = None
-        rows.append((task, dist, ctrl, name, err.mean().item(), err.std().item(), rms))
+        rows.append((task, dist, ctrl, name, err.mean().item(), err.std().item()))
     print(
         f"{'task':>6} {'distribution':>12} {'controller':>10} {'policy':>9} {'error mm':>9} {'std':>7}"
         f"  ({n} episodes each)"
     )
-    for task, dist, ctrl, name, mean, std, _ in rows:
+    for task, dist, ctrl, name, mean, std in rows:
         print(f"{task:>6} {dist:>12} {ctrl:>10} {name:>9} {mean:>9.1f} {std:>7.1f}")
     push_rows = []
     for dist, policy, name in (

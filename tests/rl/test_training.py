@@ -88,12 +88,10 @@ def test_same_seed_reproduces_the_first_iterations(tmp_path):
 def test_eval_writes_the_metric_of_the_requested_distribution(tmp_path):
     cfg = dataclasses.replace(tiny(tmp_path, "ev", controller="osc_fixed"))
     run = train(cfg)
-    short = dataclasses.replace(load_config(run))
     summary = evaluate(run, "zero_shot", episodes=2, num_envs=2)
     table = json.loads((run / "eval.json").read_text())
     assert set(table) == {"zero_shot"} and table["zero_shot"]["episodes"] == 2
     assert summary["tracking_error_mm"]["mean"] > 0 and "return" in summary
-    assert short.task == "trace"
 
 
 def test_config_round_trip_through_the_run_directory(tmp_path):

@@ -514,10 +514,6 @@ class MujocoCpuBackend(SimBackend):
         self._written.add("body_inertia")
         self._after_model_write("body_inertia", ids)
 
-    def default_body_inertia(self, body: str) -> np.ndarray:
-        """(3,) kg m^2 the compiled model's principal inertia of a body."""
-        return self.model.body_inertia[self._body_id(body)].copy()
-
     def set_geom_friction(
         self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
     ) -> None:

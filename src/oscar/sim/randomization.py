@@ -19,7 +19,7 @@ The out-of-distribution inertia offset follows the paper's table (0.01), not the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -134,6 +134,3 @@ def apply_joint_randomization(
     # armature last: its set_const also refreshes the constants derived from the new inertia
     backend.set_dof_params("dof_armature", env_ids, sampled["armature"])
     return sampled
-
-
-RANDOMIZED_FIELDS = tuple(f.name for f in fields(JointRandomization))

@@ -45,7 +45,14 @@ from oscar.controllers import default_config as default_controller_config
 from oscar.controllers.base import Controller
 from oscar.dynamics.acceleration import AccelerationEstimator
 from oscar.dynamics.extrinsics import HistoryBuffer
-from oscar.robot.panda import DEFAULT_QPOS, JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT, PandaConfig
+from oscar.robot.panda import (
+    DEFAULT_QPOS,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    TORQUE_LIMIT,
+    PandaConfig,
+    set_gravcomp,
+)
 from oscar.sim.mujoco_cpu import MujocoCpuBackend
 from oscar.sim.randomization import JointRandomization, apply_joint_randomization
 
@@ -172,8 +179,6 @@ class TaskEnv(VecEnv, abc.ABC):
         )
         scene = self._build_scene(panda)
         if self.controller.gravcomp:
-            from oscar.robot.panda import set_gravcomp
-
             set_gravcomp(scene.spec)
         self.backend = MujocoCpuBackend(
             scene.spec,
@@ -381,11 +386,6 @@ class TaskEnv(VecEnv, abc.ABC):
     def observation_terms(self) -> list[str]:
         """Names of the per-frame policy terms, in order."""
         return list(self._task_observations())
-
-    def dynamics_batch(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Split a flat `dynamics` observation batch (B, D) into the learner's batch: q, qd,
-        qdd, tau (B, 7), mask (B,) and history (B, T, 28)."""
-        return split_dynamics(flat, self.cfg.history_length)
 
     # -- checkpointing ------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
