@@ -33,8 +33,9 @@ def single(be: MujocoCpuBackend, q: np.ndarray, qd: np.ndarray | None = None):
     return m, d
 
 
-def test_jacobian_matches_finite_differences_of_the_ee_pose():
-    be = weighted_backend(4)
+@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+def test_jacobian_matches_finite_differences_of_the_ee_pose(persistent: bool):
+    be = weighted_backend(4, persistent=persistent)
     q = random_poses(4)
     be.reset(torch.arange(4), torch.from_numpy(q))
     m, d = be.model, mujoco.MjData(be.model)
@@ -75,8 +76,9 @@ def test_ee_twist_is_mujocos_site_velocity():
         )
 
 
-def test_mass_matrix_is_the_arm_block_of_fullM_and_spd():
-    be = weighted_backend(5)
+@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+def test_mass_matrix_is_the_arm_block_of_fullM_and_spd(persistent: bool):
+    be = weighted_backend(5, persistent=persistent)
     q = random_poses(5, seed=2, spread=1.0)
     be.reset(torch.arange(5), torch.from_numpy(q))
     for env in range(5):
@@ -91,8 +93,9 @@ def test_mass_matrix_is_the_arm_block_of_fullM_and_spd():
     assert (torch.linalg.eigvalsh(mass) > 0).all()
 
 
-def test_gravity_and_bias_match_mujoco():
-    be = weighted_backend(4)
+@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+def test_gravity_and_bias_match_mujoco(persistent: bool):
+    be = weighted_backend(4, persistent=persistent)
     q, qd = random_poses(4, seed=3, spread=1.0), np.random.default_rng(4).normal(size=(4, 7))
     be.reset(torch.arange(4), torch.from_numpy(q), torch.from_numpy(qd))
     for env in range(4):
@@ -120,9 +123,10 @@ def test_gravity_compensation_holds_the_arm_still():
     assert ((be.ee_pos - start).norm(dim=1) > 0.01).all()
 
 
-def test_batched_stepping_equals_a_serial_mj_step_loop_exactly():
+@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+def test_batched_stepping_equals_a_serial_mj_step_loop_exactly(persistent: bool):
     n, steps = 6, 30
-    be = weighted_backend(n, nthread=2)
+    be = weighted_backend(n, nthread=2, persistent=persistent)
     q = random_poses(n, seed=6)
     be.reset(torch.arange(n), torch.from_numpy(q))
     rng = np.random.default_rng(7)
@@ -184,14 +188,17 @@ def test_payload_mass_randomization_changes_gravity_per_env():
     np.testing.assert_allclose(m2.body("weight").inertia, 2.0 * m.body("weight").inertia)
 
 
-def test_contact_force_on_a_resting_body_is_its_weight():
+@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+def test_contact_force_on_a_resting_body_is_its_weight(persistent: bool):
     spec = build_panda()
     box = spec.worldbody.add_body(name="box", pos=[0.6, 0.6, 0.05])
     box.add_freejoint()
     box.add_geom(
         type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.05, 0.05], mass=2.0, contype=1, conaffinity=3
     )
-    be = MujocoCpuBackend(spec, 2, contact_bodies=["box", "link7"], home_qpos=HOME)
+    be = MujocoCpuBackend(
+        spec, 2, contact_bodies=["box", "link7"], home_qpos=HOME, persistent=persistent
+    )
     be.reset(torch.arange(2), torch.from_numpy(np.broadcast_to(HOME, (2, 7)).copy()))
     for _ in range(50):
         be.step(be.gravity.clone())
@@ -201,12 +208,13 @@ def test_contact_force_on_a_resting_body_is_its_weight():
     np.testing.assert_allclose(be.body_pos("box")[:, 2].numpy(), 0.05, atol=2e-3)
 
 
-def test_free_body_reset_and_diverging_env_is_reset_not_propagated():
+@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+def test_free_body_reset_and_diverging_env_is_reset_not_propagated(persistent: bool):
     spec = build_panda()
     ball = spec.worldbody.add_body(name="ball", pos=[0.6, 0.0, 0.5])
     ball.add_freejoint()
     ball.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03, 0, 0], mass=0.2)
-    be = MujocoCpuBackend(spec, 3, home_qpos=HOME)
+    be = MujocoCpuBackend(spec, 3, home_qpos=HOME, persistent=persistent)
     pos = torch.tensor([[0.5, 0.1, 0.4], [0.6, 0.0, 0.3], [0.7, -0.1, 0.2]], dtype=torch.float64)
     quat = torch.tensor([[1.0, 0, 0, 0]] * 3, dtype=torch.float64)
     be.reset(
@@ -250,3 +258,32 @@ def test_bad_arguments_raise_clear_errors():
         be.set_dof_params("dof_stiffness", torch.tensor([0]), torch.zeros(1, 7))
     with pytest.raises(ValueError, match="num_envs"):
         MujocoCpuBackend(build_panda(), 0)
+
+
+def test_per_env_and_per_thread_batches_agree_and_checkpoint_into_each_other():
+    """Both batch layouts step bit-identically; a state_dict of one restores into the other
+    (with per-env damping), and env_data describes the current state in both."""
+    n = 3
+    q = torch.from_numpy(random_poses(n, seed=8))
+    damping = torch.tensor([[0.5] * 7, [2.0] * 7, [0.0] * 7], dtype=torch.float64)
+    pair = [weighted_backend(n, persistent=p) for p in (True, False)]
+    assert [be.persistent for be in pair] == [True, False]
+    for be in pair:
+        be.set_dof_params("dof_damping", torch.arange(n), damping)
+        be.reset(torch.arange(n), q)
+        for t in range(10):
+            be.step(be.gravity + 0.5 * np.sin(t), substeps=4)
+    np.testing.assert_array_equal(pair[0].qpos.numpy(), pair[1].qpos.numpy())
+    np.testing.assert_array_equal(pair[0].jacobian.numpy(), pair[1].jacobian.numpy())
+    for be in pair:
+        data = be.env_data(1)
+        np.testing.assert_array_equal(data.qpos, be.qpos[1].numpy())
+        np.testing.assert_allclose(data.site_xpos[be._ee], be.ee_pos[1].numpy(), atol=1e-12)
+    state = pair[0].state_dict()
+    other = weighted_backend(n, persistent=False)
+    other.load_state_dict(state)
+    for be in (pair[0], other):
+        for _ in range(5):
+            be.step(be.gravity.clone(), substeps=4)
+    np.testing.assert_array_equal(pair[0].qpos.numpy(), other.qpos.numpy())
+    assert (pair[0].qpos - pair[1].qpos).abs().max() > 0  # damping differs from before: it moved

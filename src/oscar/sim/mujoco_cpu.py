@@ -1,8 +1,12 @@
 """CPU backend: N envs of one MuJoCo scene on `mujoco.batch.Batch` (threaded C stepping).
 
-The batch is persistent (one MjData per env) and every `step` ends with the position and
-velocity stages computed at the new state (`stage=mjSTAGE_VEL`), which the next step continues
-from, so the views are current at no extra physics cost. State fields are zero-copy torch
+Every `step` ends with the position and velocity stages computed at the new state
+(`stage=mjSTAGE_VEL`), so the views describe the current state, not the one a substep before.
+Up to `PERSISTENT_MAX_ENVS` envs the batch is persistent (one MjData per env), and the next step
+continues from those stages, so they cost no extra physics. Above it the batch keeps one MjData
+per thread and recomputes the two stages, because 30 kB of MjData per env no longer stays in
+cache: at 2048 envs on this machine's 2 MB L2 the persistent batch stepped at 0.76 of bare
+`Batch.step`, the per-thread one at 0.83-0.88 (benchmarks/sim_throughput.py). State fields are zero-copy torch
 views of the batch's rows; derived fields are zero-copy views of the arrays the batch copies
 out after every call.
 
@@ -38,6 +42,9 @@ from oscar.sim.backend import SimBackend
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 _NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
+
+PERSISTENT_MAX_ENVS = 1024
+"""Largest env count for which `persistent=None` picks a persistent batch."""
 
 
 def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
@@ -79,6 +86,7 @@ class MujocoCpuBackend(SimBackend):
         home_qpos: np.ndarray | None = None,
         nthread: int = 0,
         max_joint_speed: float = 200.0,
+        persistent: bool | None = None,
     ):
         """Compile the scene and start the batch.
 
@@ -90,6 +98,8 @@ class MujocoCpuBackend(SimBackend):
           home_qpos: (7,) rad pose a diverged env is reset to; the model's qpos0 if None.
           nthread: worker threads, 0 for all CPUs.
           max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
+          persistent: one MjData per env (True) or per thread (False); None picks True up to
+            `PERSISTENT_MAX_ENVS` envs. Both step bit-identically; only the speed differs.
         """
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
@@ -143,10 +153,18 @@ class MujocoCpuBackend(SimBackend):
             [[self._in_subtree(b, link) for b in range(m.nbody)] for link in self._link_ids],
             dtype=np.float64,
         )
-        self._mass_index = torch.from_numpy(self._arm_mass_index(m))
-        self._gravity_vec = torch.tensor(m.opt.gravity, dtype=torch.float64)
+        self._mass_index = torch.from_numpy(self._arm_mass_index(m)).reshape(-1)  # (49,)
+        gx, gy, gz = m.opt.gravity
+        # (3, 3) m/s^2: c @ G = c x g for row vectors c
+        self._gravity_cross = torch.tensor(
+            [[0.0, -gz, gy], [gz, 0.0, -gx], [-gy, gx, 0.0]], dtype=torch.float64
+        )
 
-        self._batch = Batch(m, num_envs, nthread, persistent=True)
+        if persistent is None:
+            persistent = num_envs <= PERSISTENT_MAX_ENVS
+        self.persistent = persistent
+        """Whether the batch keeps one MjData per env (see the module docstring)."""
+        self._batch = Batch(m, num_envs, nthread, persistent=persistent)
         b = self._batch
         self._qpos_np, self._qvel_np, self._ctrl_np = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         names = ("site_xpos", "site_xquat", "xanchor", "xaxis", "M", "qfrc_bias", "subtree_com",
@@ -161,6 +179,7 @@ class MujocoCpuBackend(SimBackend):
             np.broadcast_to(self._subtree @ m.body_mass, (num_envs, 7)).copy()
         )
         self._diverged = torch.zeros(num_envs, dtype=torch.bool)
+        self._any_diverged = False
         self.num_diverged_total = 0
         """Diverged envs since construction, summed over steps."""
         self._cache: dict[str, torch.Tensor] = {}
@@ -251,15 +270,26 @@ class MujocoCpuBackend(SimBackend):
 
     def _check_divergence(self, failed: np.ndarray) -> None:
         warn = self._batch.warning[:, _BAD_STATE, 1]
+        speed = np.abs(self._qvel_np[:, :7]).max(axis=1)  # (N,) rad/s
+        # fast path, one test for all envs: MuJoCo's own checks catch non-finite states (the
+        # warnings), the speed bound catches the exploding ones (and NaN: NaN <= x is False)
+        if (
+            not failed.size
+            and np.array_equal(warn, self._warnings)
+            and (speed.max() <= self.max_joint_speed)
+        ):
+            if self._any_diverged:
+                self._diverged.zero_()
+                self._any_diverged = False
+            return
         bad = (warn != self._warnings).any(axis=1)  # MuJoCo reset these envs itself
         self._warnings[:] = warn
         bad[failed] = True
-        # MuJoCo's own checks catch non-finite states (the warnings above); this catches the
-        # exploding ones, and NaN too, since NaN <= x is False
         with np.errstate(invalid="ignore"):
-            bad |= ~(np.abs(self._qvel_np[:, :7]).max(axis=1) <= self.max_joint_speed)
+            bad |= ~(speed <= self.max_joint_speed)
         self._diverged[:] = torch.from_numpy(bad)
-        if bad.any():
+        self._any_diverged = bool(bad.any())
+        if self._any_diverged:
             ids = np.flatnonzero(bad)
             self.num_diverged_total += ids.size
             self.reset(ids, torch.from_numpy(np.broadcast_to(self.home_qpos, (ids.size, 7)).copy()))
@@ -369,14 +399,18 @@ class MujocoCpuBackend(SimBackend):
         return axis, anchor
 
     def _moment_arms(self) -> None:
-        """Jacobian and gravity torques together: both are a_i x (point - o_i)."""
+        """Jacobian and gravity torques together, both from the joint frames (a_i, o_i).
+
+        J_p,i = a_i x (p - o_i) and J_r,i = a_i; g_i = -m_i (a_i x (c_i - o_i)) . g_world
+        = -m_i a_i . ((c_i - o_i) x g_world), the last cross product one matmul with a constant.
+        """
         axis, anchor = self._joint_frames()  # (N, 7, 3) each
-        com = self._out["subtree_com"][:, self._link_index]  # (N, 7, 3) m
-        points = torch.stack((self.ee_pos[:, None, :].expand_as(com), com), dim=1)  # (N, 2, 7, 3)
-        arms = torch.linalg.cross(axis[:, None].expand_as(points), points - anchor[:, None], dim=-1)
-        self._cache["jacobian"] = torch.cat((arms[:, 0], axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
-        moment = arms[:, 1] * self._subtree_mass[..., None]  # (N, 7, 3) kg m
-        self._cache["gravity"] = -(moment @ self._gravity_vec)  # (N, 7) N m
+        lever = self.ee_pos[:, None, :] - anchor  # (N, 7, 3) m
+        jac_p = torch.linalg.cross(axis, lever, dim=-1)  # (N, 7, 3) m
+        self._cache["jacobian"] = torch.cat((jac_p, axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
+        com = self._out["subtree_com"][:, self._link_index] - anchor  # (N, 7, 3) m
+        moment = (axis * (com @ self._gravity_cross)).sum(-1)  # (N, 7) m^2/s^2
+        self._cache["gravity"] = -moment * self._subtree_mass  # (N, 7) N m
 
     @property
     def jacobian(self) -> torch.Tensor:
@@ -393,7 +427,8 @@ class MujocoCpuBackend(SimBackend):
     @property
     def mass_matrix(self) -> torch.Tensor:
         if "mass_matrix" not in self._cache:
-            self._cache["mass_matrix"] = self._out["M"][:, self._mass_index]
+            m_sparse = self._out["M"]  # (N, nM)
+            self._cache["mass_matrix"] = m_sparse.index_select(1, self._mass_index).view(-1, 7, 7)
         return self._cache["mass_matrix"]
 
     @property
@@ -581,5 +616,10 @@ class MujocoCpuBackend(SimBackend):
         return self._batch.get_model(int(self._ids([env])[0]), model)
 
     def env_data(self, env: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
-        """Env `env`'s whole MjData, current after the last call."""
-        return self._batch.get_data(int(self._ids([env])[0]), data)
+        """Env `env`'s whole MjData, current after the last call (a per-thread batch keeps
+        only the state, so its derived fields are recomputed here with `mj_forward`)."""
+        env = int(self._ids([env])[0])
+        data = self._batch.get_data(env, data)
+        if not self.persistent:
+            mujoco.mj_forward(self.env_model(env), data)
+        return data
