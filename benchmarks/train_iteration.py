@@ -1,9 +1,12 @@
 """Time of one PPO training iteration for oscar against osc at the same env count.
 
-Both use the quick preset's PPO (horizon 32, 4 epochs x 4 minibatches) on the trace task; the
-difference is OSCAR's learned model in the rollout (its H, c, g every step) and one dynamics
-learner step per PPO minibatch. Env steps/s is the rollout throughput (samples / collection
-time). Torch uses all cores in the update and one core inside env steps.
+Both use the quick preset (horizon 32, 4 epochs x 4 minibatches of 2048 samples) on the trace
+task; the difference is OSCAR's learned model in the rollout (its H, c, g every step) and one
+dynamics learner step per PPO minibatch, on the preset's random 512 of the minibatch's samples.
+A third row times oscar with the dynamics step on
+all 2048 samples (`--dynamics-samples 0` on the command line). Env steps/s is the rollout
+throughput (samples / collection time). Torch runs one thread per thread of work (training's
+default), the env steps single-threaded.
 
     python benchmarks/train_iteration.py [--quick] [--envs 256] [--pretrained RUN]
 """
@@ -11,37 +14,37 @@ time). Torch uses all cores in the update and one core inside env steps.
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import torch
 
-from oscar.rl.config import TrainConfig, to_rsl_rl_dict
+from oscar.rl.config import TrainConfig, preset, to_rsl_rl_dict
 from oscar.rl.runner import OscarRunner, build_env
 
 
-def time_iterations(
-    controller: str, envs: int, iterations: int, pretrained: str | None, samples: int | None = None
-) -> dict[str, float]:
-    cfg = TrainConfig(task="trace", controller=controller, num_envs=envs, seed=1,
-                      pretrained=pretrained if controller == "oscar" else None)  # fmt: skip
-    cfg.dynamics.max_samples = samples
-    torch.manual_seed(cfg.seed)
-    runner = OscarRunner(build_env(cfg), to_rsl_rl_dict(cfg), log_dir=None)
-    runner.learn(1)  # warm-up
-    start = time.perf_counter()
-    runner.learn(iterations)
-    total = time.perf_counter() - start
-    recs = runner.records[-iterations:]
-    collect = sum(r["collect_s"] for r in recs) / iterations
-    learn = sum(r["learn_s"] for r in recs) / iterations
-    samples = cfg.ppo.num_steps_per_env * envs
-    return {"iteration_s": total / iterations, "collect_s": collect, "learn_s": learn,
-            "env_steps_per_s": samples / collect}  # fmt: skip
+def iteration_times(runners: dict[str, OscarRunner], rounds: int) -> dict[str, list[dict]]:
+    """One training iteration of each runner in turn, `rounds` times (after one warm-up each):
+    load from other processes on this shared machine then falls on all of them alike."""
+    for runner in runners.values():
+        runner.learn(1)
+    times: dict[str, list[dict]] = {name: [] for name in runners}
+    for _ in range(rounds):
+        for name, runner in runners.items():
+            start = time.perf_counter()
+            runner.learn(1)
+            record = dict(runner.records[-1], iteration_s=time.perf_counter() - start)
+            times[name].append(record)
+    return times
+
+
+def median(values: list[float]) -> float:
+    return float(statistics.median(values))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="2 timed iterations instead of 5")
+    parser.add_argument("--quick", action="store_true", help="3 timed rounds instead of 7")
     parser.add_argument("--envs", type=int, default=256)
     parser.add_argument(
         "--pretrained", default=None, help="an `oscar pretrain` run for oscar's base"
@@ -49,18 +52,33 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads (training's default: 1)"
     )
-    parser.add_argument(
-        "--dynamics-samples", type=int, default=None, help="subsample each dynamics step"
-    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    n_it = 2 if args.quick else 5
-    rows = {
-        c: time_iterations(c, args.envs, n_it, args.pretrained, args.dynamics_samples)
-        for c in ("osc", "oscar")
-    }
+    n_it = 3 if args.quick else 7
+
+    def config(controller: str) -> TrainConfig:
+        pretrained = args.pretrained if controller == "oscar" else None
+        return preset("quick", task="trace", controller=controller, num_envs=args.envs, seed=1,
+                      pretrained=pretrained)  # fmt: skip
+
+    all_samples = config("oscar")
+    all_samples.dynamics.max_samples = None
+    configs = {"osc": config("osc"), "oscar": config("oscar"), "oscar all": all_samples}
+    runners = {}
+    for name, cfg in configs.items():
+        torch.manual_seed(cfg.seed)
+        runners[name] = OscarRunner(build_env(cfg), to_rsl_rl_dict(cfg), log_dir=None)
+    times = iteration_times(runners, n_it)
+    samples = configs["osc"].ppo.num_steps_per_env * args.envs
+    rows = {}
+    for name, recs in times.items():
+        collect = median([r["collect_s"] for r in recs])
+        rows[name] = {"iteration_s": median([r["iteration_s"] for r in recs]), "collect_s": collect,
+                      "learn_s": median([r["learn_s"] for r in recs]),
+                      "env_steps_per_s": samples / collect}  # fmt: skip
     print(
-        f"trace, {args.envs} envs, horizon 32, {n_it} timed iterations, torch threads {torch.get_num_threads()}"
+        f"trace, {args.envs} envs, horizon 32, medians of {n_it} interleaved iterations,"
+        f" torch threads {torch.get_num_threads()}"
     )
     print(
         f"{'controller':>10} {'iteration s':>12} {'collect s':>10} {'learn s':>8} {'env steps/s':>12}"
@@ -76,6 +94,11 @@ def main() -> None:
         f"oscar_vs_osc_iteration_ratio = {rows['oscar']['iteration_s'] / rows['osc']['iteration_s']:.3f}"
     )
     print(f"train_env_steps_per_s_{args.envs} = {rows['osc']['env_steps_per_s']:.0f}")
+    print(f"oscar_env_steps_per_s_{args.envs} = {rows['oscar']['env_steps_per_s']:.0f}")
+    print(
+        "oscar_all_samples_vs_osc_iteration_ratio ="
+        f" {rows['oscar all']['iteration_s'] / rows['osc']['iteration_s']:.3f}"
+    )
 
 
 if __name__ == "__main__":

@@ -67,6 +67,9 @@ class TrainArgs(RunArgs):
     freeze_base: bool = True
     """oscar: keep the pretrained base frozen (--no-freeze-base finetunes it; with
     --residual none this is the base-only ablation)."""
+    dynamics_samples: int | None = None
+    """oscar: train each dynamics step on a random subset of at most this many samples of the
+    PPO minibatch; 0 for all of it (the preset's if not given: quick 512, paper all)."""
 
 
 @dataclass
@@ -114,7 +117,7 @@ def pretrain(args: PretrainArgs) -> None:
 
 def train_cmd(args: TrainArgs) -> None:
     from oscar.controllers import controller_names
-    from oscar.rl.config import DynamicsTrainConfig, preset
+    from oscar.rl.config import preset
     from oscar.rl.runner import RunError, train
     from oscar.tasks import task_names
 
@@ -124,12 +127,20 @@ def train_cmd(args: TrainArgs) -> None:
         raise RunError(f"unknown controller {args.controller!r}; valid: {controller_names()}")
     if args.pretrained is not None and args.controller != "oscar":
         raise RunError("--pretrained only applies to --controller oscar")
-    dynamics = DynamicsTrainConfig(residual=args.residual, extrinsics=args.extrinsics and args.residual != "none",
-                                   freeze_base=args.freeze_base)  # fmt: skip
     cfg = preset(args.preset, task=args.task, controller=args.controller, seed=args.seed,
-                 pretrained=args.pretrained, dynamics=dynamics,
+                 pretrained=args.pretrained,
                  phase="pretrain" if args.task == "pretrain" else "train",
                  torch_threads=args.torch_threads)  # fmt: skip
+    cfg.dynamics = dataclasses.replace(
+        cfg.dynamics,
+        residual=args.residual,
+        extrinsics=args.extrinsics and args.residual != "none",
+        freeze_base=args.freeze_base,
+    )
+    if args.dynamics_samples is not None:
+        if args.dynamics_samples < 0:
+            raise RunError(f"--dynamics-samples must be >= 0 (0: all), got {args.dynamics_samples}")
+        cfg.dynamics.max_samples = args.dynamics_samples or None
     cfg = _sized(cfg, args)
     train(cfg, resume=args.resume)
 

@@ -127,6 +127,29 @@ def test_cli_reports_user_errors_in_one_line(tmp_path, capsys):
         main(["train", "--task", "stack", "--run-dir", str(tmp_path / "z")])
     assert exit_info.value.code == 2
     assert "unknown task 'stack'; valid:" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--controller", "oscar", "--dynamics-samples", "-1",
+              "--run-dir", str(tmp_path / "y")])  # fmt: skip
+    assert exit_info.value.code == 2
+    assert "--dynamics-samples must be >= 0" in capsys.readouterr().err
+
+
+def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(tmp_path):
+    """The quick preset subsamples the task phase's dynamics steps; --dynamics-samples 0 takes
+    the whole minibatch; the residual switches edit the preset's config, not a fresh one."""
+    from oscar.cli import main
+
+    assert preset("quick", phase="train").dynamics.max_samples == 512
+    assert preset("quick", phase="pretrain").dynamics.max_samples is None
+    assert preset("paper").dynamics.max_samples is None
+    for flags, samples, residual in (([], 512, "multiplicative"),
+                                     (["--dynamics-samples", "0", "--residual", "additive"],
+                                      None, "additive")):  # fmt: skip
+        run = tmp_path / f"r{len(flags)}"
+        main(["train", "--controller", "oscar", "--num-envs", "2", "--iterations", "1",
+              "--run-dir", str(run), *flags])  # fmt: skip
+        cfg = load_config(run)
+        assert (cfg.dynamics.max_samples, cfg.dynamics.residual) == (samples, residual)
 
 
 def test_rsl_rl_dict_is_fresh_and_uses_the_subclass():

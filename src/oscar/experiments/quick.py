@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from oscar.experiments.plots import learning_curves
-from oscar.rl.config import DynamicsTrainConfig, preset
+from oscar.rl.config import preset
 from oscar.rl.evaluate import evaluate
 from oscar.rl.runner import train as train_run
 from oscar.rl.runner import write_json
@@ -63,7 +63,6 @@ def run_quick(cfg: QuickConfig) -> dict:
                 task="trace",
                 controller="oscar",
                 pretrained=str(pre),
-                dynamics=DynamicsTrainConfig(),
                 iterations=cfg.train_iterations,
                 run_dir=str(out / "trace_oscar"),
                 **base,

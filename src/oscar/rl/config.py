@@ -129,12 +129,25 @@ class TrainConfig:
     """Record a short video of env 0 every this many iterations (0: never)."""
 
 
+QUICK_DYNAMICS_SAMPLES = 512
+"""Samples per online dynamics step in the quick preset's task phase (of a 2048 minibatch)."""
+
+
 def quick_preset(**overrides: Any) -> TrainConfig:
-    """Minutes on a 2-core CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps). The
-    pretraining phase learns its dynamics model with a 10x learning rate (1e-3) and per-joint
-    normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations."""
-    if overrides.get("phase") == "pretrain" and "dynamics" not in overrides:
-        overrides = {**overrides, "dynamics": DynamicsTrainConfig(lr=1e-3, normalize_joints=True)}
+    """Minutes on a 2-core CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps).
+
+    The pretraining phase learns its dynamics model with a 10x learning rate (1e-3) and
+    per-joint normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations.
+    The task phase trains OSCAR's residual and encoder on a random 512 of each 2048-sample PPO
+    minibatch: on one CPU core a step on all of them costs 4x PPO's own step, and at equal
+    steps the subset learned as well (benchmarks/dynamics_subsampling.py)."""
+    if "dynamics" not in overrides:
+        dynamics = (
+            DynamicsTrainConfig(lr=1e-3, normalize_joints=True)
+            if overrides.get("phase") == "pretrain"
+            else DynamicsTrainConfig(max_samples=QUICK_DYNAMICS_SAMPLES)
+        )
+        overrides = {**overrides, "dynamics": dynamics}
     return _override(TrainConfig(num_envs=256, iterations=60), overrides)
 
 
