@@ -67,6 +67,9 @@ class TrainArgs(RunArgs):
     freeze_base: bool = True
     """oscar: keep the pretrained base frozen (--no-freeze-base finetunes it; with
     --residual none this is the base-only ablation)."""
+    normalize_dynamics: bool | None = None
+    """oscar: per-joint normalized dynamics losses (the preset's if not given: quick True,
+    paper False, the original's unnormalized losses)."""
     dynamics_samples: int | None = None
     """oscar: train each dynamics step on a random subset of at most this many samples of the
     PPO minibatch; 0 for all of it (the preset's if not given: quick 512, paper all)."""
@@ -137,6 +140,8 @@ def train_cmd(args: TrainArgs) -> None:
         extrinsics=args.extrinsics and args.residual != "none",
         freeze_base=args.freeze_base,
     )
+    if args.normalize_dynamics is not None:
+        cfg.dynamics.normalize_joints = args.normalize_dynamics
     if args.dynamics_samples is not None:
         if args.dynamics_samples < 0:
             raise RunError(f"--dynamics-samples must be >= 0 (0: all), got {args.dynamics_samples}")

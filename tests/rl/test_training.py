@@ -139,17 +139,19 @@ def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(t
     the whole minibatch; the residual switches edit the preset's config, not a fresh one."""
     from oscar.cli import main
 
-    assert preset("quick", phase="train").dynamics.max_samples == 512
+    quick = preset("quick", phase="train").dynamics
+    assert (quick.max_samples, quick.normalize_joints) == (512, True)
     assert preset("quick", phase="pretrain").dynamics.max_samples is None
-    assert preset("paper").dynamics.max_samples is None
-    for flags, samples, residual in (([], 512, "multiplicative"),
-                                     (["--dynamics-samples", "0", "--residual", "additive"],
-                                      None, "additive")):  # fmt: skip
+    paper = preset("paper").dynamics
+    assert (paper.max_samples, paper.normalize_joints) == (None, False)
+    for flags, expected in (([], (512, True, "multiplicative")),
+                            (["--dynamics-samples", "0", "--residual", "additive",
+                              "--normalize-dynamics", "False"], (None, False, "additive"))):  # fmt: skip
         run = tmp_path / f"r{len(flags)}"
         main(["train", "--controller", "oscar", "--num-envs", "2", "--iterations", "1",
               "--run-dir", str(run), *flags])  # fmt: skip
-        cfg = load_config(run)
-        assert (cfg.dynamics.max_samples, cfg.dynamics.residual) == (samples, residual)
+        d = load_config(run).dynamics
+        assert (d.max_samples, d.normalize_joints, d.residual) == expected
 
 
 def test_rsl_rl_dict_is_fresh_and_uses_the_subclass():

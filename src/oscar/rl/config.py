@@ -79,7 +79,12 @@ class DynamicsTrainConfig:
     lr: float = 1e-4
     """Adam learning rate of the dynamics learner (original 1e-4)."""
     normalize_joints: bool = False
-    """Per-joint loss normalization (off: the original's unnormalized losses)."""
+    """Per-joint loss normalization (off: the original's unnormalized losses). Unnormalized,
+    the forward loss in rad^2/s^4 outweighs the torque loss by 10-100x and the light wrist
+    joints dominate it: on a trained trace policy's own samples the residual then cut the
+    forward error (546 -> 393) but doubled the torque error of base + residual over the base
+    alone (35 -> 82 N^2 m^2, the shoulder's RMS 5.3 -> 8.3 N m), which is what the OSC uses.
+    Normalized, the torque error fell 34 -> 8.8 and the forward error 330 -> 233."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
     velocity_mask_scale: float = 10.0
@@ -138,14 +143,16 @@ def quick_preset(**overrides: Any) -> TrainConfig:
 
     The pretraining phase learns its dynamics model with a 10x learning rate (1e-3) and
     per-joint normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations.
-    The task phase trains OSCAR's residual and encoder on a random 512 of each 2048-sample PPO
-    minibatch: on one CPU core a step on all of them costs 4x PPO's own step, and at equal
-    steps the subset learned as well (benchmarks/dynamics_subsampling.py)."""
+    The task phase trains OSCAR's residual and encoder with per-joint normalized losses (see
+    `DynamicsTrainConfig.normalize_joints`: unnormalized, the residual made the torques the
+    OSC uses worse), on a random 512 of each 2048-sample PPO minibatch: on one CPU core a step
+    on all of them costs 4x PPO's own step, and at equal steps the subset learned as well
+    (benchmarks/dynamics_subsampling.py)."""
     if "dynamics" not in overrides:
         dynamics = (
             DynamicsTrainConfig(lr=1e-3, normalize_joints=True)
             if overrides.get("phase") == "pretrain"
-            else DynamicsTrainConfig(max_samples=QUICK_DYNAMICS_SAMPLES)
+            else DynamicsTrainConfig(normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES)
         )
         overrides = {**overrides, "dynamics": dynamics}
     return _override(TrainConfig(num_envs=256, iterations=60), overrides)
