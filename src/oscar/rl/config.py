@@ -81,10 +81,12 @@ class DynamicsTrainConfig:
     normalize_joints: bool = False
     """Per-joint loss normalization (off: the original's unnormalized losses). Unnormalized,
     the forward loss in rad^2/s^4 outweighs the torque loss by 10-100x and the light wrist
-    joints dominate it: on a trained trace policy's own samples the residual then cut the
-    forward error (546 -> 393) but doubled the torque error of base + residual over the base
-    alone (35 -> 82 N^2 m^2, the shoulder's RMS 5.3 -> 8.3 N m), which is what the OSC uses.
-    Normalized, the torque error fell 34 -> 8.8 and the forward error 330 -> 233."""
+    joints dominate it: after 60 quick trace iterations the residual had cut the forward error
+    on the policy's own samples (399 -> 278) but doubled the torque error of base + residual
+    over the base alone (34 -> 78 N^2 m^2; the shoulder's RMS 5.2 -> 8.1 N m), which is what
+    the OSC acts on; normalized, the torque error fell 34 -> 8.8 (two seeds alike). By 150
+    iterations the unnormalized residual had caught up (36 -> 17, normalized 45 -> 18) and
+    both tracked alike (benchmarks/residual_effect.py)."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
     velocity_mask_scale: float = 10.0
@@ -145,9 +147,9 @@ def quick_preset(**overrides: Any) -> TrainConfig:
     per-joint normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations.
     The task phase trains OSCAR's residual and encoder with per-joint normalized losses (see
     `DynamicsTrainConfig.normalize_joints`: unnormalized, the residual made the torques the
-    OSC uses worse), on a random 512 of each 2048-sample PPO minibatch: on one CPU core a step
-    on all of them costs 4x PPO's own step, and at equal steps the subset learned as well
-    (benchmarks/dynamics_subsampling.py)."""
+    OSC acts on worse for the first ~100 iterations), on a random 512 of each 2048-sample PPO
+    minibatch: on one CPU core a step on all of them costs 4x PPO's own step, and at equal
+    steps the subset learned as well (benchmarks/dynamics_subsampling.py)."""
     if "dynamics" not in overrides:
         dynamics = (
             DynamicsTrainConfig(lr=1e-3, normalize_joints=True)
