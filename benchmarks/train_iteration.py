@@ -3,10 +3,9 @@
 Both use the quick preset (horizon 32, 4 epochs x 4 minibatches of 2048 samples) on the trace
 task; the difference is OSCAR's learned model in the rollout (its H, c, g every step) and one
 dynamics learner step per PPO minibatch, on the preset's random 512 of the minibatch's samples.
-A third row times oscar with the dynamics step on
-all 2048 samples (`--dynamics-samples 0` on the command line). Env steps/s is the rollout
-throughput (samples / collection time). Torch runs one thread per thread of work (training's
-default), the env steps single-threaded.
+A third row times oscar with the dynamics step on all 2048 samples (`--dynamics-samples 0` on
+the command line). Env steps/s is the rollout throughput (samples / collection time). Torch
+runs single-threaded by default (`--threads`), as training does.
 
     python benchmarks/train_iteration.py [--quick] [--envs 256] [--pretrained RUN]
 """
@@ -36,10 +35,6 @@ def iteration_times(runners: dict[str, OscarRunner], rounds: int) -> dict[str, l
             record = dict(runner.records[-1], iteration_s=time.perf_counter() - start)
             times[name].append(record)
     return times
-
-
-def median(values: list[float]) -> float:
-    return float(statistics.median(values))
 
 
 def main() -> None:
@@ -72,10 +67,11 @@ def main() -> None:
     samples = configs["osc"].ppo.num_steps_per_env * args.envs
     rows = {}
     for name, recs in times.items():
-        collect = median([r["collect_s"] for r in recs])
-        rows[name] = {"iteration_s": median([r["iteration_s"] for r in recs]), "collect_s": collect,
-                      "learn_s": median([r["learn_s"] for r in recs]),
-                      "env_steps_per_s": samples / collect}  # fmt: skip
+        mid = {
+            k: statistics.median(r[k] for r in recs)
+            for k in ("iteration_s", "collect_s", "learn_s")
+        }
+        rows[name] = {**mid, "env_steps_per_s": samples / mid["collect_s"]}
     print(
         f"trace, {args.envs} envs, horizon 32, medians of {n_it} interleaved iterations,"
         f" torch threads {torch.get_num_threads()}"

@@ -10,6 +10,10 @@ from oscar.robot.payloads import attach_weight
 from oscar.sim.mujoco_cpu import MujocoCpuBackend
 
 HOME = DEFAULT_QPOS["trace"]
+# the backend's two batch layouts: one MjData per env, or one per thread
+BOTH_LAYOUTS = pytest.mark.parametrize(
+    "persistent", [True, False], ids=["per_env_data", "per_thread_data"]
+)
 
 
 def random_poses(n: int, seed: int = 0, spread: float = 0.4) -> np.ndarray:
@@ -33,7 +37,7 @@ def single(be: MujocoCpuBackend, q: np.ndarray, qd: np.ndarray | None = None):
     return m, d
 
 
-@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+@BOTH_LAYOUTS
 def test_jacobian_matches_finite_differences_of_the_ee_pose(persistent: bool):
     be = weighted_backend(4, persistent=persistent)
     q = random_poses(4)
@@ -76,7 +80,7 @@ def test_ee_twist_is_mujocos_site_velocity():
         )
 
 
-@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+@BOTH_LAYOUTS
 def test_mass_matrix_is_the_arm_block_of_fullM_and_spd(persistent: bool):
     be = weighted_backend(5, persistent=persistent)
     q = random_poses(5, seed=2, spread=1.0)
@@ -93,7 +97,7 @@ def test_mass_matrix_is_the_arm_block_of_fullM_and_spd(persistent: bool):
     assert (torch.linalg.eigvalsh(mass) > 0).all()
 
 
-@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+@BOTH_LAYOUTS
 def test_gravity_and_bias_match_mujoco(persistent: bool):
     be = weighted_backend(4, persistent=persistent)
     q, qd = random_poses(4, seed=3, spread=1.0), np.random.default_rng(4).normal(size=(4, 7))
@@ -123,7 +127,7 @@ def test_gravity_compensation_holds_the_arm_still():
     assert ((be.ee_pos - start).norm(dim=1) > 0.01).all()
 
 
-@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+@BOTH_LAYOUTS
 def test_batched_stepping_equals_a_serial_mj_step_loop_exactly(persistent: bool):
     n, steps = 6, 30
     be = weighted_backend(n, nthread=2, persistent=persistent)
@@ -188,7 +192,7 @@ def test_payload_mass_randomization_changes_gravity_per_env():
     np.testing.assert_allclose(m2.body("weight").inertia, 2.0 * m.body("weight").inertia)
 
 
-@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+@BOTH_LAYOUTS
 def test_contact_force_on_a_resting_body_is_its_weight(persistent: bool):
     spec = build_panda()
     box = spec.worldbody.add_body(name="box", pos=[0.6, 0.6, 0.05])
@@ -208,7 +212,7 @@ def test_contact_force_on_a_resting_body_is_its_weight(persistent: bool):
     np.testing.assert_allclose(be.body_pos("box")[:, 2].numpy(), 0.05, atol=2e-3)
 
 
-@pytest.mark.parametrize("persistent", [True, False], ids=["per_env_data", "per_thread_data"])
+@BOTH_LAYOUTS
 def test_free_body_reset_and_diverging_env_is_reset_not_propagated(persistent: bool):
     spec = build_panda()
     ball = spec.worldbody.add_body(name="ball", pos=[0.6, 0.0, 0.5])

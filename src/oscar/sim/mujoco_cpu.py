@@ -2,13 +2,13 @@
 
 Every `step` ends with the position and velocity stages computed at the new state
 (`stage=mjSTAGE_VEL`), so the views describe the current state, not the one a substep before.
-Up to `PERSISTENT_MAX_ENVS` envs the batch is persistent (one MjData per env), and the next step
-continues from those stages, so they cost no extra physics. Above it the batch keeps one MjData
-per thread and recomputes the two stages, because 30 kB of MjData per env no longer stays in
-cache: at 2048 envs on this machine's 2 MB L2 the persistent batch stepped at 0.76 of bare
-`Batch.step`, the per-thread one at 0.83-0.88 (benchmarks/sim_throughput.py). State fields are zero-copy torch
-views of the batch's rows; derived fields are zero-copy views of the arrays the batch copies
-out after every call.
+Up to `PERSISTENT_MAX_ENVS` envs the batch is persistent (one MjData per env), and the next
+step continues from those stages, so they cost no extra physics. Above it the batch keeps one
+MjData per thread and recomputes the two stages, because 30 kB of MjData per env no longer
+stays in cache: at 2048 envs on a 2 MB L2 the persistent batch stepped at 0.76 of bare
+`Batch.step`, the per-thread one at 0.83-0.88 (benchmarks/sim_throughput.py). State fields are
+zero-copy torch views of the batch's rows; derived fields are zero-copy views of the arrays the
+batch copies out after every call.
 
 How each quantity is obtained (all exact, checked against MuJoCo's own functions in the tests):
 
@@ -179,7 +179,6 @@ class MujocoCpuBackend(SimBackend):
             np.broadcast_to(self._subtree @ m.body_mass, (num_envs, 7)).copy()
         )
         self._diverged = torch.zeros(num_envs, dtype=torch.bool)
-        self._any_diverged = False
         self.num_diverged_total = 0
         """Diverged envs since construction, summed over steps."""
         self._cache: dict[str, torch.Tensor] = {}
@@ -278,9 +277,7 @@ class MujocoCpuBackend(SimBackend):
             and np.array_equal(warn, self._warnings)
             and (speed.max() <= self.max_joint_speed)
         ):
-            if self._any_diverged:
-                self._diverged.zero_()
-                self._any_diverged = False
+            self._diverged.zero_()
             return
         bad = (warn != self._warnings).any(axis=1)  # MuJoCo reset these envs itself
         self._warnings[:] = warn
@@ -288,8 +285,7 @@ class MujocoCpuBackend(SimBackend):
         with np.errstate(invalid="ignore"):
             bad |= ~(speed <= self.max_joint_speed)
         self._diverged[:] = torch.from_numpy(bad)
-        self._any_diverged = bool(bad.any())
-        if self._any_diverged:
+        if bad.any():
             ids = np.flatnonzero(bad)
             self.num_diverged_total += ids.size
             self.reset(ids, torch.from_numpy(np.broadcast_to(self.home_qpos, (ids.size, 7)).copy()))
