@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first, pinned to the CPU wheel, so that no dependency pulls a CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,gpu,ray]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -40,7 +40,7 @@ test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
 bench: $(STAMP)
-	for b in sim_throughput osc_tracking env_throughput scripted_policies train_iteration delan_panda; do \
+	for b in sim_throughput osc_tracking env_throughput scripted_policies train_iteration gpu_throughput; do \
 		$(PY) benchmarks/$$b.py --quick || exit 1; done
 
 clean:

@@ -16,7 +16,7 @@ its torques are held for 4 MuJoCo substeps of 5 ms):
 Commands come from a scripted outer loop: each policy step the delta command is the remaining
 pose error, normalized by the delta range (so the goal is the target itself whenever it lies
 within +-0.1 m / +-0.5 rad). robosuite 1.5.2's default OSC (kp 150, zeta 1, 500 Hz control,
-20 Hz policy) is listed next to it from shared/reference/delan-osc-anchors.md section 4.2.
+20 Hz policy) is listed next to it from docs/results/robosuite-osc.md.
 
 Usage: python benchmarks/osc_tracking.py [--quick]
 """
@@ -41,7 +41,7 @@ from oscar.sim.mujoco_cpu import MujocoCpuBackend
 SUBSTEPS = 4
 POLICY_DT = 0.02  # s
 HOME = DEFAULT_QPOS["trace"]
-ROBOSUITE = {  # robosuite 1.5.2 default OSC (kp 150, zeta 1), delan-osc-anchors.md 4.2
+ROBOSUITE = {  # robosuite 1.5.2 default OSC (kp 150, zeta 1), docs/results/robosuite-osc.md
     "step_10mm_s": 0.40,
     "step_1mm_s": 1.10,
     "circle_rms_mm_025hz": 11.6,
@@ -102,7 +102,7 @@ def step_response(variant: Variant, horizon_s: float) -> dict[str, float]:
     for k in range(steps):
         state = RobotState.from_backend(backend, clone=False)
         ctrl.set_command(command_toward(ctrl, variant, state, target, quat0), state)
-        backend.step(ctrl.torques(state), SUBSTEPS)
+        backend.step(ctrl.control(state), SUBSTEPS)
         t = (k + 1) * POLICY_DT
         err = (backend.ee_pos - target).norm(dim=-1)
         max_ori = torch.maximum(max_ori, quat_angle(backend.ee_quat, quat0))
@@ -143,7 +143,7 @@ def circle_rms(variant: Variant, freq_hz: float, periods: int, radius: float = 0
             errors.append(float((state.ee_pos - point).norm()))
             max_ori = max(max_ori, float(quat_angle(state.ee_quat, quat0).max()))
         ctrl.set_command(command_toward(ctrl, variant, state, point, quat0), state)
-        backend.step(ctrl.torques(state), SUBSTEPS)
+        backend.step(ctrl.control(state), SUBSTEPS)
     e = np.asarray(errors)
     return {
         "rms_mm": float(np.sqrt(np.mean(e**2))) * 1e3,
@@ -171,7 +171,7 @@ def call_cost_us_per_env(name: str, num_envs: int, repeats: int, threads: int) -
         for i in range(repeats + 2):
             t0 = time.perf_counter()
             ctrl.set_command(command, state)
-            ctrl.torques(state, dynamics)
+            ctrl.control(state, dynamics)
             if i >= 2:  # warm-up
                 times.append(time.perf_counter() - t0)
     finally:

@@ -12,10 +12,11 @@ import argparse
 
 import torch
 
-from oscar.tasks import EnvConfig, make_env
-from oscar.tasks.pour import offset_expert, pour_expert, pour_metrics
-from oscar.tasks.push import push_expert, push_metrics
-from oscar.tasks.scripted import random_policy, rollout_metric, trace_expert
+from oscar.tasks import EnvConfig, make_env, run_episodes
+from oscar.tasks.pour import offset_expert, pour_expert
+from oscar.tasks.push import PushExpert
+from oscar.tasks.scripted import random_policy
+from oscar.tasks.trace import trace_expert
 
 
 def main() -> None:
@@ -32,7 +33,7 @@ def main() -> None:
         ("trace", "train", "osc", random_policy, "random"),
     ):
         env = make_env(task, dist, EnvConfig(num_envs=n, controller=ctrl, seed=0))
-        err = rollout_metric(env, policy, key="tracking_error_mm")
+        err = run_episodes(env, policy).metrics["tracking_error_mm"]
         rows.append((task, dist, ctrl, name, err.mean().item(), err.std().item()))
     print(
         f"{'task':>6} {'distribution':>12} {'controller':>10} {'policy':>9} {'error mm':>9} {'std':>7}"
@@ -41,14 +42,14 @@ def main() -> None:
     for task, dist, ctrl, name, mean, std in rows:
         print(f"{task:>6} {dist:>12} {ctrl:>10} {name:>9} {mean:>9.1f} {std:>7.1f}")
     push_rows = []
-    for dist, policy, name in (
-        ("train", push_expert, "scripted"),
-        ("zero_shot", push_expert, "scripted"),
-        ("finetune", push_expert, "scripted"),
-        ("train", random_policy, "random"),
+    for dist, make_policy, name in (  # the pusher is stateful: one per env
+        ("train", PushExpert, "scripted"),
+        ("zero_shot", PushExpert, "scripted"),
+        ("finetune", PushExpert, "scripted"),
+        ("train", lambda env: random_policy, "random"),
     ):
         env = make_env("push", dist, EnvConfig(num_envs=n, controller="osc", seed=0))
-        m = push_metrics(env, policy)
+        m = run_episodes(env, make_policy(env)).metrics
         push_rows.append((dist, name, m["completed"].mean().item(), m["completed"].std().item(),
                           m["goal"].mean().item(), m["fell"].mean().item()))  # fmt: skip
     head = ("task", "distribution", "controller", "policy", "completed", "std", "goal", "fell")
@@ -65,7 +66,7 @@ def main() -> None:
         ("train", random_policy, "random"),
     ):
         env = make_env("pour", dist, EnvConfig(num_envs=n, controller="osc", seed=0))
-        m = pour_metrics(env, policy)
+        m = run_episodes(env, policy).metrics
         pour_rows.append((dist, name, m["fill_fraction"].mean().item(), m["fill_fraction"].std().item(),
                           m["miss_fraction"].mean().item(), m["cup_upright"].mean().item()))  # fmt: skip
     head = ("task", "distribution", "controller", "policy", "filled", "std", "missed", "upright")

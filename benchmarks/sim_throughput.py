@@ -38,6 +38,7 @@ from mujoco.batch import Batch
 
 from oscar.robot.panda import DEFAULT_QPOS, build_panda
 from oscar.robot.payloads import attach_weight
+from oscar.sim.backend import SimBackend
 from oscar.sim.mujoco_cpu import MujocoCpuBackend
 
 SUBSTEPS = 4
@@ -51,7 +52,7 @@ def scene() -> mujoco.MjSpec:
     return spec
 
 
-def time_backend(be: MujocoCpuBackend, steps: int) -> float:
+def time_backend(be: SimBackend, steps: int) -> float:
     """Seconds per policy step."""
     home = torch.from_numpy(DEFAULT_QPOS["trace"])
     ctrl = be.gravity.clone()

@@ -18,8 +18,8 @@ import time
 
 import torch
 
-from oscar.rl.config import TrainConfig, preset, to_rsl_rl_dict
-from oscar.rl.runner import OscarRunner, build_env
+from oscar.rl.config import TrainConfig, preset
+from oscar.rl.runner import OscarRunner, build_run
 
 
 def iteration_times(runners: dict[str, OscarRunner], rounds: int) -> dict[str, list[dict]]:
@@ -62,7 +62,7 @@ def main() -> None:
     runners = {}
     for name, cfg in configs.items():
         torch.manual_seed(cfg.seed)
-        runners[name] = OscarRunner(build_env(cfg), to_rsl_rl_dict(cfg), log_dir=None)
+        runners[name] = build_run(cfg).runner(cfg, log_dir=None)
     times = iteration_times(runners, n_it)
     samples = configs["osc"].ppo.num_steps_per_env * args.envs
     rows = {}

@@ -5,6 +5,7 @@ oscar train --task trace --controller oscar --pretrained RUN
 oscar finetune RUN --distribution finetune --num-envs 4
 oscar eval RUN --distribution zero_shot --episodes 40 [--video out.mp4]
 oscar demo                                              simulator and tracing demos
+oscar experiment list|run|status|report                 grids of the above (oscar.experiments)
 """
 
 from __future__ import annotations
@@ -13,13 +14,13 @@ import dataclasses
 import json
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import tyro
 
 from oscar.demos.hold_pose import HoldPoseDemoConfig, run_hold_pose
 from oscar.demos.trace import TraceDemoConfig, run_trace_demo
+from oscar.experiments.command import ExperimentArgs
 from oscar.experiments.quick import QuickConfig
 
 
@@ -28,7 +29,7 @@ class RunArgs:
     """Options every training run shares."""
 
     preset: Literal["quick", "paper"] = "quick"
-    """quick: this CPU, minutes; paper: 2048 envs and the original's iterations (a GPU)."""
+    """quick: small sizes for a CPU; paper: 2048 envs and the original's iterations (a GPU)."""
     iterations: int | None = None
     """Total PPO iterations (the preset's if not given)."""
     num_envs: int | None = None
@@ -40,7 +41,8 @@ class RunArgs:
     resume: bool = False
     """Continue the run in --run-dir where it stopped."""
     torch_threads: int = 1
-    """Torch threads for the updates (0: all cores; 1 is fastest on a busy 2-core CPU)."""
+    """Torch threads for the updates (0: all cores; 1 keeps torch's OpenMP workers from
+    spin-waiting beside the simulator's threads, docs/results/notes.md)."""
 
 
 @dataclass
@@ -109,19 +111,19 @@ class EvalArgs:
 
 
 def pretrain(args: PretrainArgs) -> None:
-    from oscar.rl.config import preset
+    from oscar.rl.phases import PRETRAIN_TASK, run_config
     from oscar.rl.runner import train
 
-    cfg = preset(args.preset, task="pretrain", controller="oscar", phase="pretrain", seed=args.seed,
-                 torch_threads=args.torch_threads)  # fmt: skip
+    cfg = run_config(args.preset, PRETRAIN_TASK, seed=args.seed, torch_threads=args.torch_threads)
     cfg = _sized(cfg, args)
     train(cfg, resume=args.resume)
 
 
 def train_cmd(args: TrainArgs) -> None:
     from oscar.controllers import controller_names
-    from oscar.rl.config import preset
-    from oscar.rl.runner import RunError, train
+    from oscar.rl.phases import run_config
+    from oscar.rl.runner import train
+    from oscar.rl.runs import RunError
     from oscar.tasks import task_names
 
     if args.task not in task_names():
@@ -130,10 +132,8 @@ def train_cmd(args: TrainArgs) -> None:
         raise RunError(f"unknown controller {args.controller!r}; valid: {controller_names()}")
     if args.pretrained is not None and args.controller != "oscar":
         raise RunError("--pretrained only applies to --controller oscar")
-    cfg = preset(args.preset, task=args.task, controller=args.controller, seed=args.seed,
-                 pretrained=args.pretrained,
-                 phase="pretrain" if args.task == "pretrain" else "train",
-                 torch_threads=args.torch_threads)  # fmt: skip
+    cfg = run_config(args.preset, args.task, controller=args.controller, seed=args.seed,
+                     pretrained=args.pretrained, torch_threads=args.torch_threads)  # fmt: skip
     cfg.dynamics = dataclasses.replace(
         cfg.dynamics,
         residual=args.residual,
@@ -151,23 +151,11 @@ def train_cmd(args: TrainArgs) -> None:
 
 
 def finetune(args: FinetuneArgs) -> None:
-    from oscar.rl.config import finetune_ppo
-    from oscar.rl.runner import load_config, train
+    from oscar.rl.phases import finetune_config
+    from oscar.rl.runner import train
 
-    source = load_config(Path(args.run))
-    run_dir = args.run_dir or str(Path(args.run) / f"finetune_{args.distribution}")
-    cfg = dataclasses.replace(
-        source,
-        phase="finetune",
-        distribution=args.distribution,
-        num_envs=args.num_envs,
-        iterations=args.iterations,
-        ppo=finetune_ppo(source.ppo),
-        init_from=str(args.run),
-        pretrained=None,  # the dynamics model comes with the checkpoint
-        run_dir=run_dir,
-    )
-    train(cfg)
+    train(finetune_config(args.run, args.distribution, args.num_envs, args.iterations,
+                          args.run_dir))  # fmt: skip
 
 
 def evaluate_cmd(args: EvalArgs) -> None:
@@ -192,6 +180,13 @@ def demo(cfg: HoldPoseDemoConfig) -> None:
     run_trace_demo(TraceDemoConfig(out=cfg.out, video=cfg.video, seed=cfg.seed))
 
 
+def experiment(args: ExperimentArgs) -> None:
+    """Experiment grids (`oscar.experiments.command`)."""
+    from oscar.experiments.command import experiment as run_experiment
+
+    run_experiment(args)
+
+
 def _sized(cfg, args: RunArgs):
     """The preset's config with the sizes the command line gives."""
     changes = {
@@ -209,6 +204,7 @@ COMMANDS = {  # name: (options, job)
     "eval": (EvalArgs, evaluate_cmd),
     "demo": (HoldPoseDemoConfig, demo),
     "quick": (QuickConfig, quick),
+    "experiment": (ExperimentArgs, experiment),
 }
 
 
@@ -217,7 +213,7 @@ def main(argv: list[str] | None = None) -> None:
     (OSCAR_DEBUG=1 shows the traceback)."""
     import os
 
-    from oscar.rl.runner import RunError
+    from oscar.rl.runs import RunError
 
     args = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in COMMANDS.items()}, args=argv)
     job = next(v[1] for v in COMMANDS.values() if isinstance(args, v[0]))

@@ -57,7 +57,7 @@ def rollout(
         state = RobotState.from_backend(backend)
         ctrl.set_command(command(state, k), state)
         dyn = dynamics(state) if dynamics is not None else None
-        backend.step(ctrl.torques(state, dyn), SUBSTEPS)
+        backend.step(ctrl.control(state, dyn), SUBSTEPS)
         out.append(record(backend))
     return out
 

@@ -28,6 +28,8 @@ EXPECTED = {  # name: (command dim, output, gravcomp, physical low, physical hig
             [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6),
     "oscar": (18, "torque", False, [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
               [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6),
+    "osc_nominal": (18, "torque", False, [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
+                    [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6),
 }  # fmt: skip
 
 
@@ -69,7 +71,7 @@ def test_bad_shapes_and_configs_raise():
     with pytest.raises(ValueError, match=r"\(2, 6\)"):
         ctrl.set_command(torch.zeros(2, 18), be_state)
     with pytest.raises(ValueError, match=r"state.q must have shape \(2, 7\)"):
-        ctrl.torques(RobotState(*(torch.zeros(3, 7),) * 9))
+        ctrl.control(RobotState(*(torch.zeros(3, 7),) * 9))
     with pytest.raises(ValueError, match="compensation"):
         make_controller("osc", OSCConfig(compensation="coriolis"))
     with pytest.raises(ValueError, match="impedance"):
@@ -87,7 +89,7 @@ def test_oscar_requires_a_dynamics_model(sim):
     ctrl = make_controller("oscar", num_envs=2)
     assert ctrl.uses_dynamics_model and not make_controller("osc").uses_dynamics_model
     with pytest.raises(ValueError, match="needs a dynamics model"):
-        ctrl.torques(RobotState.from_backend(be))
+        ctrl.control(RobotState.from_backend(be))
 
 
 def test_state_snapshot_is_a_copy_of_the_backend_views(sim):
@@ -161,7 +163,7 @@ def test_reset_holds_the_current_state(sim, name):
     be = sim.make_backend(2, actuation, qpos=sim.random_poses(2, seed=3))
     state = RobotState.from_backend(be)
     ctrl.reset(state=state)
-    out = ctrl.torques(state, TrueDynamics(state))
+    out = ctrl.control(state, TrueDynamics(state))
     if ctrl.output == "position":
         torch.testing.assert_close(out, state.q)
     elif name == "joint_torque":
@@ -173,7 +175,7 @@ def test_reset_holds_the_current_state(sim, name):
                                                    nullspace=False), num_envs=2)  # fmt: skip
         lam_free.reset(state=state)
         comp = state.bias if ctrl.config.compensation == "bias" else state.gravity
-        torch.testing.assert_close(lam_free.torques(state, TrueDynamics(state)), comp)
+        torch.testing.assert_close(lam_free.control(state, TrueDynamics(state)), comp)
 
 
 def test_reset_of_some_envs_keeps_the_others_goals(sim):
@@ -188,7 +190,7 @@ def test_reset_of_some_envs_keeps_the_others_goals(sim):
     moved = sim.random_poses(3, seed=5)
     be.reset(torch.tensor([1]), torch.tensor(moved[1:2]))
     new = RobotState.from_backend(be)
-    ctrl.torques(new)
+    ctrl.control(new)
     torch.testing.assert_close(ctrl.goal_pos[[0, 2]], goal[[0, 2]])
     torch.testing.assert_close(ctrl.goal_pos[1], new.ee_pos[1])
     torch.testing.assert_close(ctrl.kp[1], torch.full((6,), 150.0, dtype=torch.float64))

@@ -132,7 +132,7 @@ def test_commanded_task_acceleration_is_what_mujoco_produces(sim, compensation):
     gains = torch.tensor([60.0, 120.0, 200.0, 90.0, 150.0, 250.0] + [0.8, 1.0, 1.2, 0.5, 1.5, 1.0])
     delta = torch.tensor([0.01, -0.008, 0.012, 0.03, -0.02, 0.025])  # small: no torque clipping
     ctrl.set_command(ctrl.normalize_command(torch.cat((delta, gains)).double().expand(n, 18)), s)
-    tau = ctrl.torques(s)
+    tau = ctrl.control(s)
     assert (tau.abs() < 0.95 * torch.tensor(TORQUE_LIMIT)).all()  # not clipped
     kp, zeta = gains[:6].double(), gains[6:].double()
     expect = kp * delta.double() - 2 * zeta * kp.sqrt() * s.ee_vel
@@ -154,7 +154,7 @@ def test_posture_term_pulls_toward_the_rest_pose_in_the_null_space(sim):
         "osc_fixed", OSCConfig(impedance="fixed", compensation="none"), num_envs=4
     )
     ctrl.reset(state=s)
-    tau = ctrl.torques(s)
+    tau = ctrl.control(s)
     lam = task_space_inertia(s.jacobian, s.mass_matrix)
     rest = torch.tensor(ctrl.config.rest_qpos, dtype=torch.float64)
     a_null = 10.0 * wrap_angle(rest - s.q)
@@ -185,10 +185,10 @@ def test_oscar_with_the_oracle_is_osc_with_bias_compensation(sim):
     cmd = torch.rand(4, 18, generator=torch.Generator().manual_seed(1), dtype=torch.float64) * 2 - 1
     for c in (osc, oscar):
         c.set_command(cmd, s)
-    torch.testing.assert_close(oscar.torques(s, TrueDynamics(s)), osc.torques(s), atol=0, rtol=0)
+    torch.testing.assert_close(oscar.control(s, TrueDynamics(s)), osc.control(s), atol=0, rtol=0)
     # and with a model evaluated by MuJoCo at the queried q, to numerical precision
     be = sim.make_backend(4)
-    torch.testing.assert_close(oscar.torques(s, sim.MujocoDynamics(be.model)), osc.torques(s),
+    torch.testing.assert_close(oscar.control(s, sim.MujocoDynamics(be.model)), osc.control(s),
                                atol=1e-9, rtol=0)  # fmt: skip
 
 
@@ -200,7 +200,7 @@ def test_default_osc_is_regularized_at_a_singular_pose(sim):
                            num_envs=2)  # fmt: skip
     delta = torch.tensor([0.05, 0.05, 0.05, 0.2, 0.2, 0.2], dtype=torch.float64).expand(2, 6)
     ctrl.set_command(ctrl.normalize_command(delta), s)
-    tau = ctrl.torques(s).norm(dim=-1)
+    tau = ctrl.control(s).norm(dim=-1)
     assert tau[0] < 2.0 * tau[1]
 
 
@@ -212,7 +212,7 @@ def test_ik_is_one_damped_least_squares_step(sim):
     delta = torch.tensor([[0.002, -0.0015, 0.001, 0.005, -0.004, 0.003]], dtype=torch.float64)
     delta = delta * torch.tensor([[1.0], [-1.0], [0.5]], dtype=torch.float64)
     ctrl.set_command(ctrl.normalize_command(delta), s)
-    target = ctrl.torques(s)
+    target = ctrl.control(s)
     j = s.jacobian
     lam2 = 0.05**2
     expect = s.q + (
@@ -262,10 +262,10 @@ def test_oscar_reads_its_dynamics_only_from_the_model(sim):
     osc.set_command(cmd, s)
     oscar.set_command(cmd, blind)
     ref = sim.MujocoDynamics(sim.make_backend(1).model)
-    torch.testing.assert_close(oscar.torques(blind, ref), osc.torques(s), atol=1e-9, rtol=0)
+    torch.testing.assert_close(oscar.control(blind, ref), osc.control(s), atol=1e-9, rtol=0)
     # a wrong model gives the law evaluated on that model, not the truth
     wrong = ScaledModel(ref, 2.0)
-    tau = oscar.torques(blind, wrong)
+    tau = oscar.control(blind, wrong)
     m2 = wrong.mass_matrix(s.q)
     lam = task_space_inertia(s.jacobian, m2)
     err = torch.cat((oscar.goal_pos - s.ee_pos, orientation_error(oscar.goal_quat, s.ee_quat)), -1)
@@ -276,4 +276,4 @@ def test_oscar_reads_its_dynamics_only_from_the_model(sim):
     ) + wrong.gravity(s.q)
     expect = expect.clamp(-torch.tensor(TORQUE_LIMIT), torch.tensor(TORQUE_LIMIT))
     torch.testing.assert_close(tau, expect)
-    assert (tau - osc.torques(s)).abs().max() > 1.0
+    assert (tau - osc.control(s)).abs().max() > 1.0

@@ -68,7 +68,7 @@ def test_reset_restarts_only_those_envs():
     torch.testing.assert_close(est.estimate, ramp.expand(3, 2))
     # env 1 is reset to rest: its next difference is taken from there, the others go on
     est.reset([1], torch.zeros(1, 2, dtype=torch.float64))
-    assert est.steps.tolist() == [3, 0, 3] and est.valid().tolist() == [True, False, True]
+    assert est.steps.tolist() == [3, 0, 3]
     qd = ramp.expand(3, 2) * 4 * DT
     out = est.update(qd.clone())
     torch.testing.assert_close(out[[0, 2]], ramp.expand(2, 2))

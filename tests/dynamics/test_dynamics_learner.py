@@ -8,6 +8,8 @@ import torch
 from oscar.dynamics.learner import DynamicsLearner, LearnerConfig, RunningMoments
 from oscar.robot.panda import VELOCITY_LIMIT
 
+PANDA_LIMIT = tuple(VELOCITY_LIMIT.tolist())  # the stock config has none: the robot sets it
+
 
 def batch_of(random_states, b=64, seed=1, dtype=torch.float32):
     q, qd, qdd, tau = random_states(b, dtype=dtype, seed=seed)
@@ -69,7 +71,7 @@ def test_frozen_base_stays_bit_for_bit(make_model, random_states):
 
 def test_samples_over_the_velocity_limit_are_masked(make_model, random_states):
     model = make_model("base", dtype=torch.float32)
-    learner = DynamicsLearner(model, LearnerConfig())
+    learner = DynamicsLearner(model, LearnerConfig(velocity_limit=PANDA_LIMIT))
     good = batch_of(random_states, b=32)
     bad = batch_of(random_states, b=8, seed=5)
     bad["qd"][:, 4] = float(VELOCITY_LIMIT[4]) * 1.01  # one joint just over its limit
@@ -127,22 +129,22 @@ def test_bad_batches_and_frozen_models_are_reported(make_model, random_states):
         DynamicsLearner(frozen).update(batch)
 
 
-def test_config_factories_return_fresh_variants():
-    from oscar.dynamics.model import (
-        additive_residual_config,
-        no_extrinsics_config,
-        no_residual_freeze_config,
-        oscar_config,
-        pretrain_config,
-    )
+def test_model_variants_are_fresh_configs():
+    from oscar.dynamics.model import MODEL_VARIANTS, model_variant
 
-    a, b = oscar_config(), oscar_config()
+    a, b = model_variant("oscar"), model_variant("oscar")
     assert a is not b and a.base is not b.base  # no shared mutable defaults
     assert (a.use_residual, a.use_extrinsics, a.freeze_base) == (True, True, True)
-    assert additive_residual_config().residual == "additive"
-    assert not no_extrinsics_config().use_extrinsics and no_extrinsics_config().use_residual
-    assert no_residual_freeze_config().freeze_base and not pretrain_config().freeze_base
-    assert oscar_config(freeze_base=False).freeze_base is False
+    assert a.residual == "multiplicative"
+    assert model_variant("additive_residual").residual == "additive"
+    no_z = model_variant("no_extrinsics")
+    assert not no_z.use_extrinsics and no_z.use_residual
+    assert model_variant("no_residual_freeze").freeze_base and not model_variant("base").freeze_base
+    assert not model_variant("no_residual_finetune").use_residual
+    assert model_variant("oscar", freeze_base=False).freeze_base is False
+    assert set(MODEL_VARIANTS) >= {"base", "oscar", "additive_residual", "no_extrinsics"}
+    with pytest.raises(ValueError, match="unknown model variant 'osc'; valid: \\['additive"):
+        model_variant("osc")
 
 
 @pytest.mark.slow

@@ -95,3 +95,15 @@ def test_latent_has_no_q_derivative_and_still_learns(make_model, random_states, 
     changed = [not torch.equal(a, b) for a, b in zip(enc_before, model.encoder.parameters(),
                                                       strict=True)]  # fmt: skip
     assert all(changed)
+
+
+def test_a_window_length_mismatch_is_an_error_at_construction(make_model):
+    from oscar.dynamics.conditioned import ConditionedDynamics
+
+    model = make_model("mult_free_z")  # its encoder reads 5-step windows
+    with pytest.raises(
+        ValueError, match="windows of 25 steps, but the dynamics model's .* reads 5"
+    ):
+        ConditionedDynamics(model, history_length=25)
+    ConditionedDynamics(model, history_length=5)
+    ConditionedDynamics(make_model("base"), history_length=25)  # no encoder reads no window

@@ -1,18 +1,17 @@
-"""Training the DeLaN base on the closed-form two-link arm reaches the accuracy targets."""
+"""Fitting the DeLaN base to the closed-form two-link arm with the library's stock offline
+settings (`fit` with `pretrain_learner_config()`, nothing robot-specific) reaches the accuracy
+targets: held-out torque nMSE below 1e-3, relative error of H below 2 %, gravity and Coriolis
+terms separately close to the closed form."""
 
 import torch
 
+from oscar.dynamics import FitConfig, fit
 from oscar.dynamics.delan import DelanConfig
-from oscar.dynamics.learner import (
-    DynamicsLearner,
-    LearnerConfig,
-    normalized_mse,
-    relative_frobenius,
-)
+from oscar.dynamics.learner import normalized_mse, pretrain_learner_config, relative_frobenius
 from oscar.dynamics.model import DynamicsModel, DynamicsModelConfig
 from oscar.dynamics.twolink import TwoLinkArm
 
-STEPS = 2500  # ~10-20 s on one core; the benchmark runs the full-size version
+STEPS = 1500  # ~10-20 s on one core; the study (oscar.experiments.studies.delan_panda) runs more
 
 
 def test_two_link_torque_and_mass_matrix_targets():
@@ -22,14 +21,10 @@ def test_two_link_torque_and_mass_matrix_targets():
     train, test = arm.sample(20000, g), arm.sample(4000, g)
     cfg = DynamicsModelConfig(num_joints=2, base=DelanConfig(hidden=64, depth=2))
     model = DynamicsModel(cfg)
-    learner = DynamicsLearner(model, LearnerConfig(lr=3e-3, velocity_limit=None, max_grad_norm=0))
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(learner.optimizer, STEPS, 3e-5)
     with torch.no_grad():
         before = normalized_mse(model.inverse(test["q"], test["qd"], test["qdd"]), test["tau"])
-    for _ in range(STEPS):
-        idx = torch.randint(0, 20000, (512,), generator=g)
-        learner.update({k: v[idx] for k, v in train.items()})
-        schedule.step()
+    result = fit(model, train, FitConfig(steps=STEPS, seed=1), pretrain_learner_config())
+    assert result.steps == STEPS and result.learner.updates == STEPS
     q, qd, qdd = test["q"], test["qd"], test["qdd"]
     with torch.no_grad():
         nmse = normalized_mse(model.inverse(q, qd, qdd), test["tau"])

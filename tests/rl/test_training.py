@@ -17,7 +17,9 @@ from oscar.rl.config import (
     to_rsl_rl_dict,
 )
 from oscar.rl.evaluate import evaluate
-from oscar.rl.runner import OscarRunner, RunError, build_env, latest_checkpoint, load_config, train
+from oscar.rl.ppo import OscarPPO
+from oscar.rl.runner import build_run, train
+from oscar.rl.runs import RunError, latest_checkpoint, load_config
 
 TINY = PPOConfig(num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=2, save_interval=1)
 
@@ -46,8 +48,8 @@ def test_pretrain_then_frozen_base_is_bit_for_bit_unchanged_while_the_residual_l
     after = torch.load(latest_checkpoint(run), weights_only=False)["dynamics_learner"]["model"]
     base_keys = [k for k in after if k.startswith("base.")]
     assert base_keys and all(torch.equal(after[k], base[k]) for k in base_keys)
-    env = build_env(load_config(run))  # the same architecture, fresh (untrained) residual
-    fresh = env.dynamics_model.state_dict()
+    setup = build_run(load_config(run))  # the same architecture, fresh (untrained) residual
+    fresh = setup.model.state_dict()
     residual = [k for k in after if k.startswith("residual.") and after[k].is_floating_point()]
     assert residual and any(not torch.equal(after[k], fresh[k]) for k in residual)
 
@@ -86,8 +88,7 @@ def test_same_seed_reproduces_the_first_iterations(tmp_path):
 
 
 def test_eval_writes_the_metric_of_the_requested_distribution(tmp_path):
-    cfg = dataclasses.replace(tiny(tmp_path, "ev", controller="osc_fixed"))
-    run = train(cfg)
+    run = train(tiny(tmp_path, "ev", controller="osc_fixed"))
     summary = evaluate(run, "zero_shot", episodes=2, num_envs=2)
     table = json.loads((run / "eval.json").read_text())
     assert set(table) == {"zero_shot"} and table["zero_shot"]["episodes"] == 2
@@ -155,9 +156,10 @@ def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(t
 
 
 def test_rsl_rl_dict_is_fresh_and_uses_the_subclass():
+    from rsl_rl.utils import resolve_callable
+
     cfg = TrainConfig()
     d1, d2 = to_rsl_rl_dict(cfg), to_rsl_rl_dict(cfg)
     d1["algorithm"]["learning_rate"] = 1.0
     assert d2["algorithm"]["learning_rate"] == 3e-4
-    assert d2["algorithm"]["class_name"] == "oscar.rl.ppo:OscarPPO"
-    assert OscarRunner is not None
+    assert resolve_callable(d2["algorithm"]["class_name"]) is OscarPPO

@@ -168,6 +168,7 @@ def test_randomizing_one_envs_damping_changes_only_that_env():
 
     before = run()
     be.set_dof_params("dof_damping", torch.tensor([2]), torch.full((1, 7), 5.0))
+    be.commit_model(torch.tensor([2]))
     after = run()
     assert torch.equal(after[[0, 1, 3]], before[[0, 1, 3]])
     assert not torch.allclose(after[2], before[2], atol=1e-3)
@@ -180,6 +181,7 @@ def test_payload_mass_randomization_changes_gravity_per_env():
     be.reset(torch.arange(3), torch.from_numpy(np.broadcast_to(HOME, (3, 7)).copy()))
     g0 = be.gravity.clone()
     be.set_body_mass(torch.tensor([1]), "weight", torch.tensor([2.0]))
+    be.commit_model(torch.tensor([1]))
     be.forward()
     assert torch.equal(be.gravity[[0, 2]], g0[[0, 2]])
     m, d = single(be, HOME)
@@ -274,6 +276,7 @@ def test_per_env_and_per_thread_batches_agree_and_checkpoint_into_each_other():
     assert [be.persistent for be in pair] == [True, False]
     for be in pair:
         be.set_dof_params("dof_damping", torch.arange(n), damping)
+        be.commit_model(torch.arange(n))
         be.reset(torch.arange(n), q)
         for t in range(10):
             be.step(be.gravity + 0.5 * np.sin(t), substeps=4)

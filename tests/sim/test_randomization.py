@@ -30,10 +30,11 @@ def test_sampled_parameters_reach_the_models_and_are_resampled_at_reset():
     gen = torch.Generator().manual_seed(1)
     ids = torch.arange(n)
     first = apply_joint_randomization(be, ids, cfg, gen)
+    be.commit_model(ids)
     for name in ("friction", "damping", "armature"):
         assert getattr(cfg, name).contains(first[name])
         assert first[name].unique().numel() == n * 7  # differ between envs and joints
-    assert cfg.min_inertia.contains(first["min_inertia"])
+    assert cfg.inertia_offset.contains(first["inertia_offset"])
     links = [be.model.body(x).id for x in LINK_NAMES[1:]]
     for env in (0, 4):
         m = be.env_model(env)
@@ -41,7 +42,8 @@ def test_sampled_parameters_reach_the_models_and_are_resampled_at_reset():
         np.testing.assert_allclose(m.dof_frictionloss[:7], first["friction"][env].numpy())
         np.testing.assert_allclose(m.dof_armature[:7], first["armature"][env].numpy())
         np.testing.assert_allclose(
-            m.body_inertia[links], be.model.body_inertia[links] + first["min_inertia"][env].item()
+            m.body_inertia[links],
+            be.model.body_inertia[links] + first["inertia_offset"][env].item(),
         )
         # the armature is in MuJoCo's mass matrix
         d = mujoco.MjData(m)
@@ -52,6 +54,7 @@ def test_sampled_parameters_reach_the_models_and_are_resampled_at_reset():
         be.reset(torch.tensor([env]), torch.from_numpy(DEFAULT_QPOS["trace"][None]))
         np.testing.assert_allclose(be.mass_matrix[env].numpy(), full, rtol=1e-12)
     second = apply_joint_randomization(be, torch.tensor([0, 1]), cfg, gen)
+    be.commit_model(torch.tensor([0, 1]))
     assert not torch.equal(second["damping"], first["damping"][:2])
     np.testing.assert_allclose(be.env_model(0).dof_damping[:7], second["damping"][0].numpy())
     np.testing.assert_allclose(be.env_model(2).dof_damping[:7], first["damping"][2].numpy())
@@ -60,7 +63,7 @@ def test_sampled_parameters_reach_the_models_and_are_resampled_at_reset():
 def test_named_distributions():
     assert joint_randomization("pretrain").damping.high == 0.001
     ood = joint_randomization("zero_shot")
-    assert (ood.friction.low, ood.damping.low, ood.armature.low, ood.min_inertia.low) == (
+    assert (ood.friction.low, ood.damping.low, ood.armature.low, ood.inertia_offset.low) == (
         0.01,
         0.1,
         0.005,

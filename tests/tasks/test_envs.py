@@ -7,8 +7,16 @@ import torch
 from tensordict import TensorDict
 
 from oscar.controllers import controller_names
-from oscar.tasks import EnvConfig, distributions, make_env, task_config, task_names
-from oscar.tasks.scripted import random_policy, rollout_metric, trace_expert
+from oscar.tasks import (
+    EnvConfig,
+    distributions,
+    make_env,
+    run_episodes,
+    task_config,
+    task_names,
+)
+from oscar.tasks.scripted import random_policy
+from oscar.tasks.trace import trace_expert
 
 SWEEP = [(t, d, c) for t in task_names() for d in distributions(t) for c in controller_names()]
 
@@ -73,8 +81,8 @@ def test_randomization_per_env_in_range_and_resampled_at_reset():
     assert t.joints.damping.contains(before["damping"]) and t.joints.friction.contains(
         before["friction"]
     )
-    assert t.joints.armature.contains(before["armature"]) and t.joints.min_inertia.contains(
-        before["min_inertia"]
+    assert t.joints.armature.contains(before["armature"]) and t.joints.inertia_offset.contains(
+        before["inertia_offset"]
     )
     assert before["damping"].unique().numel() == 8 * 7
     lo, hi = (t.ball_density.low, t.ball_density.high)
@@ -103,18 +111,18 @@ def test_ball_starts_inside_the_closed_pitcher_and_stays_there():
 
 def test_scripted_osc_tracks_train_circles_random_does_not_and_zero_shot_is_harder():
     n = 12
-    expert = rollout_metric(
+    expert = run_episodes(
         make_env("trace", "train", EnvConfig(num_envs=n, controller="osc", seed=1)), trace_expert
-    )
+    ).metrics["tracking_error_mm"]
     assert expert.mean() < 20.0, expert
-    rand = rollout_metric(
+    rand = run_episodes(
         make_env("trace", "train", EnvConfig(num_envs=n, controller="osc", seed=1)), random_policy
-    )
+    ).metrics["tracking_error_mm"]
     assert rand.mean() > 5 * expert.mean()
-    ood = rollout_metric(
+    ood = run_episodes(
         make_env("trace", "zero_shot", EnvConfig(num_envs=n, controller="osc", seed=1)),
         trace_expert,
-    )
+    ).metrics["tracking_error_mm"]
     assert ood.mean() > expert.mean()
 
 

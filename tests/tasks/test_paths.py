@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from oscar.controllers.rotations import quat_to_matrix
-from oscar.tasks.paths import (
+from oscar.tasks.trace.paths import (
     CircleConfig,
     CursiveConfig,
     SquareConfig,

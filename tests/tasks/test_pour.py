@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from oscar.controllers.rotations import orientation_error, quat_to_matrix
-from oscar.tasks import EnvConfig, make_env, task_config
+from oscar.tasks import EnvConfig, make_env, run_episodes, task_config
 from oscar.tasks.pour import (
     TABLE_TOP,
     PourEnv,
@@ -19,8 +19,8 @@ from oscar.tasks.pour import (
     pour_config,
     pour_expert,
 )
-from oscar.tasks.pour_cup import CupIndex, add_cup, cup_fields, pack_balls
-from oscar.tasks.scripted import osc_command, rollout_metric
+from oscar.tasks.pour.cup import CupIndex, add_cup, cup_fields, pack_balls
+from oscar.tasks.scripted import osc_command
 
 UP = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=torch.float64)
 
@@ -172,7 +172,7 @@ def test_cup_sizes_and_ball_densities_are_drawn_fresh_at_every_reset():
         assert rng.contains(now) and now.unique().numel() == 6 and not torch.equal(before, now)
     wall0 = be.model.geom("cup_wall0").id
     torch.testing.assert_close(
-        torch.from_numpy(be.model_field("geom_pos")[:, wall0, 0].copy()),
+        be.model_field("geom_pos")[:, wall0, 0].clone(),
         env.cup_radius + t.cup_wall / 2,
     )
     mass = env.ball_density * 4 / 3 * math.pi * t.ball_radius**3
@@ -215,7 +215,7 @@ def test_no_ball_leaves_the_held_pitcher_in_three_seconds(distribution, noise):
 
 
 def test_scripted_pour_fills_the_train_cup():
-    fill = rollout_metric(make(n=6, seed=1), pour_expert, key="fill_fraction")
+    fill = run_episodes(make(n=6, seed=1), pour_expert).metrics["fill_fraction"]
     assert fill.mean() > 0.6, fill
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from mujoco.batch import Batch
 
-from oscar.tasks import EnvConfig, make_env
+from oscar.tasks import EnvConfig, make_env, run_episodes
 from oscar.tasks.push import (
     ARM_BODIES,
     TILE_HALF_HEIGHT,
@@ -17,11 +17,10 @@ from oscar.tasks.push import (
     PushExpert,
     goal_platform_pos,
     push_config,
-    push_expert,
     sample_bend_paths,
     tile_centers,
 )
-from oscar.tasks.scripted import osc_command, rollout_metric
+from oscar.tasks.scripted import osc_command
 
 
 def gen(seed: int = 0) -> torch.Generator:
@@ -361,9 +360,11 @@ def test_pressing_down_on_the_puck_is_seen_by_the_pair_sensor_not_by_the_net_for
 
 def test_scripted_pusher_completes_most_of_the_train_path_and_less_zero_shot():
     n = 6
-    train = rollout_metric(make(n=n, seed=1), push_expert, key="completed")
+    env = make(n=n, seed=1)
+    train = run_episodes(env, PushExpert(env)).metrics["completed"]
     assert train.mean() >= 0.6, train
-    ood = rollout_metric(make("zero_shot", n=n, seed=1), push_expert, key="completed")
+    env = make("zero_shot", n=n, seed=1)
+    ood = run_episodes(env, PushExpert(env)).metrics["completed"]
     assert ood.mean() < train.mean()
 
 

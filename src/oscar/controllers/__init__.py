@@ -7,7 +7,7 @@ build them by name with `make_controller`.
 
 from oscar.controllers.base import (
     Controller,
-    DynamicsModel,
+    DynamicsSource,
     RobotState,
     TrueDynamics,
 )
@@ -40,7 +40,7 @@ from oscar.controllers.registry import (
 __all__ = [
     "CONTROLLERS",
     "Controller",
-    "DynamicsModel",
+    "DynamicsSource",
     "IKConfig",
     "IKController",
     "JointPositionConfig",

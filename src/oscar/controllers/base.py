@@ -91,8 +91,12 @@ class RobotState:
         return RobotState(**{f.name: getattr(self, f.name)[env_ids] for f in fields(self)})
 
 
+Compensation = Literal["gravity", "bias", "none"]
+"""Which model torques a controller adds to its law: gravity g(q), the full bias c + g, or none."""
+
+
 @runtime_checkable
-class DynamicsModel(Protocol):
+class DynamicsSource(Protocol):
     """A (learned or analytical) rigid-body model of the arm, batched over envs.
 
     The equations of motion it describes are M(q) qdd + c(q, qd) + g(q) = tau. OSCAR's learned
@@ -180,11 +184,11 @@ class Controller(abc.ABC):
     name: str
     """Registry name (the OSC family sets it per instance: osc_fixed, osc or oscar)."""
     output: ClassVar[Literal["torque", "position"]]
-    """What `torques` returns: joint torques (N m) or joint position targets (rad)."""
+    """What `control` returns: joint torques (N m) or joint position targets (rad)."""
     gravcomp: ClassVar[bool] = False
     """Whether the arm must be built with MuJoCo gravity compensation (`PandaConfig.gravcomp`)."""
     uses_dynamics_model: bool = False
-    """Whether `torques` reads its dynamics from the `dynamics` argument (OSCAR) instead of the
+    """Whether `control` reads its dynamics from the `dynamics` argument (OSCAR) instead of the
     state's true model; the others ignore the argument."""
 
     def __init__(
@@ -252,7 +256,7 @@ class Controller(abc.ABC):
 
         Their goal becomes "hold the state they are in": taken from `state` now if given (the
         full-batch state after the reset), else from the state of the next `set_command` or
-        `torques` call.
+        `control` call.
         """
         ids = self._ids(env_ids)
         self._pending[ids] = True
@@ -301,7 +305,7 @@ class Controller(abc.ABC):
         self._sync(state)
         self._set_goal(self.scale_command(command), state)
 
-    def torques(self, state: RobotState, dynamics: DynamicsModel | None = None) -> torch.Tensor:
+    def control(self, state: RobotState, dynamics: DynamicsSource | None = None) -> torch.Tensor:
         """(N, 7) joint torques (N m) or joint targets (rad), as `output` says.
 
         Args:
@@ -320,7 +324,7 @@ class Controller(abc.ABC):
         """Store the goal for the physical command (N, A)."""
 
     @abc.abstractmethod
-    def _compute(self, state: RobotState, dynamics: DynamicsModel | None) -> torch.Tensor:
+    def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         """(N, 7) control output at `state` toward the stored goal."""
 
     def __repr__(self) -> str:

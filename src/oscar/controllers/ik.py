@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from oscar.controllers.base import NUM_JOINTS, Controller, DynamicsModel, RobotState, as_vector
+from oscar.controllers.base import NUM_JOINTS, Controller, DynamicsSource, RobotState, as_vector
 from oscar.controllers.rotations import orientation_error, quat_from_rotvec, quat_mul
 from oscar.robot.panda import JOINT_LOWER, JOINT_UPPER
 
@@ -97,5 +97,5 @@ class IKController(Controller):
         target = state.q.to(self.dtype) + dq
         self.target = torch.minimum(torch.maximum(target, self._lower), self._upper)
 
-    def _compute(self, state: RobotState, dynamics: DynamicsModel | None) -> torch.Tensor:
+    def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         return self.target.clone()

@@ -9,20 +9,24 @@ What each is given (baseline fairness, as the paper and the original code):
   disables gravity on the robot for these baselines. They read only q from the state.
 - joint_torque drives the motor arm with gravity on, and adds the simulator's exact gravity
   torques g(q) (the original added an approximate, index-shifted sum J_i^T m_i g that omits the
-  payload; we do not copy that bug, see oscar-original.md section 10).
+  payload; we do not copy that bug, see docs/oscar-original.md section 10).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import torch
 
-from oscar.controllers.base import NUM_JOINTS, Controller, DynamicsModel, RobotState, as_vector
+from oscar.controllers.base import (
+    NUM_JOINTS,
+    Compensation,
+    Controller,
+    DynamicsSource,
+    RobotState,
+    as_vector,
+)
 from oscar.robot.panda import JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT
-
-Compensation = Literal["gravity", "bias", "none"]
 
 
 def _joint_limits(
@@ -80,7 +84,7 @@ class JointPositionController(Controller):
     def _set_goal(self, command: torch.Tensor, state: RobotState) -> None:
         self.target = command.clone()
 
-    def _compute(self, state: RobotState, dynamics: DynamicsModel | None) -> torch.Tensor:
+    def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         return self.target.clone()
 
 
@@ -153,7 +157,7 @@ class JointVelocityController(Controller):
         target = torch.minimum(torch.maximum(target, q - lead), q + lead)
         self.target = torch.minimum(torch.maximum(target, self._lower), self._upper)
 
-    def _compute(self, state: RobotState, dynamics: DynamicsModel | None) -> torch.Tensor:
+    def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         return self.target.clone()
 
 
@@ -223,7 +227,7 @@ class JointTorqueController(Controller):
     def _set_goal(self, command: torch.Tensor, state: RobotState) -> None:
         self.command_torque = command.clone()
 
-    def _compute(self, state: RobotState, dynamics: DynamicsModel | None) -> torch.Tensor:
+    def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         tau = self.command_torque
         comp = compensation_torque(state, self.config.compensation)
         if comp is not None:

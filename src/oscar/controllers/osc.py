@@ -34,7 +34,7 @@ a singularity the projector is approximate only along the capped directions.
 What each variant is given: OSC and OSC (no VICES) read the simulator's exact M and gravity
 (the paper gives the baselines the analytical mass matrix and gravity compensation; the
 original's approximate, index-shifted gravity sum is not copied); OSCAR reads only kinematics
-(q, qd, pose, twist, J) from the state and M, c, g from its `DynamicsModel`. With the oracle
+(q, qd, pose, twist, J) from the state and M, c, g from its `DynamicsSource`. With the oracle
 model (`TrueDynamics`) OSCAR is exactly OSC with compensation="bias".
 """
 
@@ -46,11 +46,17 @@ from typing import Literal
 
 import torch
 
-from oscar.controllers.base import NUM_JOINTS, Controller, DynamicsModel, RobotState, as_vector
+from oscar.controllers.base import (
+    NUM_JOINTS,
+    Compensation,
+    Controller,
+    DynamicsSource,
+    RobotState,
+    as_vector,
+)
 from oscar.controllers.rotations import orientation_error, quat_from_rotvec, quat_mul
 from oscar.robot.panda import DEFAULT_QPOS, TORQUE_LIMIT
 
-Compensation = Literal["gravity", "bias", "none"]
 _COMPENSATIONS = ("gravity", "bias", "none")
 
 
@@ -63,9 +69,9 @@ class OSCConfig:
     """"fixed": the command is the 6-D delta pose, the gains are `kp`/`damping_ratio` (the
     paper's "OSC (no VICES)"). "variable": VICES, an 18-D command [delta pose (6), kp (6),
     damping ratio (6)]."""
-    model: Literal["true", "learned"] = "true"
+    model: Literal["true", "given"] = "true"
     """Where M, c and g come from: "true" the state's simulator values (the OSC baselines),
-    "learned" the `dynamics` argument of `torques` (OSCAR)."""
+    "given" the model passed as the `dynamics` argument of `control` (OSCAR, osc_nominal)."""
     compensation: Compensation = "gravity"
     """Torque added to the OSC torque: "gravity" g(q) (the baselines, as in the paper), "bias"
     c(q, qd) + g(q) (OSCAR adds its model's c and g), "none"."""
@@ -110,7 +116,7 @@ def osc_config(**overrides: object) -> OSCConfig:
 def oscar_config(**overrides: object) -> OSCConfig:
     """OSCAR: VICES (18-D) on the learned model, compensating its c and g."""
     return OSCConfig(
-        **{"impedance": "variable", "model": "learned", "compensation": "bias", **overrides}
+        **{"impedance": "variable", "model": "given", "compensation": "bias", **overrides}
     )
 
 
@@ -210,7 +216,7 @@ class OSCController(Controller):
     Command: [dp (3) m in +-0.1, dr (3) rad axis-angle in +-0.5] and, for impedance="variable",
     [kp (6) in [10, 300] 1/s^2, zeta (6) in [0, 2]], order [x y z rx ry rz] for the gains. At
     `set_command` the goal becomes p_d = p + dp, R_d = R(dr) R (world frame, on the left) with
-    the state at the start of the policy step; `torques` then applies the law of the module
+    the state at the start of the policy step; `control` then applies the law of the module
     docstring at whatever state it is given, toward that fixed goal (zero goal velocity).
     Output: torques (N, 7) N m.
     """
@@ -230,7 +236,7 @@ class OSCController(Controller):
         self.config = cfg = config or OSCConfig()
         if cfg.impedance not in ("fixed", "variable"):
             raise ValueError(f"unknown impedance {cfg.impedance!r}; valid: 'fixed', 'variable'")
-        if cfg.model not in ("true", "learned"):
+        if cfg.model not in ("true", "given"):
             raise ValueError(f"unknown model {cfg.model!r}; valid: 'true', 'learned'")
         if cfg.compensation not in _COMPENSATIONS:
             raise ValueError(
@@ -252,7 +258,7 @@ class OSCController(Controller):
             ("fixed", "true"): "osc_fixed",
             ("variable", "true"): "osc",
         }.get((cfg.impedance, cfg.model), "oscar")
-        self.uses_dynamics_model = cfg.model == "learned"
+        self.uses_dynamics_model = cfg.model == "given"
         dev = torch.device(device)
         delta = [cfg.max_delta_pos] * 3 + [cfg.max_delta_rot] * 3
         low, high = [-d for d in delta], list(delta)
@@ -294,7 +300,7 @@ class OSCController(Controller):
             self.kd = 2.0 * command[:, 12:18] * self.kp.sqrt()
 
     def _model(
-        self, state: RobotState, dynamics: DynamicsModel | None
+        self, state: RobotState, dynamics: DynamicsSource | None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The mass matrix (N, 7, 7) and compensation torque (N, 7) or None, from the source
         this variant is given."""
@@ -312,7 +318,7 @@ class OSCController(Controller):
             tau = dynamics.coriolis(q, state.qd) + dynamics.gravity(q)
         return dynamics.mass_matrix(q), tau
 
-    def _compute(self, state: RobotState, dynamics: DynamicsModel | None) -> torch.Tensor:
+    def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         dt = self.dtype
         mass, comp = self._model(state, dynamics)
         mass = mass.to(dt)

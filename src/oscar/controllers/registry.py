@@ -1,4 +1,4 @@
-"""Controllers by name: the paper's seven action spaces."""
+"""Controllers by name: the paper's seven action spaces, and OSC on the robot's nominal model."""
 
 from __future__ import annotations
 
@@ -37,6 +37,18 @@ class ControllerEntry:
     """The config dataclass it takes."""
     default_config: Callable[[], Any]
     """Factory of the named variant's default config."""
+    dynamics: str | None = None
+    """The dynamics source an env gives this controller when it reads a model and the caller
+    passes none (`TaskEnv`): "nominal" for the robot's nominal model
+    (`oscar.dynamics.nominal.NominalDynamics`); None when the caller must pass one (oscar's
+    learned model)."""
+
+
+def osc_nominal_config(**overrides: object) -> OSCConfig:
+    """OSC (VICES, 18-D) with gravity compensation on the model the env passes to `control`,
+    which for this controller is the robot's nominal model: the bare Panda's M(q) and g(q),
+    without the randomized joint offsets and without the payload (`NominalDynamics`)."""
+    return osc_config(**{"model": "given", **overrides})
 
 
 CONTROLLERS: dict[str, ControllerEntry] = {
@@ -51,14 +63,21 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     "osc_fixed": ControllerEntry(OSCController, OSCConfig, osc_fixed_config),
     "osc": ControllerEntry(OSCController, OSCConfig, osc_config),
     "oscar": ControllerEntry(OSCController, OSCConfig, oscar_config),
+    "osc_nominal": ControllerEntry(OSCController, OSCConfig, osc_nominal_config, "nominal"),
 }
 """Registry: name -> entry. osc_fixed is the paper's "OSC (no VICES)", osc the paper's OSC
-(VICES), oscar the same law on a learned dynamics model."""
+(VICES), oscar the same law on a learned dynamics model, osc_nominal (not in the paper) OSC
+(VICES) on the Panda's nominal model: the controller a user without a learned model has."""
 
 
 def controller_names() -> list[str]:
     """The valid controller names."""
     return list(CONTROLLERS)
+
+
+def default_dynamics_source(name: str) -> str | None:
+    """The dynamics source an env gives the named controller by default (`ControllerEntry.dynamics`)."""
+    return _entry(name).dynamics
 
 
 def default_config(name: str) -> Any:

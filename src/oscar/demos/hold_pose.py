@@ -25,8 +25,8 @@ import torch
 
 from oscar.robot.panda import DEFAULT_QPOS, TORQUE_LIMIT, build_panda
 from oscar.robot.payloads import attach_weight
-from oscar.sim.mujoco_cpu import MujocoCpuBackend
 from oscar.sim.randomization import apply_joint_randomization, joint_randomization
+from oscar.sim.registry import make_backend
 
 
 @dataclass
@@ -58,10 +58,11 @@ def run_hold_pose(cfg: HoldPoseDemoConfig) -> dict[str, float]:
     spec = build_panda()
     attach_weight(spec, "box", (0.0275, 0.0275, 0.02), mass=1.0)
     q0 = DEFAULT_QPOS["trace"]
-    be = MujocoCpuBackend(spec, cfg.num_envs, ee_site="weight_site", home_qpos=q0)
+    be = make_backend("cpu", spec, cfg.num_envs, ee_site="weight_site", home_qpos=q0)
     gen = torch.Generator().manual_seed(cfg.seed)
     ids = torch.arange(cfg.num_envs)
     apply_joint_randomization(be, ids, joint_randomization("train"), gen)
+    be.commit_model(ids)
     start = torch.from_numpy(np.broadcast_to(q0, (cfg.num_envs, 7)).copy())
     be.reset(ids, start)
     ee0 = be.ee_pos.clone()
@@ -78,7 +79,7 @@ def run_hold_pose(cfg: HoldPoseDemoConfig) -> dict[str, float]:
     kick = torch.zeros(cfg.num_envs, 7, dtype=torch.float64)
     print(f"{'t [s]':>6} {'kick [N m]':>10} {'ee dev mean [mm]':>16} {'ee dev max [mm]':>15} "
           f"{'joint err max [deg]':>19}")  # fmt: skip
-    worst, final, wall = 0.0, 0.0, time.perf_counter()
+    worst, final, diverged, wall = 0.0, 0.0, 0, time.perf_counter()
     for k in range(steps):
         t = k * dt
         phase = (t + cfg.kick_every / 2) % cfg.kick_every
@@ -90,6 +91,7 @@ def run_hold_pose(cfg: HoldPoseDemoConfig) -> dict[str, float]:
         accel = cfg.bandwidth**2 * (start - be.q) - 2.0 * cfg.bandwidth * be.qd  # (N, 7) rad/s^2
         tau = be.gravity + torch.einsum("nij,nj->ni", be.mass_matrix, accel) + kick
         be.step(torch.clamp(tau, -limit, limit), substeps)
+        diverged += int(be.diverged.sum())
         dev = (be.ee_pos - ee0).norm(dim=1) * 1000
         worst = max(worst, dev.max().item())
         final = dev.max().item()
@@ -103,7 +105,7 @@ def run_hold_pose(cfg: HoldPoseDemoConfig) -> dict[str, float]:
     result = {
         "max_ee_deviation_mm": worst,
         "final_ee_deviation_mm": final,
-        "diverged": float(be.num_diverged_total),
+        "diverged": float(diverged),
     }
     if recorder is not None:
         path = recorder.save(cfg.out / "hold_pose.mp4")

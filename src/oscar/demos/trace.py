@@ -1,18 +1,20 @@
 """Demo: the scripted OSC expert traces a `train` circle and the `finetune` cursive stroke.
 
-The expert knows the goal path (`oscar.tasks.scripted.trace_expert`); the green sphere is the
+The expert knows the goal path (`oscar.tasks.trace.trace_expert`); the green sphere is the
 goal. Writes `trace_circle.mp4` and `trace_cursive.mp4` and prints the tracking errors.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 
-from oscar.tasks import EnvConfig, make_env
-from oscar.tasks.scripted import trace_expert
+from oscar.tasks import EnvConfig, make_env, run_episodes
+from oscar.tasks.trace import trace_expert
 
 
 @dataclass
@@ -31,6 +33,17 @@ class TraceDemoConfig:
     """Seed of the paths and randomization."""
 
 
+def _capture_every(recorder: Any, every: int) -> Callable[[int, torch.Tensor, torch.Tensor], None]:
+    """A `run_episodes` step callback: a frame of env 0 every `every` steps, but not on the
+    step that ends its episode (the frame after the reset)."""
+
+    def capture(step: int, dones: torch.Tensor, finished: torch.Tensor) -> None:
+        if step % every == 0 and not dones[0]:
+            recorder.capture()
+
+    return capture
+
+
 def run_trace_demo(cfg: TraceDemoConfig) -> dict[str, float]:
     """Run the expert on one episode of each distribution; returns the mean errors (mm)."""
     results = {}
@@ -46,14 +59,8 @@ def run_trace_demo(cfg: TraceDemoConfig) -> dict[str, float]:
             from oscar.sim.render import VideoRecorder
 
             recorder = VideoRecorder(env.backend, env=0, fps=50 / cfg.frame_every)
-        errors = None
-        for k in range(env.max_episode_length):
-            _, _, dones, extras = env.step(trace_expert(env))
-            if recorder is not None and k % cfg.frame_every == 0 and not dones[0]:
-                recorder.capture()
-            if dones.all():
-                errors = extras["log"]["Metric/tracking_error_mm"]
-        assert errors is not None
+        on_step = None if recorder is None else _capture_every(recorder, cfg.frame_every)
+        errors = run_episodes(env, trace_expert, on_step=on_step).metrics["tracking_error_mm"]
         results[name] = errors.mean().item()
         print(f"{dist:>12} {name:>8} {errors.mean().item():>26.1f} {errors.max().item():>10.1f}")
         if recorder is not None:

@@ -88,7 +88,3 @@ class AccelerationEstimator:
         self._prev = qd.clone()
         self.steps = self.steps + 1
         return self._est.clone()
-
-    def valid(self, min_steps: int = 1) -> torch.Tensor:
-        """(N,) bool: at least min_steps differences since the reset."""
-        return self.steps >= min_steps

@@ -1,6 +1,6 @@
 """The learned model as the OSCAR controller sees it: batched M(q), c(q, qd), g(q).
 
-The controller's `DynamicsModel` protocol has no latent argument, so this adapter holds the
+The controller's `DynamicsSource` protocol has no latent argument, so this adapter holds the
 extrinsics latent z of the current policy step: the env calls `condition(window)` with the
 state-action history before asking for torques; z = encoder(window) is computed once, and H, c
 and g are evaluated in one pass (`DynamicsModel.dynamics`) at the first query and served to
@@ -13,13 +13,21 @@ from __future__ import annotations
 
 import torch
 
+from oscar.dynamics.extrinsics import check_history_length
 from oscar.dynamics.model import DynamicsModel, DynamicsTerms
 
 
 class ConditionedDynamics:
-    """A learned `DynamicsModel` presented through the controller's protocol."""
+    """A learned `DynamicsModel` presented as the controller's `DynamicsSource`."""
 
-    def __init__(self, model: DynamicsModel):
+    def __init__(self, model: DynamicsModel, history_length: int | None = None):
+        """Args:
+        model: the learned model.
+        history_length: T of the windows `condition` will be given; checked against the
+          model's encoder here, at construction (None: not checked).
+        """
+        if history_length is not None:
+            check_history_length(model.encoder, history_length, "the env")
         self.model = model
         self._z: torch.Tensor | None = None
         self._terms: DynamicsTerms | None = None

@@ -21,12 +21,17 @@ import numpy as np
 import torch
 from torch import nn
 
+DEFAULT_HISTORY_LENGTH = 25
+"""T, past steps in the history window (the original's 25): the one default of the env's
+window (`EnvConfig.history_length`), the buffer and the encoder. The env and the model it feeds
+must agree (checked where they meet: `ConditionedDynamics`, `OscarPPO`)."""
+
 
 @dataclass
 class ExtrinsicsConfig:
     """The extrinsics encoder (defaults: the original's task-phase configuration)."""
 
-    history_length: int = 25
+    history_length: int = DEFAULT_HISTORY_LENGTH
     """T, number of past steps in the window (original 25)."""
     hidden: tuple[int, ...] = field(default=(512, 256, 128))
     """Hidden layer widths of the MLP (original 700 -> 512 -> 256 -> 128 -> latent)."""
@@ -84,6 +89,18 @@ class ExtrinsicsEncoder(nn.Module):
         return self.net(window.flatten(1))
 
 
+def check_history_length(encoder: ExtrinsicsEncoder | None, history_length: int, where: str):
+    """Raise a ValueError naming both lengths unless `encoder` (None: a model without
+    extrinsics, which reads no window) reads windows of `history_length` steps, the length
+    `where` records."""
+    if encoder is not None and encoder.config.history_length != history_length:
+        raise ValueError(
+            f"{where} records history windows of {history_length} steps, but the dynamics "
+            f"model's extrinsics encoder reads {encoder.config.history_length} "
+            "(DynamicsModelConfig.extrinsics.history_length): they must be equal"
+        )
+
+
 class HistoryBuffer:
     """Per-env window of the last T steps of [cos q, sin q, qd, tau / tau_max].
 
@@ -97,7 +114,7 @@ class HistoryBuffer:
     def __init__(
         self,
         num_envs: int,
-        length: int = 25,
+        length: int = DEFAULT_HISTORY_LENGTH,
         torque_limit: Sequence[float] | np.ndarray | torch.Tensor | None = None,
         num_joints: int = 7,
         dtype: torch.dtype = torch.float32,

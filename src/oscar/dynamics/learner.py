@@ -9,32 +9,42 @@ qdd_hat = H^-1 (tau - c - g) and dE/dt_hat = qd^T H qdd + 1/2 qd^T Hdot qd + qd^
     loss    = w_inv mean(L_inv) + w_fwd mean(L_fwd) + w_power mean(L_power)
 
 The means run over valid samples only: a sample is invalid where any |qd_j| exceeds the joint
-velocity limit, or where the batch's optional "mask" is False. The scales s are 1 (the
+velocity limit (if the config sets one), or where the batch's mask (a `DynamicsSample`'s
+`valid`, a mapping's optional "mask") is False. The scales s are 1 (the
 original: unnormalized, so the 87 N m joints dominate) or, with `normalize_joints`, running
 standard deviations of each target over all valid samples seen (saved with the learner).
 
 `DynamicsLearner.update(batch)` takes one Adam step (lr 1e-4, weight decay 1e-5, gradient
-norm clipped to 2: the original's) on the trainable parameters and returns the losses. The
-PPO subclass calls it once per minibatch; the pretraining script calls it in a loop.
+norm clipped to 2: the original's) on the trainable parameters and returns the losses. A
+batch is a `DynamicsSample` (what the env records) or a mapping of the same tensors ("q", "qd",
+"qdd", "tau", optional "history" and "mask"). `OscarPPO` calls `update` once per PPO minibatch;
+`oscar.dynamics.fit` calls it in a loop over a dataset, with a decaying learning rate.
+
+The defaults know no robot: no velocity limit, nothing per joint. A robot's limits come from
+its own module (the Panda's: `oscar.robot.panda.VELOCITY_LIMIT`, passed by the run builder).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 
 from oscar.dynamics.model import DynamicsModel
-from oscar.robot.panda import VELOCITY_LIMIT
+from oscar.dynamics.sample import DynamicsSample
 
 BATCH_KEYS = ("q", "qd", "qdd", "tau")
 OPTIONAL_KEYS = ("history", "mask")
 
+Batch = DynamicsSample | Mapping[str, torch.Tensor]
+"""What the learner trains on: a `DynamicsSample`, or a mapping with its tensors by name."""
+
 
 @dataclass
 class LearnerConfig:
-    """Optimizer and loss settings (defaults: the original's online DeLaN update)."""
+    """Optimizer and loss settings (defaults: the original's online DeLaN update, for any
+    number of joints)."""
 
     lr: float = 1e-4
     """Adam learning rate (original 1e-4, constant)."""
@@ -51,13 +61,14 @@ class LearnerConfig:
     normalize_joints: bool = False
     """Divide each joint's squared error by the running variance of its target (and the power
     error by that of qd^T tau), so that the shoulder joints do not dominate."""
-    velocity_limit: tuple[float, ...] | None = field(default=tuple(VELOCITY_LIMIT.tolist()))
+    velocity_limit: tuple[float, ...] | None = None
     """(n,) rad/s; samples with any |qd_j| above it are masked (None: no masking)."""
     max_samples: int | None = None
     """Train on a random subset of at most this many samples of each batch (None: all)."""
     compile: bool = False
-    """Run the loss (model forward and derivatives) through `torch.compile`: about 20 % faster
-    per step on the CPU after a compile of tens of seconds per new batch shape."""
+    """Run the loss (model forward and derivatives) through `torch.compile`: faster per step on
+    the CPU, after a compile per new batch shape (docs/results/notes.md, "Learned-dynamics
+    speed")."""
 
     def validate(self) -> None:
         for name in ("lr", "weight_decay", "max_grad_norm", "inverse_weight", "forward_weight",
@@ -70,10 +81,10 @@ class LearnerConfig:
 
 def pretrain_learner_config(**overrides) -> LearnerConfig:
     """Offline pretraining: per-joint normalization, a large initial learning rate (1e-2, for
-    use with a decaying schedule such as the benchmark's cosine over its time budget) and the
+    use with a decaying schedule: `oscar.dynamics.fit`'s cosine over its budget) and the
     forward loss weighted 0.1 (on the Panda, whose H has lambda_min ~ 0.004 kg m^2 without
     armature, the normalized acceleration error otherwise dominates the gradient; measured in
-    benchmarks/delan_panda.py)."""
+    oscar.experiments.studies.delan_panda)."""
     kw = {"lr": 1e-2, "normalize_joints": True, "forward_weight": 0.1}
     return LearnerConfig(**{**kw, **overrides})
 
@@ -135,7 +146,7 @@ class DynamicsLearner:
         )
         params = model.trainable_parameters()
         self.optimizer = (
-            # fused: one kernel for all parameters (-2 ms per step on the CPU at any batch size)
+            # fused: one kernel for all parameters (docs/results/notes.md, "Learned-dynamics speed")
             torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
             if params
             else None
@@ -151,7 +162,10 @@ class DynamicsLearner:
         self._generator = torch.Generator(device=device).manual_seed(0)
 
     # -- batches --------------------------------------------------------------------------
-    def _batch(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def _batch(self, batch: Batch) -> dict[str, torch.Tensor]:
+        if isinstance(batch, DynamicsSample):
+            batch = {"q": batch.q, "qd": batch.qd, "qdd": batch.qdd, "tau": batch.tau,
+                     "mask": batch.valid, "history": batch.history}  # fmt: skip
         missing = [k for k in BATCH_KEYS if k not in batch]
         if missing:
             raise KeyError(f"batch is missing {missing}; needs {list(BATCH_KEYS)}, optional "
@@ -187,7 +201,7 @@ class DynamicsLearner:
         return valid
 
     # -- losses ---------------------------------------------------------------------------
-    def losses(self, batch: Mapping[str, torch.Tensor], update_stats: bool = False):
+    def losses(self, batch: Batch, update_stats: bool = False):
         """Dict of loss tensors (with gradients): loss, inverse, forward, power, valid."""
         b = self._batch(batch)
         valid = self.valid_mask(b)
@@ -224,7 +238,7 @@ class DynamicsLearner:
         power = (p_err**2 / s_p).sum() / count
         return inv, fwd, power, w.mean()
 
-    def update(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[str, float]:
         """One optimizer step on a batch; returns the losses (before the step) as floats."""
         if self.optimizer is None:
             raise RuntimeError("every parameter of the model is frozen: nothing to update")
@@ -247,7 +261,7 @@ class DynamicsLearner:
         return out
 
     @torch.no_grad()
-    def evaluate(self, batch: Mapping[str, torch.Tensor]) -> dict[str, float]:
+    def evaluate(self, batch: Batch) -> dict[str, float]:
         """The losses on a batch without a step (model in eval mode, statistics unchanged)."""
         was = self.model.training
         self.model.eval()

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch
 from torch import nn
@@ -62,7 +62,7 @@ DERIVATIVE_METHODS = ("tangent", "lagrangian", "autograd")
 
 @dataclass
 class DynamicsModelConfig:
-    """What the dynamics model is made of. Variants: the factory functions below."""
+    """What the dynamics model is made of. The paper's variants: `MODEL_VARIANTS` below."""
 
     num_joints: int = 7
     """n, the number of joints."""
@@ -95,35 +95,51 @@ class DynamicsModelConfig:
         self.extrinsics.validate()
 
 
-def pretrain_config(**overrides) -> DynamicsModelConfig:
-    """Phase I: the base alone, trained (no residual, no extrinsics)."""
-    return DynamicsModelConfig(**overrides)
+@dataclass(frozen=True)
+class ModelVariant:
+    """The three switches that tell the paper's model variants apart (`MODEL_VARIANTS`)."""
+
+    residual: ResidualKind | Literal["none"]
+    """The residual on the base: "multiplicative" (paper eq. 5), "additive", or "none" (the
+    base alone)."""
+    extrinsics: bool
+    """Condition the residual on the history window's latent (ignored without a residual)."""
+    freeze_base: bool
+    """Keep the base's parameters fixed."""
+
+    def config(self, **overrides: Any) -> DynamicsModelConfig:
+        """A fresh model config of this variant; `DynamicsModelConfig` fields in `overrides`
+        take precedence."""
+        if self.residual == "none":
+            kw: dict[str, Any] = {"freeze_base": self.freeze_base}
+        else:
+            kw = {"use_residual": True, "residual": self.residual,
+                  "use_extrinsics": self.extrinsics, "freeze_base": self.freeze_base}  # fmt: skip
+        return DynamicsModelConfig(**{**kw, **overrides})
 
 
-def oscar_config(**overrides) -> DynamicsModelConfig:
-    """Phase II (OSCAR): frozen pretrained base + multiplicative residual + extrinsics."""
-    kw = dict(use_residual=True, use_extrinsics=True, freeze_base=True)
-    return DynamicsModelConfig(**{**kw, **overrides})
+MODEL_VARIANTS: dict[str, ModelVariant] = {
+    # phase I, pretraining: the base alone, trained
+    "base": ModelVariant("none", extrinsics=False, freeze_base=False),
+    # phase II, OSCAR: frozen pretrained base + multiplicative residual + extrinsics
+    "oscar": ModelVariant("multiplicative", extrinsics=True, freeze_base=True),
+    # ablations of phase II
+    "additive_residual": ModelVariant("additive", extrinsics=True, freeze_base=True),
+    "no_extrinsics": ModelVariant("multiplicative", extrinsics=False, freeze_base=True),
+    "no_residual_finetune": ModelVariant("none", extrinsics=False, freeze_base=False),
+    "no_residual_freeze": ModelVariant("none", extrinsics=False, freeze_base=True),
+}
+"""The paper's model variants by name: the one table of them. A training run sets the same
+switches (`oscar.rl.config.DynamicsTrainConfig`) and its phase decides the freezing
+(`oscar.rl.phases`); the "no pretraining" ablation is "oscar" without a pretrained base."""
 
 
-def additive_residual_config(**overrides) -> DynamicsModelConfig:
-    """Ablation: additive instead of multiplicative residual."""
-    return oscar_config(**{"residual": "additive", **overrides})
-
-
-def no_extrinsics_config(**overrides) -> DynamicsModelConfig:
-    """Ablation: multiplicative residual without the extrinsics latent."""
-    return oscar_config(**{"use_extrinsics": False, **overrides})
-
-
-def no_residual_finetune_config(**overrides) -> DynamicsModelConfig:
-    """Ablation: no residual, the pretrained base keeps training."""
-    return DynamicsModelConfig(**overrides)
-
-
-def no_residual_freeze_config(**overrides) -> DynamicsModelConfig:
-    """Ablation: no residual, the pretrained base frozen."""
-    return DynamicsModelConfig(**{"freeze_base": True, **overrides})
+def model_variant(name: str, **overrides: Any) -> DynamicsModelConfig:
+    """The model config of a named variant (`MODEL_VARIANTS`), with `DynamicsModelConfig`
+    overrides."""
+    if name not in MODEL_VARIANTS:
+        raise ValueError(f"unknown model variant {name!r}; valid: {sorted(MODEL_VARIANTS)}")
+    return MODEL_VARIANTS[name].config(**overrides)
 
 
 class DynamicsTerms(NamedTuple):
@@ -482,7 +498,8 @@ class _Terms:
 def _solve(H: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     """H^-1 rhs for SPD H (B, n, n), rhs (B, n), by Cholesky factorization and two triangular
     solves. For n <= 8 the factorization is unrolled over (B,) columns, which on the CPU is
-    about 1.5x faster than batched LAPACK calls on 7x7 matrices (forward and backward)."""
+    faster than batched LAPACK calls on 7x7 matrices, forward and backward
+    (docs/results/notes.md, "Learned-dynamics speed")."""
     n = H.shape[-1]
     if n > 8:
         chol = torch.linalg.cholesky_ex(H).L

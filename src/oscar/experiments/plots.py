@@ -11,10 +11,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from oscar.rl.runs import METRICS_FILE  # noqa: E402
+
 
 def load_metrics(run_dir: str | Path) -> list[dict]:
     """A run's per-iteration records."""
-    return json.loads((Path(run_dir) / "metrics.json").read_text())
+    return json.loads((Path(run_dir) / METRICS_FILE).read_text())
 
 
 def learning_curves(

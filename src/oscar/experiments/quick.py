@@ -21,10 +21,10 @@ from pathlib import Path
 import torch
 
 from oscar.experiments.plots import learning_curves
-from oscar.rl.config import preset
+from oscar.files import write_json
 from oscar.rl.evaluate import evaluate
+from oscar.rl.phases import PRETRAIN_TASK, run_config
 from oscar.rl.runner import train as train_run
-from oscar.rl.runner import write_json
 
 
 @dataclass
@@ -36,9 +36,9 @@ class QuickConfig:
     num_envs: int = 128
     """Parallel envs of every training run."""
     pretrain_iterations: int = 80
-    """PPO iterations of the pretraining run. Measured on this machine (256 envs): the base's
-    mass-matrix error is still ~0.65 after 80 iterations, falls below 0.3 after ~130 and reaches
-    0.08 after 400 (22 min), so at the quick size OSCAR starts from a poor model and trails OSC."""
+    """PPO iterations of the pretraining run. The base's mass-matrix error is still large after
+    this many, so at the quick size OSCAR starts from a poor model and trails OSC (the error
+    against iterations: docs/results/notes.md, "Quick pretraining length")."""
     train_iterations: int = 40
     """PPO iterations of each task training run."""
     eval_episodes: int = 4
@@ -54,13 +54,13 @@ def run_quick(cfg: QuickConfig) -> dict:
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} exists and is not empty: remove it or pass another --out")
     base = dict(num_envs=cfg.num_envs, seed=cfg.seed)
-    pre = train_run(preset("quick", task="pretrain", controller="oscar", phase="pretrain",
-                           iterations=cfg.pretrain_iterations, run_dir=str(out / "pretrain"), **base))  # fmt: skip
+    pre = train_run(run_config("quick", PRETRAIN_TASK, iterations=cfg.pretrain_iterations,
+                               run_dir=str(out / "pretrain"), **base))  # fmt: skip
     runs = {
         "oscar": train_run(
-            preset(
+            run_config(
                 "quick",
-                task="trace",
+                "trace",
                 controller="oscar",
                 pretrained=str(pre),
                 iterations=cfg.train_iterations,
@@ -69,9 +69,9 @@ def run_quick(cfg: QuickConfig) -> dict:
             )
         ),  # fmt: skip
         "osc": train_run(
-            preset(
+            run_config(
                 "quick",
-                task="trace",
+                "trace",
                 controller="osc",
                 iterations=cfg.train_iterations,
                 run_dir=str(out / "trace_osc"),

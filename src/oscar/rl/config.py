@@ -1,8 +1,8 @@
 """Typed training configuration and its one conversion to rsl_rl's dict.
 
-Defaults are the original OSCAR's PPO (`shared/reference/oscar-original.md` section 5). Presets
-are functions returning fresh configs: `quick` (this 2-core machine, minutes) and `paper` (2048
-envs and the original's epoch counts, for a GPU).
+Defaults are the original OSCAR's PPO (`docs/oscar-original.md` section 5). Presets are
+functions returning fresh configs: `quick` (small sizes for a CPU) and `paper` (2048 envs and the
+original's epoch counts, for a GPU).
 
 Action bounds: the policy is rsl_rl's Gaussian with a learned state-independent std (initial 1,
 as the original's sigma); the env clips commands to [-1, 1] (the controllers map [-1, 1] onto
@@ -86,7 +86,7 @@ class DynamicsTrainConfig:
     over the base alone (34 -> 78 N^2 m^2; the shoulder's RMS 5.2 -> 8.1 N m), which is what
     the OSC acts on; normalized, the torque error fell 34 -> 8.8 (two seeds alike). By 150
     iterations the unnormalized residual had caught up (36 -> 17, normalized 45 -> 18) and
-    both tracked alike (benchmarks/residual_effect.py)."""
+    both tracked alike (`oscar.experiments.studies.residual_effect`)."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
     velocity_mask_scale: float = 10.0
@@ -129,9 +129,9 @@ class TrainConfig:
     torch_threads: int = 1
     """Torch threads outside env steps (PPO and dynamics updates); 0: torch's default (all
     cores). 1 by default on the CPU: with the simulator's threads or other processes on the
-    cores, torch's OpenMP workers spin-wait on each other (measured here: a DeLaN update at
-    batch 2048 took 0.32 s on 1 thread and 2.7 s on 2 threads of a loaded 2-core machine).
-    Env steps always run torch single-threaded."""
+    cores, torch's OpenMP workers spin-wait on each other and the updates slow down several
+    times over (docs/results/notes.md, "Torch threads on a shared CPU"). Env steps always run
+    torch single-threaded."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
 
@@ -141,15 +141,16 @@ QUICK_DYNAMICS_SAMPLES = 512
 
 
 def quick_preset(**overrides: Any) -> TrainConfig:
-    """Minutes on a 2-core CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps).
+    """A small run for a CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps).
 
     The pretraining phase learns its dynamics model with a 10x learning rate (1e-3) and
     per-joint normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations.
     The task phase trains OSCAR's residual and encoder with per-joint normalized losses (see
     `DynamicsTrainConfig.normalize_joints`: unnormalized, the residual made the torques the
     OSC acts on worse for the first ~100 iterations), on a random 512 of each 2048-sample PPO
-    minibatch: on one CPU core a step on all of them costs 4x PPO's own step, and at equal
-    steps the subset learned as well (benchmarks/dynamics_subsampling.py)."""
+    minibatch: on the CPU a step on all of them costs several of PPO's own steps
+    (docs/results/notes.md, "Learned-dynamics speed"), and at equal steps the subset learned as
+    well (`oscar.experiments.studies.dynamics_subsampling`)."""
     if "dynamics" not in overrides:
         dynamics = (
             DynamicsTrainConfig(lr=1e-3, normalize_joints=True)

@@ -11,16 +11,10 @@ from typing import Any
 
 import torch
 
-from oscar.rl.config import to_rsl_rl_dict
-from oscar.rl.runner import (
-    OscarRunner,
-    RunError,
-    build_env,
-    latest_checkpoint,
-    load_config,
-    write_json,
-)
-from oscar.tasks import distributions
+from oscar.files import write_json
+from oscar.rl.runner import build_run
+from oscar.rl.runs import RunError, latest_checkpoint, load_config
+from oscar.tasks import distributions, run_episodes
 
 EVAL_FILE = "eval.json"
 
@@ -52,8 +46,9 @@ def evaluate(
         raise ValueError("episodes and num_envs must be at least 1")
     path = Path(checkpoint) if checkpoint else latest_checkpoint(run_dir)
     torch.manual_seed(cfg.seed)
-    env = build_env(cfg, num_envs=num_envs, distribution=distribution)
-    runner = OscarRunner(env, to_rsl_rl_dict(cfg), log_dir=None)
+    setup = build_run(cfg, num_envs=num_envs, distribution=distribution)
+    env = setup.env
+    runner = setup.runner(cfg, log_dir=None)
     runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                      "iteration": False, "dynamics": True})  # fmt: skip
     policy = runner.get_inference_policy()
@@ -63,33 +58,22 @@ def evaluate(
 
         recorder = VideoRecorder(env.backend, env=0)
     per_env = -(-episodes // num_envs)  # ceil
-    finished = torch.zeros(num_envs, dtype=torch.long)
-    returns = torch.zeros(num_envs)
-    results: dict[str, list[float]] = {"return": []}
-    obs = env.get_observations()
-    with torch.inference_mode():
-        while (finished < per_env).any():
-            actions = policy(obs).clamp(-1.0, 1.0)
-            obs, reward, dones, extras = env.step(actions)
-            returns += reward
-            if recorder is not None and finished[0] == 0:
-                recorder.capture()
-            ids = dones.nonzero().squeeze(-1)
-            if ids.numel():
-                keep = finished[ids] < per_env
-                for key, value in extras["log"].items():
-                    if key.startswith("Metric/"):
-                        results.setdefault(key[len("Metric/") :], []).extend(value[keep].tolist())
-                results["return"].extend(returns[ids][keep].tolist())
-                returns[ids] = 0.0
-                finished[ids] += 1
+
+    def capture(step: int, dones: torch.Tensor, finished: torch.Tensor) -> None:
+        if recorder is not None and finished[0] == 0:  # env 0's first episode
+            recorder.capture()
+
+    ran = run_episodes(
+        env, lambda e: policy(e.get_observations()).clamp(-1.0, 1.0), per_env, capture
+    )
+    results = {"return": ran.returns, **ran.metrics}
     summary: dict[str, Any] = {
         "checkpoint": str(path),
-        "episodes": len(results["return"]),
+        "episodes": ran.returns.numel(),
         "num_envs": num_envs,
     }
     for key, values in results.items():
-        t = torch.tensor(values[:episodes])
+        t = values[:episodes]
         summary[key] = {"mean": t.mean().item(), "std": t.std().item() if t.numel() > 1 else 0.0}
     if recorder is not None:
         summary["video"] = str(recorder.save(video))

@@ -1,74 +1,186 @@
-"""PPO with online dynamics learning: rsl_rl's PPO plus one dynamics-model step per minibatch.
+"""PPO with online dynamics learning: rsl_rl 5.5.1's PPO and one dynamics step per minibatch.
 
 The original OSCAR trains its DeLaN beside the policy on the same rollouts: after each PPO
 minibatch step, one step of the dynamics learner (its own Adam) on that minibatch's samples.
-Here the env's `dynamics` observation group rides along in rsl_rl's rollout storage with every
-transition, so `OscarPPO.update` runs PPO's own update unchanged and interleaves
-`update_dynamics(batch)` after each of its minibatches (by wrapping the storage's minibatch
-generator: control returns to the wrapper exactly when PPO asks for the next minibatch). The
-dynamics model and its optimizer are in every checkpoint.
+The env's `dynamics` observation group (flat `oscar.dynamics.sample.DynamicsSample` rows)
+rides along in rsl_rl's rollout storage with every transition, and `OscarPPO.update` is the one
+update loop:
 
-The rollouts use the same model object (through the env's oscar controller) under no-grad.
-Without a learner (the baselines, or a frozen model) this is plain PPO.
+    for each of the num_learning_epochs x num_mini_batches minibatches (rsl_rl's generator):
+        ppo_step(batch)         the clipped-surrogate PPO step
+        dynamics_step(batch)    one `DynamicsLearner.update` on the batch's samples (if attached)
+    update the observation normalizers on the whole rollout, clear the storage
+
+`ppo_step` is the body of rsl_rl 5.5.1's `PPO.update` loop without the extensions OSCAR does
+not use (RND, symmetry augmentation, several GPUs: refused at construction);
+tests/rl/test_ppo.py checks that without a learner `OscarPPO.update` is rsl_rl's, bit for bit.
+
+The learner is given to the algorithm explicitly (`attach_dynamics_learner`, by `OscarRunner`);
+its model is the one the env's oscar controller reads in the rollouts (under no-grad). Its
+state is in every checkpoint (key "dynamics_learner"). Without a learner (the baselines, or an
+all-frozen model) this is plain PPO. A recurrent actor or critic trains on padded trajectory
+minibatches, not on samples: with a learner it is refused.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Any
-
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.storage import RolloutStorage
+from torch import nn
 
+from oscar.dynamics.extrinsics import check_history_length
 from oscar.dynamics.learner import DynamicsLearner
-from oscar.tasks.base import split_dynamics
+from oscar.dynamics.sample import DynamicsSample
+
+DYNAMICS_GROUP = "dynamics"
+"""The observation group of the flat dynamics samples."""
 
 
 class OscarPPO(PPO):
-    """rsl_rl PPO that also trains a dynamics model on every minibatch."""
+    """rsl_rl PPO that also trains a dynamics model on every minibatch (module docstring)."""
 
-    dynamics_learner: DynamicsLearner | None = None
-    """Set by `construct_algorithm` from the env (`env.dynamics_learner`), or None."""
-    history_length: int = 25
-    """Steps in the dynamics group's history window."""
+    def __init__(self, *args, **kwargs):
+        """rsl_rl's `PPO` arguments (rsl_rl's `construct_algorithm` builds it from the runner
+        config); without RND, symmetry augmentation or several GPUs."""
+        super().__init__(*args, **kwargs)
+        if self.rnd is not None or self.symmetry is not None or self.is_multi_gpu:
+            raise ValueError("OscarPPO's update supports neither RND, symmetry augmentation nor "
+                             "several GPUs (rsl_rl's PPO does)")  # fmt: skip
+        self.dynamics_learner: DynamicsLearner | None = None
+        """The learner of the dynamics step (`attach_dynamics_learner`), or None."""
+        self.history_length: int | None = None
+        """T of the samples' history windows (the env's), with a learner."""
 
-    @staticmethod
-    def construct_algorithm(obs, env, cfg: dict, device: str) -> OscarPPO:
-        alg = PPO.construct_algorithm(obs, env, cfg, device)
-        alg.dynamics_learner = getattr(env, "dynamics_learner", None)
-        alg.history_length = env.cfg.history_length
-        return alg
+    def attach_dynamics_learner(self, learner: DynamicsLearner, history_length: int) -> None:
+        """Train `learner` one step per PPO minibatch on the minibatch's dynamics samples,
+        recorded with history windows of `history_length` steps (the env's).
 
+        Raises a ValueError for a recurrent actor or critic, a model whose encoder reads
+        another window length, or storage without the dynamics group of that layout."""
+        if self.actor.is_recurrent or self.critic.is_recurrent:
+            raise ValueError(
+                "a recurrent actor or critic trains on padded trajectory minibatches, which the "
+                "dynamics step does not take: use a feedforward model (MLPModel) with a dynamics "
+                "learner"
+            )
+        check_history_length(learner.model.encoder, history_length, "the env")
+        if DYNAMICS_GROUP not in self.storage.observations.keys():
+            raise ValueError(f"the env's observations have no {DYNAMICS_GROUP!r} group")
+        width = self.storage.observations[DYNAMICS_GROUP].shape[-1]
+        expected = DynamicsSample.width(history_length, learner.model.n)
+        if width != expected:
+            raise ValueError(
+                f"the env's {DYNAMICS_GROUP!r} observations have {width} columns; samples of "
+                f"{learner.model.n} joints with history_length {history_length} have {expected}"
+            )
+        self.dynamics_learner, self.history_length = learner, history_length
+
+    # -- the update -------------------------------------------------------------------------
     def update(self) -> dict[str, float]:
-        if self.dynamics_learner is None:
-            return super().update()
-        totals: dict[str, float] = {}
-        count = [0]
-        generator = self.storage.mini_batch_generator
-
-        def with_dynamics(*args: Any, **kwargs: Any) -> Iterator[Any]:
-            for batch in generator(*args, **kwargs):
-                yield batch
-                # PPO has stepped on this minibatch: now the dynamics model does
-                for key, value in self.update_dynamics(batch.observations["dynamics"]).items():
-                    totals[key] = totals.get(key, 0.0) + value
-                count[0] += 1
-
-        self.storage.mini_batch_generator = with_dynamics  # type: ignore[method-assign]
-        try:
-            losses = super().update()
-        finally:
-            del self.storage.mini_batch_generator  # back to the class's method
-        losses.update({f"dynamics_{k}": v / max(count[0], 1) for k, v in totals.items()})
+        """One pass of the update loop (module docstring); the mean losses of its steps."""
+        totals = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0}
+        dynamics: dict[str, float] = {}
+        dynamics_steps = 0
+        for batch in self._minibatches():
+            for key, value in self.ppo_step(batch).items():
+                totals[key] += value
+            if self.dynamics_learner is not None:
+                for key, value in self.dynamics_step(batch).items():
+                    dynamics[key] = dynamics.get(key, 0.0) + value
+                dynamics_steps += 1
+        obs = self.storage.observations.flatten(0, 1)
+        self.actor.update_normalization(obs)
+        self.critic.update_normalization(obs)
+        num_updates = self.num_learning_epochs * self.num_mini_batches
+        losses = {key: value / num_updates for key, value in totals.items()}
+        losses.update({f"dynamics_{k}": v / max(dynamics_steps, 1) for k, v in dynamics.items()})
+        self.storage.clear()
         return losses
 
-    def update_dynamics(self, flat: torch.Tensor) -> dict[str, float]:
-        """One dynamics-learner step on a minibatch's flat `dynamics` observations (B, D)."""
-        assert self.dynamics_learner is not None
-        with torch.inference_mode(False), torch.enable_grad():
-            batch = split_dynamics(flat.clone(), self.history_length)
-            return self.dynamics_learner.update(batch)
+    def _minibatches(self):
+        if self.actor.is_recurrent or self.critic.is_recurrent:
+            return self.storage.recurrent_mini_batch_generator(
+                self.num_mini_batches, self.num_learning_epochs
+            )
+        return self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs)
 
+    def ppo_step(self, batch: RolloutStorage.Batch) -> dict[str, float]:
+        """One PPO step on a minibatch (rsl_rl 5.5.1's): the clipped surrogate and value
+        losses, the KL-adaptive learning rate, one Adam step on gradients clipped per model.
+        Returns the step's value loss, surrogate loss and entropy."""
+        if self.normalize_advantage_per_mini_batch:
+            with torch.no_grad():
+                batch.advantages = (batch.advantages - batch.advantages.mean()) / (
+                    batch.advantages.std() + 1e-8
+                )
+        device_type = torch.device(self.device).type
+        with torch.amp.autocast(
+            device_type=device_type, enabled=self.use_mixed_precision, dtype=torch.bfloat16
+        ):
+            # the current policy's log-probabilities, entropy and values on the batch
+            self.actor(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[0],
+                       stochastic_output=True)  # fmt: skip
+            actions_log_prob = self.actor.get_output_log_prob(batch.actions)
+            values = self.critic(
+                batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[1]
+            )
+            distribution_params = self.actor.output_distribution_params
+            entropy = self.actor.output_entropy
+            if self.desired_kl is not None and self.schedule == "adaptive":
+                with torch.inference_mode():
+                    kl = self.actor.get_kl_divergence(batch.old_distribution_params,
+                                                      distribution_params)  # fmt: skip
+                    kl_mean = torch.mean(kl)
+                    if kl_mean > self.desired_kl * 2.0:
+                        self.learning_rate = max(1e-5, self.learning_rate / 1.5)
+                    elif kl_mean < self.desired_kl / 2.0 and kl_mean > 0.0:
+                        self.learning_rate = min(1e-2, self.learning_rate * 1.5)
+                    for param_group in self.optimizer.param_groups:
+                        param_group["lr"] = self.learning_rate
+            ratio = torch.exp(actions_log_prob - torch.squeeze(batch.old_actions_log_prob))
+            surrogate = -torch.squeeze(batch.advantages) * ratio
+            surrogate_clipped = -torch.squeeze(batch.advantages) * torch.clamp(
+                ratio, 1.0 - self.clip_param, 1.0 + self.clip_param
+            )
+            surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
+            if self.use_clipped_value_loss:
+                value_clipped = batch.values + (values - batch.values).clamp(
+                    -self.clip_param, self.clip_param
+                )
+                value_losses = (values - batch.returns).pow(2)
+                value_losses_clipped = (value_clipped - batch.returns).pow(2)
+                value_loss = torch.max(value_losses, value_losses_clipped).mean()
+            else:
+                value_loss = (batch.returns - values).pow(2).mean()
+            loss = (
+                surrogate_loss
+                + self.value_loss_coef * value_loss
+                - self.entropy_coef * entropy.mean()
+            )
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+        return {
+            "value": value_loss.item(),
+            "surrogate": surrogate_loss.item(),
+            "entropy": entropy.mean().item(),
+        }
+
+    def dynamics_step(self, batch: RolloutStorage.Batch) -> dict[str, float]:
+        """One dynamics-learner step on a minibatch's flat dynamics samples; its losses."""
+        if self.dynamics_learner is None or self.history_length is None:
+            raise RuntimeError("no dynamics learner attached (attach_dynamics_learner)")
+        flat = batch.observations[DYNAMICS_GROUP]
+        with torch.inference_mode(False), torch.enable_grad():
+            sample = DynamicsSample.from_flat(
+                flat.clone(), self.history_length, self.dynamics_learner.model.n
+            )
+            return self.dynamics_learner.update(sample)
+
+    # -- checkpoints ------------------------------------------------------------------------
     def save(self) -> dict:
         saved = super().save()
         if self.dynamics_learner is not None:
@@ -76,6 +188,8 @@ class OscarPPO(PPO):
         return saved
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        """rsl_rl's load, and the dynamics learner's state where the checkpoint has one and
+        `load_cfg` (None: everything) does not say "dynamics": False."""
         iteration = super().load(loaded_dict, load_cfg, strict)
         learner_state = loaded_dict.get("dynamics_learner")
         if self.dynamics_learner is not None and learner_state is not None:

@@ -1,10 +1,12 @@
-"""Training runs: one directory per run, rsl_rl's runner, atomic checkpoints, exact resume.
+"""Training runs: rsl_rl's runner with atomic checkpoints, exact resume and per-iteration records.
 
-A run directory holds, written before training starts: `config.json` (the resolved
-`TrainConfig`), `versions.json` (Python, packages, git commit and dirty state), and then
-TensorBoard scalars and rsl_rl's `git/` diff, checkpoints `model_<i>.pt` (written to a temporary
-file and renamed, so a crash never leaves a truncated one), and `metrics.json` (one record per
-iteration: steps, losses, reward, episode metrics, dynamics-model errors against MuJoCo).
+`train(cfg)` builds a run (`build_run`: the env, and for oscar the dynamics model and learner
+its phase says, `oscar.rl.phases`), writes its directory (`oscar.rl.runs`) and runs rsl_rl's
+`OnPolicyRunner.learn` (rollout, returns, update, log, save: read it there) until the run's
+total iteration count is done. `OscarRunner` gives the learner to the algorithm explicitly
+(`OscarPPO.attach_dynamics_learner`) and logs through `RecordingLogger`, which keeps one record
+per iteration (steps, losses, reward, episode metrics, the dynamics model's errors against
+MuJoCo) and writes them to `metrics.json`.
 
 Iteration counts are totals: `iterations=100` trains until 100 iterations are done, also
 across a resume. `--resume` restores everything a continuation needs from the latest
@@ -12,127 +14,132 @@ checkpoint: policy, critic, optimizer, adaptive learning rate, observation norma
 dynamics model with its optimizer, the env (simulator state, per-env parameters, episode
 progress, goals, frame stacks, history) and the RNG states; on the CPU backend the resumed run
 is bit for bit the run that was not interrupted.
-
-The iteration loop itself is rsl_rl's `OnPolicyRunner.learn` (rollout, returns, update, log,
-save): read it there.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import datetime
-import json
-import os
-import platform
-import subprocess
-import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.logger import Logger
 
-from oscar.dynamics.learner import DynamicsLearner, LearnerConfig, relative_frobenius
-from oscar.dynamics.model import DynamicsModel, DynamicsModelConfig
-from oscar.rl.config import TrainConfig, config_from_dict, config_to_dict, to_rsl_rl_dict
-from oscar.robot.panda import VELOCITY_LIMIT
+from oscar.dynamics.learner import DynamicsLearner, relative_frobenius
+from oscar.dynamics.model import DynamicsModel
+from oscar.files import atomic_write, write_json
+from oscar.rl.config import TrainConfig, config_to_dict, to_rsl_rl_dict
+from oscar.rl.phases import build_dynamics, get_phase
+from oscar.rl.ppo import OscarPPO
+from oscar.rl.runs import (
+    CONFIG_FILE,
+    METRICS_FILE,
+    VERSIONS_FILE,
+    RunError,
+    checkpoints,
+    default_run_dir,
+    latest_checkpoint,
+    load_config,
+    read_records,
+    versions,
+)
 from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config
 
-CONFIG_FILE, VERSIONS_FILE, METRICS_FILE = "config.json", "versions.json", "metrics.json"
+
+# -- logging --------------------------------------------------------------------------------------
+class RecordingLogger(Logger):
+    """rsl_rl's logger that also keeps one record per iteration (`records`) and writes them
+    all to `<log_dir>/metrics.json` after each iteration, before rsl_rl's own logging."""
+
+    def __init__(self, *args: Any, extra: Callable[[], dict[str, float]] | None = None, **kw: Any):
+        """rsl_rl's `Logger` arguments; `extra()` adds its entries to every record."""
+        super().__init__(*args, **kw)
+        self.records: list[dict[str, Any]] = []
+        """One dict per iteration, also those before a resume (`OscarRunner.load`)."""
+        self.extra = extra
+
+    def log(self, *, it: int, collect_time: float, learn_time: float, loss_dict: dict,
+            learning_rate: float, **rest: Any) -> None:  # fmt: skip
+        """Record iteration `it`, then log it as rsl_rl does (which clears the episode
+        buffers the record reads)."""
+        samples = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
+        record: dict[str, Any] = {
+            "iteration": it,
+            "env_steps": (it + 1) * samples,
+            "collect_s": collect_time,
+            "learn_s": learn_time,
+            "steps_per_s": samples / max(collect_time + learn_time, 1e-9),
+            "learning_rate": learning_rate,
+        }
+        record.update({f"loss/{k}": v for k, v in loss_dict.items()})
+        if self.rewbuffer:
+            record["mean_return"] = sum(self.rewbuffer) / len(self.rewbuffer)
+        for key in dict.fromkeys(k for info in self.ep_extras for k in info):
+            values = [torch.as_tensor(info[key]).reshape(-1).float()
+                      for info in self.ep_extras if key in info]  # fmt: skip
+            if values:
+                record[key] = torch.cat(values).mean().item()
+        if self.extra is not None:
+            record.update(self.extra())
+        self.records.append(record)
+        if self.log_dir is not None:
+            write_json(Path(self.log_dir) / METRICS_FILE, self.records)
+        super().log(it=it, collect_time=collect_time, learn_time=learn_time, loss_dict=loss_dict,
+                    learning_rate=learning_rate, **rest)  # fmt: skip
 
 
-class RunError(ValueError):
-    """A run cannot be started as asked (bad directory, pretraining run, checkpoint...)."""
-
-
-# -- files --------------------------------------------------------------------------------------
-def atomic_write(path: Path, write) -> None:
-    """Write through `write(tmp_path)` to a temporary file beside `path`, then rename it over."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def write_json(path: Path, data: Any) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, default=str)
-
-    atomic_write(path, write)
-
-
-def versions() -> dict[str, Any]:
-    """Python, package versions and the git state of the source tree."""
-    import mujoco
-    import numpy
-    import rsl_rl
-
-    import oscar
-
-    out: dict[str, Any] = {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "oscar": oscar.__version__,
-        "torch": torch.__version__,
-        "mujoco": mujoco.__version__,
-        "numpy": numpy.__version__,
-        "rsl_rl": getattr(rsl_rl, "__version__", "5.5.1"),
-        "time": datetime.datetime.now().isoformat(timespec="seconds"),
-    }
-    src = Path(__file__).resolve().parent
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=src, capture_output=True, text=True, timeout=10
-        )
-        status = subprocess.run(
-            ["git", "status", "--porcelain"], cwd=src, capture_output=True, text=True, timeout=10
-        )
-        out["git_commit"] = commit.stdout.strip() or None
-        out["git_dirty"] = bool(status.stdout.strip())
-    except (OSError, subprocess.SubprocessError):
-        out["git_commit"], out["git_dirty"] = None, None
-    return out
-
-
-def checkpoints(run_dir: Path) -> list[Path]:
-    """The run's checkpoints, oldest first."""
-    found = [p for p in Path(run_dir).glob("model_*.pt") if p.stem.split("_")[-1].isdigit()]
-    return sorted(found, key=lambda p: int(p.stem.split("_")[-1]))
-
-
-def latest_checkpoint(run_dir: Path) -> Path:
-    found = checkpoints(run_dir)
-    if not found:
-        raise RunError(f"no checkpoint (model_*.pt) in {run_dir}")
-    return found[-1]
-
-
-def load_config(run_dir: Path) -> TrainConfig:
-    path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise RunError(f"{run_dir} is not a run directory: it has no {CONFIG_FILE}")
-    return config_from_dict(json.loads(path.read_text()))
-
-
-# -- the runner ---------------------------------------------------------------------------------
+# -- the runner -----------------------------------------------------------------------------------
 class OscarRunner(OnPolicyRunner):
-    """rsl_rl's runner with atomic checkpoints that also hold the env and RNG states, total
-    iteration counts, and a per-iteration `metrics.json`."""
+    """rsl_rl's runner with the dynamics learner given to the algorithm, atomic checkpoints
+    that also hold the env and RNG states, total iteration counts, and per-iteration records."""
 
-    def __init__(self, env: TaskEnv, train_cfg: dict, log_dir: str | None, device: str = "cpu"):
+    def __init__(
+        self,
+        env: TaskEnv,
+        train_cfg: dict,
+        log_dir: str | None,
+        device: str = "cpu",
+        dynamics_learner: DynamicsLearner | None = None,
+    ):
+        """Args:
+        env: the run's env.
+        train_cfg: rsl_rl's runner config (`to_rsl_rl_dict`); its algorithm `OscarPPO` for a
+          learner.
+        log_dir: the run directory (None: no files written).
+        device: torch device of the learning.
+        dynamics_learner: the learner of the dynamics model the env's controller reads, trained
+          one step per PPO minibatch (None: plain PPO).
+        """
         super().__init__(env, train_cfg, log_dir, device)
+        if dynamics_learner is not None:
+            if not isinstance(self.alg, OscarPPO):
+                raise RunError(f"a dynamics learner needs the algorithm OscarPPO, not "
+                               f"{type(self.alg).__name__}")  # fmt: skip
+            self.alg.attach_dynamics_learner(dynamics_learner, env.cfg.history_length)
+        self.dynamics_learner = dynamics_learner
+        # rsl_rl's logger, built with the same arguments as OnPolicyRunner builds it
+        self.logger = RecordingLogger(
+            log_dir=log_dir,
+            cfg=self.cfg,
+            env_cfg=self.env.cfg,
+            num_envs=self.env.num_envs,
+            is_distributed=self.is_distributed,
+            gpu_world_size=self.gpu_world_size,
+            gpu_global_rank=self.gpu_global_rank,
+            device=self.device,
+            extra=self._model_errors,
+        )
         self.iterations_done = 0
         """Completed iterations, also across resumes."""
-        self.records: list[dict[str, Any]] = []
-        self._log = self.logger.log
-        self.logger.log = self._log_and_record  # type: ignore[method-assign]
+
+    @property
+    def records(self) -> list[dict[str, Any]]:
+        """The per-iteration records (`RecordingLogger.records`)."""
+        return self.logger.records
 
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
@@ -158,7 +165,7 @@ class OscarRunner(OnPolicyRunner):
         if load_iteration:
             self.iterations_done = int(loaded.get("iterations_done", loaded["iter"] + 1))
             self.current_learning_iteration = self.iterations_done
-            self.records = _read_records(Path(path).parent, self.iterations_done)
+            self.logger.records = read_records(Path(path).parent, self.iterations_done)
         return loaded.get("infos") or {}
 
     def learn_until(self, total_iterations: int) -> None:
@@ -173,44 +180,12 @@ class OscarRunner(OnPolicyRunner):
             self.learn(remaining, init_at_random_ep_len=self.iterations_done == 0)
             self.iterations_done = total_iterations
 
-    # -- per-iteration record -------------------------------------------------------------------
-    def _log_and_record(self, **kwargs: Any) -> None:
-        logger = self.logger
-        record: dict[str, Any] = {
-            "iteration": kwargs["it"],
-            "env_steps": logger.tot_timesteps + self.cfg["num_steps_per_env"] * self.env.num_envs,
-            "collect_s": kwargs["collect_time"],
-            "learn_s": kwargs["learn_time"],
-            "steps_per_s": self.cfg["num_steps_per_env"]
-            * self.env.num_envs
-            / max(kwargs["collect_time"] + kwargs["learn_time"], 1e-9),
-            "learning_rate": kwargs["learning_rate"],
-        }
-        record.update({f"loss/{k}": v for k, v in kwargs["loss_dict"].items()})
-        if logger.rewbuffer:
-            record["mean_return"] = sum(logger.rewbuffer) / len(logger.rewbuffer)
-        keys = dict.fromkeys(k for info in logger.ep_extras for k in info)
-        for key in keys:
-            values = [
-                torch.as_tensor(info[key]).reshape(-1).float()
-                for info in logger.ep_extras
-                if key in info
-            ]
-            if values:
-                record[key] = torch.cat(values).mean().item()
-        record.update(self._model_errors())
-        self.records.append(record)
-        if logger.log_dir is not None:
-            write_json(Path(logger.log_dir) / METRICS_FILE, self.records)
-        self._log(**kwargs)
-
     @torch.no_grad()
     def _model_errors(self) -> dict[str, float]:
         """The learned model against MuJoCo at the envs' current states: relative Frobenius
-        error of H and mean absolute gravity error (N m)."""
-        learner = getattr(self.env, "dynamics_learner", None)
-        dynamics = getattr(self.env, "dynamics", None)
-        if learner is None or dynamics is None or not hasattr(dynamics, "condition"):
+        error of H and mean absolute gravity error (N m); {} without a learner."""
+        dynamics = self.env.dynamics  # the learned model as the controller reads it
+        if self.dynamics_learner is None or not hasattr(dynamics, "condition"):
             return {}
         be = self.env.backend
         dynamics.condition(self.env.history.window)
@@ -222,58 +197,29 @@ class OscarRunner(OnPolicyRunner):
         }
 
 
-def _read_records(run_dir: Path, upto: int) -> list[dict[str, Any]]:
-    path = run_dir / METRICS_FILE
-    if not path.is_file():
-        return []
-    return [r for r in json.loads(path.read_text()) if r["iteration"] < upto]
+# -- building a run -------------------------------------------------------------------------------
+@dataclass
+class RunSetup:
+    """What a run is made of."""
+
+    env: TaskEnv
+    """The run's env; for oscar its controller reads `model`."""
+    model: DynamicsModel | None = None
+    """The learned dynamics model (oscar), or None."""
+    learner: DynamicsLearner | None = None
+    """The model's online learner, or None (no model, or every parameter frozen)."""
+
+    def runner(self, cfg: TrainConfig, log_dir: str | None) -> OscarRunner:
+        """rsl_rl's runner of the run, the learner attached to its algorithm."""
+        return OscarRunner(self.env, to_rsl_rl_dict(cfg), log_dir, dynamics_learner=self.learner)
 
 
-# -- building a run -----------------------------------------------------------------------------
-def dynamics_model_config(cfg: TrainConfig) -> DynamicsModelConfig:
-    """The dynamics model a run trains: the base alone in pretraining; base + residual (+
-    extrinsics) in task training, the pretrained base frozen unless the ablation says otherwise.
-    Without a pretrained base (the "no pretraining" ablation) the base trains from scratch: a
-    frozen random base would be no model at all."""
-    d = cfg.dynamics
-    if cfg.phase == "pretrain":
-        return DynamicsModelConfig()
-    freeze = d.freeze_base and (cfg.pretrained is not None or cfg.phase == "finetune")
-    if d.residual == "none":
-        return DynamicsModelConfig(freeze_base=freeze)
-    return DynamicsModelConfig(
-        use_residual=True,
-        residual=d.residual,
-        use_extrinsics=d.extrinsics,
-        freeze_base=freeze,
-    )
-
-
-def pretrained_base(run: str | os.PathLike) -> dict[str, torch.Tensor]:
-    """The base model's weights of an `oscar pretrain` run (its latest checkpoint)."""
-    run_dir = Path(run)
-    cfg = load_config(run_dir)
-    if cfg.phase != "pretrain":
-        raise RunError(f"--pretrained {run_dir} is a {cfg.phase!r} run ({cfg.task}/{cfg.controller}), "
-                       "not an `oscar pretrain` run")  # fmt: skip
-    state = torch.load(latest_checkpoint(run_dir), weights_only=False)
-    if "dynamics_learner" not in state:
-        raise RunError(f"{run_dir} has no dynamics model in its checkpoints")
-    return state["dynamics_learner"]["model"]
-
-
-def build_env(cfg: TrainConfig, num_envs: int | None = None, distribution: str | None = None):
-    """The env of a run (and its dynamics model and learner for oscar)."""
-    model = learner = None
-    if cfg.controller == "oscar":
-        model = DynamicsModel(dynamics_model_config(cfg))
-        if cfg.pretrained is not None:
-            model.load_base(pretrained_base(cfg.pretrained))
-        if model.trainable_parameters():
-            limit = tuple(cfg.dynamics.velocity_mask_scale * v for v in VELOCITY_LIMIT.tolist())
-            lcfg = LearnerConfig(lr=cfg.dynamics.lr, normalize_joints=cfg.dynamics.normalize_joints,
-                                 max_samples=cfg.dynamics.max_samples, velocity_limit=limit)  # fmt: skip
-            learner = DynamicsLearner(model, lcfg)
+def build_run(
+    cfg: TrainConfig, num_envs: int | None = None, distribution: str | None = None
+) -> RunSetup:
+    """The env of a run, and for oscar the dynamics model and learner of its phase (model
+    first: its initialization draws from torch's global generator before the env and PPO)."""
+    model, learner = build_dynamics(cfg)
     dist = distribution or cfg.distribution
     env = make_env(
         cfg.task,
@@ -282,14 +228,7 @@ def build_env(cfg: TrainConfig, num_envs: int | None = None, distribution: str |
         dynamics=model,
         task_cfg=task_config(cfg.task, dist),
     )
-    env.dynamics_learner = learner
-    env.dynamics_model = model
-    return env
-
-
-def default_run_dir(cfg: TrainConfig) -> Path:
-    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{cfg.phase}_{cfg.task}_{cfg.controller}_s{cfg.seed}_{stamp}"
+    return RunSetup(env, model, learner)
 
 
 def train(cfg: TrainConfig, resume: bool = False) -> Path:
@@ -307,38 +246,26 @@ def train(cfg: TrainConfig, resume: bool = False) -> Path:
                 f"run directory {run_dir} exists: pass --resume to continue it, or another --run-dir"
             )
     cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
+    phase = get_phase(cfg.phase)
+    phase.check(cfg)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
-    env = build_env(cfg)
+    setup = build_run(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
     if not resume:
         write_json(run_dir / VERSIONS_FILE, versions())
-    runner = OscarRunner(env, to_rsl_rl_dict(cfg), log_dir=str(run_dir))
+    runner = setup.runner(cfg, log_dir=str(run_dir))
     if resume:
         runner.load(str(latest_checkpoint(run_dir)))
         print(f"resuming {run_dir} after {runner.iterations_done} of {cfg.iterations} iterations")
-    elif cfg.init_from is not None:
-        init_from_checkpoint(runner, cfg)
+    else:
+        phase.start(runner, cfg)
     start = time.time()
     runner.learn_until(cfg.iterations)
     summarize(run_dir, runner, time.time() - start)
     return run_dir
-
-
-def init_from_checkpoint(runner: OscarRunner, cfg: TrainConfig) -> None:
-    """Start a finetune run from a trained run's policy, normalizers and dynamics model (fresh
-    optimizers and iteration count, as the original)."""
-    source = Path(cfg.init_from)
-    path = latest_checkpoint(source) if source.is_dir() else source
-    if source.is_dir():
-        src_cfg = load_config(source)
-        if (src_cfg.task, src_cfg.controller) != (cfg.task, cfg.controller):
-            raise RunError(f"{source} is a {src_cfg.task}/{src_cfg.controller} run; this run is "
-                           f"{cfg.task}/{cfg.controller}")  # fmt: skip
-    runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                     "iteration": False, "dynamics": True})  # fmt: skip
 
 
 def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, Any]:
@@ -354,3 +281,6 @@ def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, A
     lines.append(f"  checkpoint: {latest_checkpoint(run_dir) if checkpoints(run_dir) else 'none'}")
     print("\n".join(lines))
     return last
+
+
+__all__ = ["OscarRunner", "RecordingLogger", "RunSetup", "build_run", "summarize", "train"]

@@ -1,7 +1,7 @@
 """The Franka Emika Panda, built in code as a `mujoco.MjSpec`.
 
 Kinematics and identified inertials are Menagerie's `franka_emika_panda` values, limits are
-Franka's datasheet values as the original OSCAR used them (`shared/reference/panda.md`). No meshes:
+Franka's datasheet values as the original OSCAR used them (`docs/panda.md`). No meshes:
 each link gets primitive capsules roughly the size of the real link, which both collide and
 render. No fingers (the original OSCAR arm has none).
 

@@ -5,8 +5,8 @@ Every `step` ends with the position and velocity stages computed at the new stat
 Up to `PERSISTENT_MAX_ENVS` envs the batch is persistent (one MjData per env), and the next
 step continues from those stages, so they cost no extra physics. Above it the batch keeps one
 MjData per thread and recomputes the two stages, because 30 kB of MjData per env no longer
-stays in cache: at 2048 envs on a 2 MB L2 the persistent batch stepped at 0.76 of bare
-`Batch.step`, the per-thread one at 0.83-0.88 (benchmarks/sim_throughput.py). State fields are
+stays in cache and the per-thread batch then steps faster (benchmarks/sim_throughput.py; the
+figures in docs/results/notes.md, "CPU backend: persistent or per-thread batch"). State fields are
 zero-copy torch views of the batch's rows; derived fields are zero-copy views of the arrays the
 batch copies out after every call.
 
@@ -25,6 +25,10 @@ How each quantity is obtained (all exact, checked against MuJoCo's own functions
 - Bias torques: `qfrc_bias` (Coriolis, centrifugal, gravity) of the arm dofs.
 - Contact forces: a MuJoCo `contact` sensor per requested body (net force, world frame),
   negated so that it is the force acting on the body.
+- Per-env model parameters: the setters and `model_field` write the batch's per-env arrays
+  (`Batch.expand`); `commit_model` runs `Batch.set_const` (mj_setConst per env) when a written
+  field is one of mj_setConst's inputs, and recomputes the subtree masses m_i of the envs whose
+  arm bodies' masses changed.
 """
 
 from __future__ import annotations
@@ -64,7 +68,14 @@ _BAD_STATE = _as_slice(
 _CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
 
 _DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
-_SETCONST_FIELDS = ("dof_armature", "body_mass", "body_inertia")
+# the model fields mj_setConst reads, as `Batch.expand` documents them (all, if unlisted)
+_SETCONST_INPUTS = frozenset(getattr(mujoco.MjModel, "_setconst_inputs", ()))
+
+
+def _is_setconst_input(name: str) -> bool:
+    """Whether mj_setConst reads model field `name`, so that `commit_model` reruns it after a
+    write: the fields MuJoCo lists in `MjModel._setconst_inputs` and the MjOption fields."""
+    return name.startswith("opt.") or not _SETCONST_INPUTS or name in _SETCONST_INPUTS
 
 
 def _torch_view(array: np.ndarray) -> torch.Tensor:
@@ -101,6 +112,7 @@ class MujocoCpuBackend(SimBackend):
           persistent: one MjData per env (True) or per thread (False); None picks True up to
             `PERSISTENT_MAX_ENVS` envs. Both step bit-identically; only the speed differs.
         """
+        super().__init__()
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         spec = spec.copy()
@@ -178,6 +190,9 @@ class MujocoCpuBackend(SimBackend):
         self._subtree_mass = torch.from_numpy(
             np.broadcast_to(self._subtree @ m.body_mass, (num_envs, 7)).copy()
         )
+        # the bodies in some joint's subtree, and their masses `_subtree_mass` was computed from
+        self._arm_bodies = np.flatnonzero(self._subtree.any(axis=0))
+        self._arm_masses = np.tile(m.body_mass[self._arm_bodies], (num_envs, 1))
         self._diverged = torch.zeros(num_envs, dtype=torch.bool)
         self.num_diverged_total = 0
         """Diverged envs since construction, summed over steps."""
@@ -258,6 +273,7 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError(f"ctrl must have shape ({self.num_envs}, 7), got {tuple(ctrl.shape)}")
         if substeps < 1:
             raise ValueError(f"substeps must be at least 1, got {substeps}")
+        self._require_committed("step")
         self._ctrl[:, :7] = ctrl
         failed = np.zeros(0, np.int64)
         try:
@@ -297,6 +313,7 @@ class MujocoCpuBackend(SimBackend):
         qvel: torch.Tensor | None = None,
         free_bodies: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
     ) -> None:
+        self._require_committed("reset")
         ids = self._ids(env_ids)
         qpos_np = self._rows(qpos, ids.size, (7,), "qpos")
         qvel_np = None if qvel is None else self._rows(qvel, ids.size, (7,), "qvel")
@@ -328,7 +345,7 @@ class MujocoCpuBackend(SimBackend):
         pos: torch.Tensor,
         quat: torch.Tensor,
     ) -> None:
-        """Place a free body (pos (n, 3) m, quat (n, 4)) at rest in some envs, then forward."""
+        self._require_committed("set_free_body")
         ids = self._ids(env_ids)
         joint = self._free_joint(name)
         adr, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
@@ -353,6 +370,7 @@ class MujocoCpuBackend(SimBackend):
         raise ValueError(f"body {name!r} has no free joint")
 
     def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+        self._require_committed("forward")
         ids = None if env_ids is None else np.sort(self._ids(env_ids))
         self._batch.forward(ids, stage=_VEL)
         self._cache.clear()
@@ -368,17 +386,14 @@ class MujocoCpuBackend(SimBackend):
 
     @property
     def qpos(self) -> torch.Tensor:
-        """(N, nq) the whole scene's positions (writable; call `forward` after writing)."""
         return self._qpos
 
     @property
     def qvel(self) -> torch.Tensor:
-        """(N, nv) the whole scene's velocities (writable; call `forward` after writing)."""
         return self._qvel
 
     @property
     def mocap_pos(self) -> torch.Tensor:
-        """(N, nmocap, 3) m positions of mocap bodies (writable; markers for videos)."""
         return _torch_view(self._batch.bind("mocap_pos"))
 
     @property
@@ -449,7 +464,6 @@ class MujocoCpuBackend(SimBackend):
 
     @property
     def time(self) -> torch.Tensor:
-        """(N,) s simulated time of each env since its last reset."""
         return _torch_view(self._batch.bind("time"))
 
     def body_pos(self, name: str) -> torch.Tensor:
@@ -459,7 +473,6 @@ class MujocoCpuBackend(SimBackend):
         return self._out["xquat"][:, self._body_id(name)]
 
     def site_pos(self, name: str) -> torch.Tensor:
-        """(N, 3) m world position of a named site."""
         return self._out["site_xpos"][:, self._site_id(name)]
 
     def contact_force(self, name: str) -> torch.Tensor:
@@ -487,19 +500,12 @@ class MujocoCpuBackend(SimBackend):
     def set_dof_params(
         self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
     ) -> None:
-        """Set a per-joint parameter of the arm for some envs.
-
-        Args:
-          field: "dof_damping" (N m s/rad), "dof_frictionloss" (N m) or "dof_armature" (kg m^2).
-          env_ids: (n,) env indices.
-          values: (n, 7) or (7,) values.
-        """
         if field not in _DOF_FIELDS:
             raise ValueError(f"unknown dof field {field!r}; valid: {list(_DOF_FIELDS)}")
         ids = self._ids(env_ids)
         self._batch.expand(field)[ids, :7] = self._rows(values, ids.size, (7,), field)
         self._written.add(field)
-        self._after_model_write(field, ids)
+        self._mark_pending(field)
 
     def set_body_mass(
         self,
@@ -508,7 +514,6 @@ class MujocoCpuBackend(SimBackend):
         mass: torch.Tensor,
         scale_inertia: bool = True,
     ) -> None:
-        """Set a body's mass (kg) for some envs, its inertia scaled along (same shape, density)."""
         ids = self._ids(env_ids)
         new = self._rows(mass, ids.size, (), f"{body} mass")
         if (new <= 0).any():
@@ -519,36 +524,24 @@ class MujocoCpuBackend(SimBackend):
             inertia = self._batch.expand("body_inertia")
             inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
         masses[ids, bid] = new
-        self._written.update(("body_mass", "body_inertia") if scale_inertia else ("body_mass",))
-        self._subtree_mass[torch.from_numpy(ids)] = torch.from_numpy(masses[ids] @ self._subtree.T)
-        self._after_model_write("body_mass", ids)
+        fields = ("body_mass", "body_inertia") if scale_inertia else ("body_mass",)
+        self._written.update(fields)
+        for name in fields:
+            self._mark_pending(name)
+        self._update_subtree_mass(ids)
 
-    def body_mass(self, body: str) -> torch.Tensor:
-        """(N,) kg a body's mass in each env."""
+    def body_mass(self, name: str) -> torch.Tensor:
         masses = self._batch.expanded("body_mass")
-        bid = self._body_id(body)
+        bid = self._body_id(name)
         if masses is None:
             return torch.full(
                 (self.num_envs,), float(self.model.body_mass[bid]), dtype=torch.float64
             )
         return torch.from_numpy(masses[:, bid].copy())
 
-    def set_body_inertia(
-        self, env_ids: torch.Tensor | np.ndarray, body: str, inertia: torch.Tensor
-    ) -> None:
-        """Set a body's principal inertia (n, 3) kg m^2 for some envs."""
-        ids = self._ids(env_ids)
-        values = self._rows(inertia, ids.size, (3,), f"{body} inertia")
-        if (values <= 0).any():
-            raise ValueError(f"{body} inertia must be positive")
-        self._batch.expand("body_inertia")[ids, self._body_id(body)] = values
-        self._written.add("body_inertia")
-        self._after_model_write("body_inertia", ids)
-
     def set_geom_friction(
         self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
     ) -> None:
-        """Set a geom's sliding friction (n,) for some envs (torsional, rolling kept)."""
         ids = self._ids(env_ids)
         try:
             gid = self.model.geom(geom).id
@@ -559,21 +552,37 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError(f"{geom} friction must be non-negative")
         self._batch.expand("geom_friction")[ids, gid, 0] = values
         self._written.add("geom_friction")
+        self._mark_pending("geom_friction")
 
-    def model_field(self, name: str) -> np.ndarray:
-        """(N, ...) live per-env values of any expandable MjModel field, for what the helpers
-        above do not cover. Call `set_const(env_ids)` after writing a field mj_setConst reads."""
+    def model_field(self, name: str) -> torch.Tensor:
+        """(N, ...) live per-env values of an expandable MjModel field (`Batch.expand`: the
+        field becomes per-env on first use), a zero-copy torch view of the batch's array."""
+        view = torch.from_numpy(self._batch.expand(name))
         self._written.add(name)
-        return self._batch.expand(name)
+        self._mark_pending(name)
+        return view
 
-    def set_const(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
-        """Recompute the model constants derived from masses and armature (mj_setConst)."""
-        ids = None if env_ids is None else np.sort(self._ids(env_ids))
-        self._batch.set_const(ids)
+    def commit_model(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+        """Run mj_setConst on envs `env_ids` (all if None) if a pending field is one of its
+        inputs, and refresh the subtree masses `gravity` uses where an arm body's mass changed;
+        then clear the pending writes."""
+        ids = np.arange(self.num_envs) if env_ids is None else np.sort(self._ids(env_ids))
+        pending = self._take_pending()
+        if not ids.size:
+            return
+        if "body_mass" in pending:
+            masses = self._batch.expand("body_mass")[ids][:, self._arm_bodies]
+            changed = (masses != self._arm_masses[ids]).any(axis=1)
+            if changed.any():
+                self._update_subtree_mass(ids[changed])
+        if any(_is_setconst_input(name) for name in pending):
+            self._batch.set_const(ids)
 
-    def _after_model_write(self, field: str, ids: np.ndarray) -> None:
-        if field in _SETCONST_FIELDS and ids.size:
-            self._batch.set_const(np.sort(ids))
+    def _update_subtree_mass(self, ids: np.ndarray) -> None:
+        """Recompute the arm joints' subtree masses (N, 7) kg of envs `ids` from their masses."""
+        masses = self._batch.expand("body_mass")
+        self._subtree_mass[torch.from_numpy(ids)] = torch.from_numpy(masses[ids] @ self._subtree.T)
+        self._arm_masses[ids] = masses[ids][:, self._arm_bodies]
 
     # -- checkpointing ----------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -594,13 +603,18 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError(
                 f"state of shape {state['state'].shape} does not fit this backend's {self._batch.state.shape}"
             )
+        pending = self._take_pending()
         for name, values in state["expanded"].items():
             self._batch.expand(name)[...] = values
             self._written.add(name)
-        if any(name in _SETCONST_FIELDS for name in state["expanded"]):
+        if any(_is_setconst_input(name) for name in (*pending, *state["expanded"])):
             self._batch.set_const()
         self._batch.state[...] = state["state"]
         self._subtree_mass[...] = state["subtree_mass"]
+        masses = self._batch.expanded("body_mass")
+        self._arm_masses[...] = (self.model.body_mass if masses is None else masses)[
+            ..., self._arm_bodies
+        ]
         self._warnings[...] = state["warnings"]
         self.num_diverged_total = state["num_diverged_total"]
         self._batch.forward(stage=_VEL)

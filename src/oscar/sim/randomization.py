@@ -1,7 +1,7 @@
 """Per-env domain randomization of the arm's "extrinsics": joint friction, damping, armature and a
 minimum link inertia, sampled at every reset for the envs being reset.
 
-Ranges are the original OSCAR's (`shared/reference/oscar-original.md` section 2), by named
+Ranges are the original OSCAR's (`docs/oscar-original.md` section 2), by named
 distribution. Sampling is log-uniform, 10^U(log10 a, log10 b), as the original, unless a range
 says otherwise. Mapping to MuJoCo:
 
@@ -9,7 +9,7 @@ says otherwise. Mapping to MuJoCo:
   coefficient; at these magnitudes (0.001-0.01) both are a small stiction.
 - damping -> `dof_damping` (N m s/rad), passive and integrated implicitly.
 - armature -> `dof_armature` (kg m^2), added to the mass-matrix diagonal.
-- min_inertia -> added to the principal inertia of every moving link (kg m^2), one value per env.
+- inertia_offset -> added to the principal inertia of every moving link (kg m^2), one value per env.
   The original's first-reset bug (y and z rows built from x) is not reproduced.
 
 The out-of-distribution inertia offset follows the paper's table (0.01), not the original code
@@ -21,10 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from oscar.robot.panda import LINK_NAMES
+from oscar.sim.backend import SimBackend
 
 
 @dataclass
@@ -75,7 +75,7 @@ class JointRandomization:
     """Joint damping (N m s/rad), per joint per env."""
     armature: Range = field(default_factory=lambda: Range(0.0002, 0.005))
     """Joint armature (kg m^2), per joint per env."""
-    min_inertia: Range = field(default_factory=lambda: Range(0.001, 0.01))
+    inertia_offset: Range = field(default_factory=lambda: Range(0.001, 0.01))
     """Added to every moving link's principal inertia (kg m^2), per env."""
 
 
@@ -97,40 +97,46 @@ def joint_randomization(distribution: str) -> JointRandomization:
 
 
 def apply_joint_randomization(
-    backend,
+    backend: SimBackend,
     env_ids: torch.Tensor,
     config: JointRandomization,
     generator: torch.Generator,
 ) -> dict[str, torch.Tensor]:
     """Sample the joint parameters for `env_ids` and write them into the backend's models.
 
+    Writes dof_frictionloss, dof_damping, body_inertia (each moving link's nominal principal
+    inertia plus the env's offset) and dof_armature, and does not commit them: the caller calls
+    `backend.commit_model(env_ids)` before the next step, reset or forward (`TaskEnv` does).
+
     Args:
-      backend: a `MujocoCpuBackend` (anything with its per-env parameter methods).
+      backend: the simulator.
       env_ids: (n,) int64 env indices.
       config: the ranges.
       generator: torch RNG, so runs are reproducible.
 
     Returns:
-      The sampled values by name: friction, damping, armature (n, 7); min_inertia (n,).
+      The sampled values by name: friction, damping, armature (n, 7); inertia_offset (n,).
     """
     n = int(env_ids.numel())
     sampled = {
         "friction": config.friction.sample((n, 7), generator),
         "damping": config.damping.sample((n, 7), generator),
         "armature": config.armature.sample((n, 7), generator),
-        "min_inertia": config.min_inertia.sample((n,), generator),
+        "inertia_offset": config.inertia_offset.sample((n,), generator),
     }
     if n == 0:
         return sampled
     backend.set_dof_params("dof_frictionloss", env_ids, sampled["friction"])
     backend.set_dof_params("dof_damping", env_ids, sampled["damping"])
-    inertia = backend.model_field("body_inertia")
+    inertia = backend.model_field("body_inertia")  # (N, nbody, 3) kg m^2
     links = [backend.model.body(name).id for name in LINK_NAMES[1:]]
-    base = backend.model.body_inertia[links]  # (7, 3) the compiled, unrandomized values
-    ids = env_ids.cpu().numpy()
-    inertia[ids[:, None], np.asarray(links)[None, :]] = (
-        base[None] + sampled["min_inertia"].numpy()[:, None, None]
+    base = torch.as_tensor(
+        backend.model.body_inertia[links], device=inertia.device
+    )  # (7, 3) nominal
+    offset = sampled["inertia_offset"].to(inertia.device)
+    rows = env_ids.to(inertia.device)[:, None]
+    inertia[rows, torch.tensor(links, device=inertia.device)[None, :]] = (
+        base[None] + offset[:, None, None]
     )
-    # armature last: its set_const also refreshes the constants derived from the new inertia
     backend.set_dof_params("dof_armature", env_ids, sampled["armature"])
     return sampled

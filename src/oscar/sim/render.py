@@ -12,7 +12,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from oscar.sim.mujoco_cpu import MujocoCpuBackend
+from oscar.sim.backend import SimBackend
 
 
 class VideoRecorder:
@@ -20,7 +20,7 @@ class VideoRecorder:
 
     def __init__(
         self,
-        backend: MujocoCpuBackend,
+        backend: SimBackend,
         env: int = 0,
         camera: str = "front",
         width: int = 480,

@@ -1,15 +1,24 @@
-"""Batched task environments (rsl_rl VecEnv), their paths, and the task registry."""
+"""Batched task environments (rsl_rl VecEnv), the task registry, and the one episode loop.
+
+`base` is the env every task subclasses; each task is a package (`trace`, `push`, `pour`: its
+config and distributions, scene and geometry, env and scripted expert); `pretrain` is the trace
+env's pretraining distribution; `scene` and `rewards` hold what the tasks share; `episodes` runs a
+policy for whole episodes and collects their metrics.
+"""
 
 from oscar.tasks.base import EnvConfig, Scene, TaskConfig, TaskEnv
+from oscar.tasks.episodes import Episodes, run_episodes
 from oscar.tasks.registry import distributions, make_env, task_config, task_names
 
 __all__ = [
     "EnvConfig",
+    "Episodes",
     "Scene",
     "TaskConfig",
     "TaskEnv",
     "distributions",
     "make_env",
+    "run_episodes",
     "task_config",
     "task_names",
 ]

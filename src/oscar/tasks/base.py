@@ -21,8 +21,9 @@ One policy step (`step`), as data:
    named distribution, the task's own reset, controller, history and frame stack.
 6. Observations are assembled: per-frame task terms, frame-stacked (oldest first, zeros after a
    reset), clipped; the critic also sees privileged terms; the `dynamics` group carries the
-   sample the dynamics learner trains on (q, qd, qdd estimate, applied torque, the history
-   window at the step's start), so PPO's storage keeps it with each transition.
+   sample the dynamics learner trains on (q, qd, qdd estimate, applied torque, valid, the
+   history window at the step's start: `oscar.dynamics.sample.DynamicsSample`, as its flat
+   row), so PPO's storage keeps it with each transition.
 
 Subclasses (one per task) implement the scene and the task hooks marked below.
 """
@@ -44,7 +45,8 @@ from oscar.controllers import RobotState, TrueDynamics, make_controller
 from oscar.controllers import default_config as default_controller_config
 from oscar.controllers.base import Controller
 from oscar.dynamics.acceleration import AccelerationEstimator
-from oscar.dynamics.extrinsics import HistoryBuffer
+from oscar.dynamics.extrinsics import DEFAULT_HISTORY_LENGTH, HistoryBuffer
+from oscar.dynamics.sample import DynamicsSample
 from oscar.robot.panda import (
     DEFAULT_QPOS,
     JOINT_LOWER,
@@ -53,8 +55,9 @@ from oscar.robot.panda import (
     PandaConfig,
     set_gravcomp,
 )
-from oscar.sim.mujoco_cpu import MujocoCpuBackend
+from oscar.sim.backend import SimBackend
 from oscar.sim.randomization import JointRandomization, apply_joint_randomization
+from oscar.sim.registry import make_backend
 
 
 @dataclass
@@ -74,13 +77,14 @@ class EnvConfig:
     """Frames of task observations stacked for the policy (the original's 3)."""
     obs_clip: float = 5.0
     """Observations are clipped to +- this before the policy's normalizer (the original's 5)."""
-    history_length: int = 25
+    history_length: int = DEFAULT_HISTORY_LENGTH
     """Steps of [cos q, sin q, qd, tau / tau_max] in the dynamics history window."""
     accel_smoothing: float = 1.0
     """Weight of the new finite difference in the joint-acceleration estimate (the dynamics
     target): 1 is the plain difference (qd_t - qd_{t-1}) / dt, the exact mean acceleration over
     the held-torque step; the original's EMA is 0.5, whose lag costs a torque nMSE floor of 0.04
-    against 0.0005 for the plain difference (benchmarks/delan_panda.py on MuJoCo data)."""
+    against 0.0005 for the plain difference (`oscar.experiments.studies.delan_panda`, on MuJoCo
+    data)."""
     reset_noise: float = 0.25
     """rad uniform noise on every joint of the default pose at reset (clipped to the limits)."""
     privileged_critic: bool = True
@@ -88,8 +92,10 @@ class EnvConfig:
     offset, and the task's own) on top of the policy observations."""
     seed: int = 0
     """Seed of every random draw of the env (resets, randomization, paths)."""
+    backend: str = "cpu"
+    """Simulator backend (`oscar.sim.backend_names()`); the env's tensors live on its device."""
     nthread: int = 0
-    """Physics threads, 0 for all CPUs."""
+    """Physics threads of the cpu backend, 0 for all CPUs."""
 
 
 @dataclass
@@ -120,25 +126,6 @@ class Scene:
     """Bodies whose contact forces the task reads."""
 
 
-DYNAMICS_FIELDS = ("q", "qd", "qdd", "tau", "valid", "history")
-"""Order of the fields in the flat `dynamics` observation group: q, qd (7 each, at the end of the
-step), qdd (7, the step's acceleration estimate), tau (7, the applied torque), valid (1, 0 for a
-diverged step or the first observation), history (T x 28, the window before the step)."""
-
-
-def split_dynamics(flat: torch.Tensor, history_length: int) -> dict[str, torch.Tensor]:
-    """(B, 29 + 28 T) flat dynamics observations -> the dynamics learner's batch."""
-    expected = 29 + 28 * history_length
-    if flat.shape[-1] != expected:
-        raise ValueError(
-            f"dynamics observations must have {expected} columns, got {flat.shape[-1]}"
-        )
-    out = {k: flat[:, 7 * i : 7 * (i + 1)] for i, k in enumerate(("q", "qd", "qdd", "tau"))}
-    out["mask"] = flat[:, 28] > 0.5
-    out["history"] = flat[:, 29:].reshape(flat.shape[0], history_length, 28)
-    return out
-
-
 class TaskEnv(VecEnv, abc.ABC):
     """Batched env of one task and distribution, with one controller (rsl_rl `VecEnv`)."""
 
@@ -148,9 +135,11 @@ class TaskEnv(VecEnv, abc.ABC):
         Args:
           cfg: env options.
           task: the task distribution (a subclass's config).
-          dynamics: the dynamics source of a controller that reads a model (oscar): a learned
-            model (`oscar.dynamics.DynamicsModel`), "oracle" for MuJoCo's true values, or None
-            (an error for oscar). Ignored by the other controllers.
+          dynamics: the dynamics source of a controller that reads a model (oscar,
+            osc_nominal): a learned model (`oscar.dynamics.DynamicsModel`), "oracle" for MuJoCo's
+            true values, "nominal" for the bare Panda's (`oscar.dynamics.nominal`), or None for
+            the controller's default (osc_nominal: "nominal"; an error for oscar). Ignored by the
+            other controllers.
         """
         if cfg.num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {cfg.num_envs}")
@@ -159,7 +148,6 @@ class TaskEnv(VecEnv, abc.ABC):
         self.cfg = cfg
         self.task = task
         self.num_envs = cfg.num_envs
-        self.device = torch.device("cpu")
         self.max_episode_length = task.episode_length
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
         self.generator = torch.Generator().manual_seed(cfg.seed)
@@ -180,7 +168,8 @@ class TaskEnv(VecEnv, abc.ABC):
         scene = self._build_scene(panda)
         if self.controller.gravcomp:
             set_gravcomp(scene.spec)
-        self.backend = MujocoCpuBackend(
+        self.backend: SimBackend = make_backend(
+            cfg.backend,
             scene.spec,
             self.num_envs,
             ee_site=scene.ee_site,
@@ -188,6 +177,7 @@ class TaskEnv(VecEnv, abc.ABC):
             home_qpos=np.asarray(task.default_qpos),
             nthread=cfg.nthread,
         )
+        self.device = self.backend.device
         self.policy_dt = cfg.substeps * self.backend.timestep
         self.dynamics = self._dynamics_source(dynamics)
         self.torque_limit = torch.from_numpy(TORQUE_LIMIT)
@@ -200,16 +190,12 @@ class TaskEnv(VecEnv, abc.ABC):
             "friction": torch.zeros(self.num_envs, 7, dtype=torch.float64),
             "damping": torch.zeros(self.num_envs, 7, dtype=torch.float64),
             "armature": torch.zeros(self.num_envs, 7, dtype=torch.float64),
-            "min_inertia": torch.zeros(self.num_envs, dtype=torch.float64),
+            "inertia_offset": torch.zeros(self.num_envs, dtype=torch.float64),
         }
-        self._sample = {  # the last step's dynamics sample
-            "q": torch.zeros(self.num_envs, 7),
-            "qd": torch.zeros(self.num_envs, 7),
-            "qdd": torch.zeros(self.num_envs, 7),
-            "tau": torch.zeros(self.num_envs, 7),
-            "valid": torch.zeros(self.num_envs, 1),
-            "history": torch.zeros(self.num_envs, cfg.history_length * 28),
-        }
+        self.dynamics_sample = DynamicsSample.zeros(
+            self.num_envs, cfg.history_length, 7, device=self.device
+        )
+        """The last step's dynamics sample (all zeros, invalid, before the first step)."""
         self.num_diverged = 0
         """Envs reset because their simulation diverged, since construction."""
         self._reset_envs(torch.arange(self.num_envs))
@@ -223,7 +209,9 @@ class TaskEnv(VecEnv, abc.ABC):
     @abc.abstractmethod
     def _reset_task(self, env_ids: torch.Tensor) -> None:
         """Sample the task's parameters for `env_ids` and place its objects; the arm is already
-        reset (its views are current)."""
+        reset (its views are current) and the joint randomization committed. A task that writes
+        model parameters calls `self.backend.commit_model(env_ids)` after its writes, before it
+        calls the backend's `forward`, `set_free_body` or `reset` (the backend's ordering rule)."""
 
     @abc.abstractmethod
     def _advance(self) -> None:
@@ -249,20 +237,29 @@ class TaskEnv(VecEnv, abc.ABC):
     def _dynamics_source(self, dynamics: Any) -> Any:
         if not self.controller.uses_dynamics_model:
             return None
+        if dynamics is None:  # osc_nominal's default: the robot's nominal model
+            from oscar.controllers.registry import default_dynamics_source
+
+            dynamics = default_dynamics_source(self.cfg.controller)
         if dynamics is None:
             raise ValueError(
                 f"controller {self.cfg.controller!r} needs a dynamics model: pass a learned "
-                "model (oscar.dynamics.DynamicsModel) or dynamics='oracle' for MuJoCo's values"
+                "model (oscar.dynamics.DynamicsModel), dynamics='oracle' for MuJoCo's values or "
+                "dynamics='nominal' for the bare Panda's"
             )
         if isinstance(dynamics, str):
+            if dynamics == "nominal":
+                from oscar.dynamics.nominal import NominalDynamics
+
+                return NominalDynamics(self.num_envs, nthread=self.cfg.nthread)
             if dynamics != "oracle":
                 raise ValueError(
-                    f"unknown dynamics source {dynamics!r}; valid: 'oracle' or a model"
+                    f"unknown dynamics source {dynamics!r}; valid: 'oracle', 'nominal' or a model"
                 )
             return TrueDynamics(self.backend, check=False)
         from oscar.dynamics.conditioned import ConditionedDynamics
 
-        return ConditionedDynamics(dynamics)
+        return ConditionedDynamics(dynamics, history_length=self.cfg.history_length)
 
     # -- the policy step ----------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -272,8 +269,9 @@ class TaskEnv(VecEnv, abc.ABC):
         """One policy step for all envs (see the module docstring).
 
         Torch runs single-threaded inside the step: its tensors are small, and its OpenMP
-        workers would otherwise spin on the cores MuJoCo's batch threads are stepping on (on 2
-        cores that halves the env's throughput). The caller's thread count is restored after.
+        workers would otherwise spin on the cores MuJoCo's batch threads are stepping on
+        (docs/results/notes.md, "Torch threads on a shared CPU"). The caller's thread count is
+        restored after.
         """
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
@@ -290,12 +288,12 @@ class TaskEnv(VecEnv, abc.ABC):
         be = self.backend
         # 1-2. command, then the controller's output from the state at the step's start
         state = RobotState.from_backend(be, clone=False)
-        window = self.history.window.flatten(1).clone()  # the history the step's model sees
+        window = self.history.window.clone()  # the history the step's model sees
         q0, qd0 = be.q.clone(), be.qd.clone()
         self.controller.set_command(actions, state)
         if self.dynamics is not None and hasattr(self.dynamics, "condition"):
             self.dynamics.condition(self.history.window)
-        ctrl = self.controller.torques(state, self.dynamics)
+        ctrl = self.controller.control(state, self.dynamics)
         if self.controller.output == "torque":
             ctrl = torch.clamp(ctrl, -self.torque_limit, self.torque_limit)
         # 3. physics, torques held
@@ -304,9 +302,11 @@ class TaskEnv(VecEnv, abc.ABC):
         tau = be.applied_torque.clone()
         qdd = self.accel.update(be.qd)
         self.history.push(q0, qd0, tau)
-        valid = (~be.diverged).float()[:, None]  # a diverged step's sample is garbage
-        self._sample = {"q": be.q.float(), "qd": be.qd.float(), "qdd": qdd.float(),
-                        "tau": tau.float(), "valid": valid, "history": window.float()}  # fmt: skip
+        self.dynamics_sample = DynamicsSample(
+            q=be.q.float(), qd=be.qd.float(), qdd=qdd.float(), tau=tau.float(),
+            valid=~be.diverged,  # a diverged step's sample is garbage
+            history=window.float(),
+        )  # fmt: skip
         self.episode_length_buf += 1
         self._advance()
         reward, terms = self._rewards()
@@ -340,6 +340,7 @@ class TaskEnv(VecEnv, abc.ABC):
         sampled = apply_joint_randomization(self.backend, env_ids, self.task.joints, self.generator)
         for key, value in sampled.items():
             self.joint_params[key][env_ids] = value
+        self.backend.commit_model(env_ids)
         self.backend.reset(env_ids, q)
         self._reset_task(env_ids)
         self.episode_length_buf[env_ids] = 0
@@ -367,7 +368,7 @@ class TaskEnv(VecEnv, abc.ABC):
             priv = {**self._joint_observations(), **self._privileged_observations()}
             extra = torch.cat([t.float() for t in priv.values()], dim=-1)
             critic = torch.cat((policy, extra.clamp(-self.cfg.obs_clip, self.cfg.obs_clip)), dim=-1)
-        dynamics = torch.cat([self._sample[k] for k in DYNAMICS_FIELDS], dim=-1)
+        dynamics = self.dynamics_sample.to_flat()
         return TensorDict(
             {"policy": policy, "critic": critic, "dynamics": dynamics}, batch_size=[self.num_envs]
         )
@@ -379,7 +380,7 @@ class TaskEnv(VecEnv, abc.ABC):
             "log_friction": torch.log10(p["friction"]),
             "log_damping": torch.log10(p["damping"]),
             "log_armature": torch.log10(p["armature"]),
-            "log_min_inertia": torch.log10(p["min_inertia"])[:, None],
+            "log_inertia_offset": torch.log10(p["inertia_offset"])[:, None],
         }
 
     @property
@@ -405,6 +406,9 @@ class TaskEnv(VecEnv, abc.ABC):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a `state_dict` of an env built with the same configuration."""
         self.backend.load_state_dict(state["backend"])
+        params = state["env"].get("joint_params", {})
+        if "min_inertia" in params:  # checkpoints before the field's rename
+            params["inertia_offset"] = params.pop("min_inertia")
         for obj, key in ((self, "env"), (self.controller, "controller"), (self.history, "history"),
                          (self.accel, "accel")):  # fmt: skip
             _load_tensors(obj, state[key])

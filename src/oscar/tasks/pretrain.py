@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from oscar.robot.panda import DEFAULT_QPOS
 from oscar.sim.randomization import joint_randomization
-from oscar.tasks.paths import StraightConfig
-from oscar.tasks.trace import TraceTaskConfig
+from oscar.tasks.trace.config import TraceTaskConfig
+from oscar.tasks.trace.paths import StraightConfig
 
 
 def pretrain_config(distribution: str = "train") -> TraceTaskConfig:

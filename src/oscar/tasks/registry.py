@@ -7,10 +7,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from oscar.tasks.base import EnvConfig, TaskConfig, TaskEnv
-from oscar.tasks.pour import PourEnv, pour_config
+from oscar.tasks.pour.config import pour_config
+from oscar.tasks.pour.env import PourEnv
 from oscar.tasks.pretrain import pretrain_config
-from oscar.tasks.push import PushEnv, push_config
-from oscar.tasks.trace import TraceEnv, trace_config
+from oscar.tasks.push.config import push_config
+from oscar.tasks.push.env import PushEnv
+from oscar.tasks.trace.config import trace_config
+from oscar.tasks.trace.env import TraceEnv
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ alone with base + residual (+ extrinsics):
 Both as the loss the learner sums (sum over joints of squared errors, mean over samples) and per
 joint as RMS.
 
-    python benchmarks/residual_effect.py RUN [--checkpoint model_59.pt] [--distribution train]
+    python -m oscar.experiments.studies.residual_effect RUN [--checkpoint model_59.pt]
+        [--distribution train] [--quick]
 """
 
 from __future__ import annotations
@@ -22,10 +23,11 @@ from pathlib import Path
 
 import torch
 
-from oscar.dynamics.model import DynamicsModel, pretrain_config
-from oscar.rl.config import to_rsl_rl_dict
-from oscar.rl.runner import OscarRunner, build_env, latest_checkpoint, load_config
-from oscar.tasks.base import split_dynamics
+from oscar.dynamics.model import DynamicsModel, model_variant
+from oscar.dynamics.sample import DynamicsSample
+from oscar.rl.ppo import DYNAMICS_GROUP
+from oscar.rl.runner import build_run
+from oscar.rl.runs import latest_checkpoint, load_config
 
 
 def main() -> None:
@@ -47,15 +49,15 @@ def main() -> None:
         raise SystemExit(f"{run} is a {cfg.controller} run: it has no learned model")
     path = run / args.checkpoint if args.checkpoint else latest_checkpoint(run)
     torch.manual_seed(5)
-    env = build_env(cfg, num_envs=envs, distribution=args.distribution)
-    runner = OscarRunner(env, to_rsl_rl_dict(cfg), log_dir=None)
+    setup = build_run(cfg, num_envs=envs, distribution=args.distribution)
+    env, model = setup.env, setup.model
+    runner = setup.runner(cfg, log_dir=None)
     runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                      "iteration": False, "dynamics": True})  # fmt: skip
     policy = runner.get_inference_policy()
-    model = env.dynamics_model
     if model.residual is None:
         raise SystemExit(f"{run} trains no residual: nothing to compare with the base")
-    base = DynamicsModel(pretrain_config())
+    base = DynamicsModel(model_variant("base"))
     base.load_base(model.state_dict())
 
     rows = []
@@ -64,12 +66,13 @@ def main() -> None:
         for t in range(steps):
             obs, *_ = env.step(policy(obs).clamp(-1.0, 1.0))
             if t >= 30:
-                rows.append(obs["dynamics"].clone())
-    batch = split_dynamics(torch.cat(rows), env.cfg.history_length)
-    keep = batch["mask"]
-    q, qd, qdd, tau = (batch[k][keep].to(model.dtype) for k in ("q", "qd", "qdd", "tau"))
+                rows.append(obs[DYNAMICS_GROUP].clone())
+    samples = DynamicsSample.from_flat(torch.cat(rows), env.cfg.history_length, model.n)
+    keep = samples.valid
+    kept = samples[keep]
+    q, qd, qdd, tau = (t.to(model.dtype) for t in (kept.q, kept.qd, kept.qdd, kept.tau))
     with torch.no_grad():
-        z = model.encode(batch["history"][keep]) if model.uses_extrinsics else None
+        z = model.encode(kept.history) if model.uses_extrinsics else None
         pred = {
             "base": (base.inverse(q, qd, qdd), base(q, qd, tau)),
             "base+residual": (model.inverse(q, qd, qdd, z), model(q, qd, tau, z)),

@@ -6,7 +6,7 @@ missed and knocked over. Its frame origin is the centre of the base disk, its ax
 rim is `height` above the origin, the inner floor `wall / 2` above it (the original's cup base).
 
 Per-env sizes by geometry scaling. Every env steps the one compiled model, with the cup's
-geometry fields expanded per env (`MujocoCpuBackend.model_field`) and rewritten at every reset:
+geometry fields expanded per env (`SimBackend.model_field`) and rewritten at every reset:
 
 - `geom_size`, `geom_pos` of the base and the walls (the shapes themselves);
 - `geom_rbound`, `geom_aabb` (the broadphase's bounding sphere and the narrowphase box filter);
@@ -14,7 +14,7 @@ geometry fields expanded per env (`MujocoCpuBackend.model_field`) and rewritten 
   leaves are the geoms' boxes, every inner node the union of its children, as the compiler
   builds it);
 - `body_ipos`, `body_iquat`, `body_inertia` (the centre of mass and inertia of the resized
-  cup, in closed form; the mass is fixed), followed by `set_const`.
+  cup, in closed form; the mass is fixed), followed by `commit_model`.
 
 `cup_fields` computes all of them in closed form; the tests check them against a cup compiled at
 the same size. Per-env models (`Batch.set_models`) are the other way to give envs different
@@ -28,8 +28,10 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import torch
 
 from oscar.robot.panda import ENV_CONAFFINITY, ENV_CONTYPE
+from oscar.sim.backend import SimBackend
 
 _CUP_RGBA = (0.25, 0.55, 0.85, 1.0)
 _BALL_RGBA = (0.85, 0.15, 0.2, 1.0)
@@ -245,16 +247,19 @@ def cup_fields(
 
 
 def write_cup_fields(
-    backend, env_ids: np.ndarray, fields: dict[str, np.ndarray], index: CupIndex
+    backend: SimBackend, env_ids: torch.Tensor, fields: dict[str, np.ndarray], index: CupIndex
 ) -> None:
-    """Write `cup_fields` output into the backend's per-env model of `env_ids` (no set_const)."""
-    ids = np.asarray(env_ids, np.int64)
+    """Write `cup_fields` output into the backend's per-env model of `env_ids` (n,); the caller
+    commits them (`commit_model`)."""
+    ids = torch.as_tensor(env_ids, dtype=torch.long)
+    geoms = torch.from_numpy(index.geoms)
     for key in ("geom_size", "geom_pos", "geom_rbound", "geom_aabb"):
-        backend.model_field(key)[ids[:, None], index.geoms[None, :]] = fields[key]
+        backend.model_field(key)[ids[:, None], geoms[None, :]] = torch.from_numpy(fields[key])
     for key in ("body_ipos", "body_iquat", "body_inertia"):
-        backend.model_field(key)[ids, index.body] = fields[key]
+        backend.model_field(key)[ids, index.body] = torch.from_numpy(fields[key])
     num = index.bvh_child.shape[0]
-    backend.model_field("bvh_aabb")[ids, index.bvh_adr : index.bvh_adr + num] = fields["bvh_aabb"]
+    bvh = backend.model_field("bvh_aabb")
+    bvh[ids, index.bvh_adr : index.bvh_adr + num] = torch.from_numpy(fields["bvh_aabb"])
 
 
 def pack_balls(

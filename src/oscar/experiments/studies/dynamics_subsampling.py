@@ -2,32 +2,29 @@
 
 OSCAR trains its dynamics model with one learner step per PPO minibatch. On the quick preset a
 minibatch holds 2048 samples (256 envs x 32 steps / 4), and a step on all of them costs about
-four PPO steps on this CPU. This benchmark isolates the subsampling question from RL noise: the
+four PPO steps on this CPU. This study isolates the subsampling question from RL noise: the
 same frozen base, the same payload data (the Panda with a 0.1-2 kg box at the flange under
-random motion, from benchmarks/delan_panda.py), the online learner's settings (Adam 1e-4,
-unnormalized losses, the original's), the same number of steps, and minibatches of 2048 drawn
-in the same order; each step trains on the first `max_samples` of its minibatch (the learner's
-own random subset). Held-out errors against MuJoCo are reported along the way.
+random motion, from `oscar.experiments.studies.delan_panda`), the online learner's settings
+(Adam 1e-4, unnormalized losses, the original's, the Panda's velocity limit), the same number
+of steps, and minibatches of 2048 drawn in the same order; each step trains on the first
+`max_samples` of its minibatch (the learner's own random subset). Held-out errors against
+MuJoCo are reported along the way.
 
-The base is trained here on payload-free data for `--base-minutes` (as delan_panda does).
+The base is fitted here on payload-free data for `--base-minutes` (as delan_panda does).
 
-    python benchmarks/dynamics_subsampling.py [--quick] [--steps 800]
+    python -m oscar.experiments.studies.dynamics_subsampling [--quick] [--steps 800]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
-from delan_panda import collect, evaluate, train  # noqa: E402
-
-from oscar.dynamics.learner import DynamicsLearner, LearnerConfig, pretrain_learner_config  # noqa: E402
-from oscar.dynamics.model import DynamicsModel, oscar_config, pretrain_config  # noqa: E402
+from oscar.dynamics.learner import DynamicsLearner, LearnerConfig, pretrain_learner_config
+from oscar.dynamics.model import DynamicsModel, model_variant
+from oscar.experiments.studies.delan_panda import PANDA_LIMIT, collect, evaluate, train
 
 MINIBATCH = 2048
 KEYS = ("torque_nmse", "H_rel_err", "gravity_rms_nm", "coriolis_nmse", "forward_nmse")
@@ -50,8 +47,9 @@ def main() -> None:
     train_set, _ = collect(envs, n_steps, args.seed + 1, payload=True)
     test_set, _ = collect(4, n_steps, args.seed + 101, payload=True)
     torch.manual_seed(args.seed)
-    base = DynamicsModel(pretrain_config())
-    train(base, pretrain_learner_config(), base_data, 60 * base_minutes, "ema", 512, args.seed)
+    base = DynamicsModel(model_variant("base"))
+    cfg = pretrain_learner_config(velocity_limit=PANDA_LIMIT)
+    train(base, cfg, base_data, 60 * base_minutes, "ema", 512, args.seed)
     print(
         f"base trained {base_minutes} min; frozen base alone on held-out payload data: "
         + ", ".join(f"{k} {v:.4g}" for k, v in evaluate(base, test_set).items() if k in KEYS)
@@ -66,9 +64,9 @@ def main() -> None:
     for cap in (None, 1024, 512, 256):
         name = "all 2048" if cap is None else str(cap)
         torch.manual_seed(args.seed + 1)
-        model = DynamicsModel(oscar_config())
+        model = DynamicsModel(model_variant("oscar"))
         model.load_base(base.state_dict())
-        learner = DynamicsLearner(model, LearnerConfig(max_samples=cap))
+        learner = DynamicsLearner(model, LearnerConfig(max_samples=cap, velocity_limit=PANDA_LIMIT))
         rows[name], spent = {}, 0.0
         for i, idx in enumerate(order, 1):
             batch = train_set.batch(idx, "ema", history=True)

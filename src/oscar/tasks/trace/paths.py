@@ -6,7 +6,7 @@ positions (n, L, 3) in m (world frame), orientations (n, L, 4) as unit quaternio
 and a per-step reward scale (n, L) (0.1 on the cursive path's lead-in and lead-out, else 1).
 Precomputing the whole episode makes the per-step goal a single gather.
 
-Numbers are the original OSCAR's (`shared/reference/oscar-original.md` sections 2.1 and 2.4). In
+Numbers are the original OSCAR's (`docs/oscar-original.md` sections 2.1 and 2.4). In
 this project's frames a tool pointing straight down is `TOOL_DOWN`, a half turn about world y:
 the flange orientation at the task default poses (the original's half turn about x is the same
 pose in its hand frame, which is yawed by a half turn against ours).

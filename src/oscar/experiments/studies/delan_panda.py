@@ -1,11 +1,12 @@
-"""Learned dynamics (issue 4): accuracy on a closed-form arm and on the MuJoCo Panda, and speed.
+"""Learned dynamics: accuracy on a closed-form arm and on the MuJoCo Panda, and speed.
 
 1. Two-link arm: the DeLaN base (default 3 x 128) trained on random states of the textbook
    planar arm; torque nMSE and relative Frobenius error of H on held-out states.
 2. Panda, no payload: random-motion trajectories (gravity compensation + a joint PD toward
    random targets that change every 0.5-1 s + smooth acceleration noise, all scaled by the true
    mass matrix, clipped to the torque limits), one sample per 20 ms policy step: (q, qd, qdd
-   estimate, torque applied during the step). The base is trained offline for a bounded time on
+   estimate, torque applied during the step). The base is fitted offline (`oscar.dynamics.fit`,
+   the stock pretraining settings with the Panda's velocity limit) for a bounded time on
    some envs and evaluated on held-out envs against MuJoCo: torque nMSE, H against the arm block
    of M (mj_fullM), gravity error in N m, Coriolis and forward-dynamics error. The training
    target is the EMA finite-difference estimate (the pipeline's, `--target ema`) or MuJoCo's
@@ -21,7 +22,8 @@ The true acceleration of a sample is M^-1 (tau - qfrc_bias) at the end state wit
 held during the step: exact with no joint damping, friction or active constraints, so samples
 in contact or at a joint limit are masked (and the identity is checked against mj_forward).
 
-    python benchmarks/delan_panda.py [--quick] [--minutes M] [--target ema|true] [--json PATH]
+    python -m oscar.experiments.studies.delan_panda [--quick] [--minutes M] [--target ema|true]
+        [--json PATH]
 
 Headline figures are printed last, one per line as `key = value`.
 """
@@ -40,7 +42,8 @@ import torch
 
 from oscar.dynamics.acceleration import AccelerationEstimator
 from oscar.dynamics.delan import DelanConfig
-from oscar.dynamics.extrinsics import HistoryBuffer
+from oscar.dynamics.extrinsics import DEFAULT_HISTORY_LENGTH, HistoryBuffer
+from oscar.dynamics.fit import FitConfig, fit
 from oscar.dynamics.learner import (
     DynamicsLearner,
     LearnerConfig,
@@ -52,11 +55,7 @@ from oscar.dynamics.model import (
     DERIVATIVE_METHODS,
     DynamicsModel,
     DynamicsModelConfig,
-    additive_residual_config,
-    no_extrinsics_config,
-    no_residual_finetune_config,
-    oscar_config,
-    pretrain_config,
+    model_variant,
 )
 from oscar.dynamics.residual import ResidualConfig
 from oscar.dynamics.twolink import TwoLinkArm
@@ -73,7 +72,8 @@ from oscar.robot.payloads import attach_weight
 from oscar.sim.mujoco_cpu import MujocoCpuBackend
 
 DT = 0.02  # s, policy step: 4 substeps of 5 ms
-HISTORY = 25
+HISTORY = DEFAULT_HISTORY_LENGTH  # steps in the history windows (the encoder's default)
+PANDA_LIMIT = tuple(VELOCITY_LIMIT.tolist())  # rad/s, the learners' velocity mask
 
 
 def log(msg: str) -> None:
@@ -117,6 +117,21 @@ class Trajectories:
         if history:
             b["history"] = self.windows(idx)
         return b
+
+
+class ValidSamples:
+    """The valid samples of `Trajectories` as a dataset for `fit`: learner batches with the
+    training target `target` ("ema" or "true") and, if `history`, the history windows."""
+
+    def __init__(self, data: Trajectories, target: str, history: bool):
+        self.data, self.target, self.history = data, target, history
+        self.pool = torch.nonzero(data.valid).squeeze(-1)
+
+    def __len__(self) -> int:
+        return self.pool.numel()
+
+    def __getitem__(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.data.batch(self.pool[idx], self.target, self.history)
 
 
 class RandomMotion:
@@ -165,6 +180,7 @@ def collect(envs: int, steps: int, seed: int, payload: bool) -> tuple[Trajectori
     if payload:
         mass = torch.from_numpy(np.exp(rng.uniform(math.log(0.1), math.log(2.0), envs)))
         be.set_body_mass(ids, "weight", mass)
+        be.commit_model(ids)
     motion = RandomMotion(envs, rng)
     be.reset(ids, motion.poses(envs))
     est = AccelerationEstimator(envs, 7, dt=DT, smoothing=0.5)
@@ -196,7 +212,7 @@ def collect(envs: int, steps: int, seed: int, payload: bool) -> tuple[Trajectori
         contact = torch.stack([be.contact_force(b).norm(dim=-1) for b in bodies], -1).amax(-1)
         inside = ((be.q > lower + 1e-3) & (be.q < upper - 1e-3)).all(-1)
         settled += 1
-        rec["valid"].append((contact == 0) & inside & (settled >= 2) & est.valid(2))
+        rec["valid"].append((contact == 0) & inside & (settled >= 2) & (est.steps >= 2))
         for k, v in (("q", be.q), ("qd", qd), ("tau", tau), ("H", be.mass_matrix),
                      ("g", be.gravity), ("bias", be.bias)):  # fmt: skip
             rec[k].append(v.clone())
@@ -240,24 +256,19 @@ def acceleration_report(d: Trajectories) -> dict[str, float]:
 
 # -- training and evaluation ------------------------------------------------------------------
 def train(model, learner_cfg, data, seconds, target, batch_size, seed, eval_fn=None, label=""):
-    """Time-bounded training with a cosine learning rate over the time budget."""
-    learner = DynamicsLearner(model, learner_cfg)
-    history = model.uses_extrinsics
-    g = torch.Generator().manual_seed(seed)
-    pool = torch.nonzero(data.valid).squeeze(-1)
-    lr0, steps, start, next_log = learner_cfg.lr, 0, time.perf_counter(), 60.0
-    while (elapsed := time.perf_counter() - start) < seconds:
-        frac = elapsed / seconds
-        for group in learner.optimizer.param_groups:
-            group["lr"] = lr0 * (0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * frac)))
-        idx = pool[torch.randint(0, pool.numel(), (batch_size,), generator=g)]
-        out = learner.update(data.batch(idx, target, history))
-        steps += 1
-        if eval_fn is not None and elapsed > next_log:
+    """A time-bounded `fit` on the valid samples (cosine learning rate over the time budget),
+    with the held-out error logged every minute; returns the steps taken."""
+    next_log = [60.0]
+
+    def report(steps: int, elapsed: float, out: dict[str, float]) -> None:
+        if eval_fn is not None and elapsed > next_log[0]:
             log(f"  {label} {elapsed:5.0f}s step {steps:6d} loss {out['loss']:.3g} "
                 f"held-out torque nMSE {eval_fn(model)['torque_nmse']:.2e}")  # fmt: skip
-            next_log += 60.0
-    return steps
+            next_log[0] += 60.0
+
+    dataset = ValidSamples(data, target, model.uses_extrinsics)
+    budget = FitConfig(seconds=seconds, batch_size=batch_size, seed=seed)
+    return fit(model, dataset, budget, learner_cfg, callback=report).steps
 
 
 @torch.no_grad()
@@ -293,13 +304,10 @@ def two_link(steps: int, seed: int) -> dict[str, float]:
     train_set, test = arm.sample(50000, g), arm.sample(5000, g)
     torch.manual_seed(seed)
     model = DynamicsModel(DynamicsModelConfig(num_joints=2, base=DelanConfig()))
-    learner = DynamicsLearner(model, LearnerConfig(lr=2e-3, velocity_limit=None, max_grad_norm=0))
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(learner.optimizer, steps, 2e-5)
     start = time.perf_counter()
-    for _ in range(steps):
-        idx = torch.randint(0, 50000, (512,), generator=g)
-        learner.update({k: v[idx] for k, v in train_set.items()})
-        schedule.step()
+    # the cosine from 2e-3 to 2e-5 over the steps, no gradient clipping
+    fit(model, train_set, FitConfig(steps=steps, batch_size=512, seed=seed),
+        LearnerConfig(lr=2e-3, max_grad_norm=0))  # fmt: skip
     q, qd, qdd = test["q"], test["qd"], test["qdd"]
     with torch.no_grad():
         terms = model.dynamics(q, qd)
@@ -328,15 +336,17 @@ def speed(repeats: int, compiled: bool) -> dict[str, float]:
     q16, qd16, qdd16 = states(16384)
     batch = {"q": q16, "qd": qd16, "qdd": qdd16, "tau": 10 * torch.randn(16384, 7, generator=g)}
     torch.manual_seed(0)
-    base = DynamicsModel(pretrain_config())
-    osc = DynamicsModel(oscar_config())
+    base = DynamicsModel(model_variant("base"))
+    osc = DynamicsModel(model_variant("oscar"))
     hist16 = torch.randn(16384, HISTORY, 28, generator=g)
     z2 = osc.encode(torch.randn(2048, HISTORY, 28, generator=g)).detach()
-    learners = {"base": DynamicsLearner(base), "oscar": DynamicsLearner(osc)}
+    panda = LearnerConfig(velocity_limit=PANDA_LIMIT)
+    learners = {"base": DynamicsLearner(base, panda), "oscar": DynamicsLearner(osc, panda)}
     cases = [(f"{m}", m, "base") for m in DERIVATIVE_METHODS]
     cases.append(("tangent oscar", "tangent", "oscar"))
     if compiled:  # the same base model, its loss through torch.compile (compiled in warm-up)
-        learners["compiled"] = DynamicsLearner(base, LearnerConfig(compile=True))
+        compiled = LearnerConfig(velocity_limit=PANDA_LIMIT, compile=True)
+        learners["compiled"] = DynamicsLearner(base, compiled)
         cases.append(("tangent compiled", "tangent", "compiled"))
     results: dict[str, list[float]] = {}
     for threads in (1, 2):
@@ -430,9 +440,10 @@ def main() -> None:
     base_seconds = 60 * minutes
     log(f"== Panda base: training {base_seconds / 60:.1f} min on target '{args.target}'")
     torch.manual_seed(args.seed)
-    base = DynamicsModel(pretrain_config())
-    n_steps = train(base, pretrain_learner_config(), train_set, base_seconds, args.target, 512,
-                    args.seed, lambda m: evaluate(m, test_set, 4000), "base")  # fmt: skip
+    base = DynamicsModel(model_variant("base"))
+    cfg = pretrain_learner_config(velocity_limit=PANDA_LIMIT)
+    n_steps = train(base, cfg, train_set, base_seconds, args.target, 512, args.seed,
+                    lambda m: evaluate(m, test_set, 4000), "base")  # fmt: skip
     panda = evaluate(base, test_set)
     panda["steps"] = n_steps
     results["panda_base"] = panda
@@ -448,11 +459,11 @@ def main() -> None:
     rows = [("frozen base alone", {**evaluate(base, pay_test), "steps": 0})]
     res_seconds = 60 * minutes * 0.5 / len(res_variants)
     factories = {
-        "oscar (mult free + z)": lambda: oscar_config(),
-        "mult psd + z": lambda: oscar_config(residual_net=ResidualConfig(factor="psd")),
-        "additive + z": lambda: additive_residual_config(),
-        "mult free, no z": lambda: no_extrinsics_config(),
-        "no residual, finetune": lambda: no_residual_finetune_config(),
+        "oscar (mult free + z)": lambda: model_variant("oscar"),
+        "mult psd + z": lambda: model_variant("oscar", residual_net=ResidualConfig(factor="psd")),
+        "additive + z": lambda: model_variant("additive_residual"),
+        "mult free, no z": lambda: model_variant("no_extrinsics"),
+        "no residual, finetune": lambda: model_variant("no_residual_finetune"),
     }
     fallback = {}
     for name in res_variants:
@@ -460,7 +471,7 @@ def main() -> None:
         model = DynamicsModel(factories[name]())
         model.load_base(base.state_dict())
         log(f"  training '{name}' for {res_seconds / 60:.1f} min")
-        cfg = pretrain_learner_config(lr=3e-3)
+        cfg = pretrain_learner_config(lr=3e-3, velocity_limit=PANDA_LIMIT)
         n = train(model, cfg, pay_train, res_seconds, args.target, 512, args.seed + 1)
         r = evaluate(model, pay_test)
         r["steps"] = n

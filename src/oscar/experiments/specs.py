@@ -1,0 +1,540 @@
+"""Experiment specs: the named grids of the paper's procedure, typed and versioned.
+
+A spec says which tasks, controllers and seeds a grid runs, how large each phase is, and how it
+is evaluated; `oscar.experiments.grid` expands it into cells (one `oscar` command each) with
+their dependencies:
+
+    pretrain   per seed, if a controller starts from a pretrained base  (oscar pretrain)
+    train      per task x controller x seed; OSCAR waits for its seed's pretraining
+    eval       per trained run and distribution (the deterministic policy)
+    finetune   per trained run, few envs on the `finetune` distribution, and its eval
+    accuracy   per run whose controller reads a model (OSCAR's learned one, osc_nominal's
+               nominal one) and distribution: the model against MuJoCo on the policy's states
+
+Controllers are named variants (`VARIANTS`): the registered controllers, and OSCAR's Table II
+ablations as the same controller with other model switches. Every controller of a spec gets the
+same PPO settings (the preset's) and the same budget, as in the paper.
+
+Specs are built by factory functions registered in `SPECS` (`spec_names()`, `get_spec(name)`);
+a spec can also be read from a JSON file of the same fields (`load_spec`). Unknown names and
+fields raise a `SpecError` that lists the valid ones. `version` is bumped whenever a registered
+spec's sizes or contents change, so that a grid directory made by another version is refused
+rather than mixed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+Residual = Literal["multiplicative", "additive", "none"]
+
+
+class SpecError(ValueError):
+    """A spec, or a field or name in it, is not valid (the message names the valid choices)."""
+
+
+# -- controllers as a grid runs them ----------------------------------------------------------
+@dataclass(frozen=True)
+class Variant:
+    """A controller of a grid: a registered controller and, for OSCAR, its model switches (the
+    `oscar train` flags of the paper's ablations)."""
+
+    controller: str
+    """Registered controller (`oscar.controllers.controller_names()`)."""
+    label: str
+    """Its row name in the report's tables (the paper's name where it has one)."""
+    pretrained: bool = False
+    """Start from its seed's pretraining run (`--pretrained`): OSCAR's frozen pretrained base."""
+    residual: Residual = "multiplicative"
+    """OSCAR's residual (`--residual`)."""
+    extrinsics: bool = True
+    """OSCAR's latent extrinsics (`--no-extrinsics` if False)."""
+    freeze_base: bool = True
+    """Keep the pretrained base frozen (`--no-freeze-base` if False)."""
+    model: Literal["none", "learned", "nominal"] = "none"
+    """Which model the controller reads, measured against MuJoCo by the accuracy cells: none (the
+    baselines on MuJoCo's true model, and the joint-space controllers), learned (OSCAR),
+    nominal (osc_nominal)."""
+
+    def train_args(self) -> list[str]:
+        """The `oscar train` flags of the variant beyond --controller (none for baselines)."""
+        if self.controller != "oscar":
+            return []
+        args = ["--residual", self.residual]
+        if not self.extrinsics:
+            args.append("--no-extrinsics")
+        if not self.freeze_base:
+            args.append("--no-freeze-base")
+        return args
+
+
+VARIANTS: dict[str, Variant] = {
+    "joint_position": Variant("joint_position", "Joint Position"),
+    "joint_velocity": Variant("joint_velocity", "Joint Velocity"),
+    "joint_torque": Variant("joint_torque", "Joint Torque"),
+    "ik": Variant("ik", "IK"),
+    "osc_fixed": Variant("osc_fixed", "OSC (no VICES)"),
+    "osc": Variant("osc", "OSC"),
+    "osc_nominal": Variant("osc_nominal", "OSC (nominal model)", model="nominal"),
+    "oscar": Variant("oscar", "OSCAR", pretrained=True, model="learned"),
+    "oscar_additive": Variant(
+        "oscar", "Additive residual", pretrained=True, residual="additive", model="learned"
+    ),
+    "oscar_no_extrinsics": Variant(
+        "oscar", "No extrinsics", pretrained=True, extrinsics=False, model="learned"
+    ),
+    "oscar_base_finetune": Variant(
+        "oscar",
+        "No residual + finetune pretrain",
+        pretrained=True,
+        residual="none",
+        freeze_base=False,
+        model="learned",
+    ),  # fmt: skip
+    "oscar_base_frozen": Variant(
+        "oscar", "No residual + freeze pretrain", pretrained=True, residual="none", model="learned"
+    ),
+    "oscar_base_scratch": Variant(
+        "oscar", "No residual + no pretrain", residual="none", model="learned"
+    ),
+}
+"""Variant name -> variant. The paper's seven controllers under their registry names,
+osc_nominal (OSC on the Panda's nominal model, not in the paper), and OSCAR's five Table II
+ablations (oscar itself is the sixth row)."""
+
+PAPER_CONTROLLERS = ("joint_position", "joint_velocity", "joint_torque", "ik", "osc_fixed", "osc",
+                     "oscar")  # fmt: skip
+"""Table I's seven controllers, in its row order."""
+ABLATIONS = ("oscar", "oscar_additive", "oscar_no_extrinsics", "oscar_base_finetune",
+             "oscar_base_frozen", "oscar_base_scratch")  # fmt: skip
+"""Table II's six variants, in its row order."""
+
+
+def variant(name: str) -> Variant:
+    """The named variant."""
+    try:
+        return VARIANTS[name]
+    except KeyError:
+        raise SpecError(f"unknown controller {name!r}; valid: {list(VARIANTS)}") from None
+
+
+# -- the parts of a spec ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Size:
+    """The size of one training phase."""
+
+    num_envs: int
+    """Parallel envs."""
+    iterations: int
+    """PPO iterations in total (each `num_steps_per_env` steps per env: 32 in training, 1024
+    in finetuning)."""
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """How trained runs are evaluated: the deterministic policy (the clipped action mean), as
+    `oscar eval` does, for whole episodes."""
+
+    distributions: tuple[str, ...] = ("train", "zero_shot")
+    """Distributions each trained run is evaluated on (Table I: zero_shot)."""
+    episodes: int = 40
+    """Episodes per distribution (the original: 40)."""
+    num_envs: int = 4
+    """Parallel envs (the original: 4)."""
+
+
+@dataclass(frozen=True)
+class FinetuneSpec:
+    """The finetune phase: each trained run continues on a shifted distribution with few envs
+    (the original's finetune PPO, horizon 1024), then is evaluated there."""
+
+    iterations: int
+    """Finetune iterations (each 1024 steps per env)."""
+    distribution: str = "finetune"
+    """The distribution finetuned on and evaluated on."""
+    num_envs: int = 4
+    """Parallel envs (the original: 4)."""
+    episodes: int = 40
+    """Evaluation episodes of the finetuned run."""
+
+
+@dataclass(frozen=True)
+class AccuracySpec:
+    """The model-accuracy cells: the controller's model (learned or nominal) against MuJoCo's
+    true M, g and the applied torques, on the states the deterministic policy visits."""
+
+    distributions: tuple[str, ...] = ("train", "zero_shot")
+    """Distributions it is measured on."""
+    steps: int = 300
+    """Policy steps per env."""
+    num_envs: int = 4
+    """Parallel envs."""
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """A grid: tasks x controllers x seeds, with the size of each phase and its evaluation."""
+
+    name: str
+    """The spec's name (its registry key)."""
+    description: str
+    """What the grid answers and how it was sized."""
+    version: int
+    """Bumped whenever the spec's contents change: a grid directory of another version is
+    refused."""
+    tasks: tuple[str, ...]
+    """Tasks (`oscar.tasks.task_names()`, without pretrain)."""
+    controllers: tuple[str, ...]
+    """Controller variants (`VARIANTS`), in the tables' row order."""
+    seeds: tuple[int, ...]
+    """Seeds; every (task, controller) runs each of them."""
+    train: Mapping[str, Size]
+    """Task -> size of its training runs."""
+    pretrain: Size | None = None
+    """Size of each seed's pretraining run (needed if a controller is `pretrained`)."""
+    eval: EvalSpec = field(default_factory=EvalSpec)
+    """Evaluation of the trained runs."""
+    finetune: FinetuneSpec | None = None
+    """The finetune phase (None: none)."""
+    accuracy: AccuracySpec | None = field(default_factory=AccuracySpec)
+    """The model-accuracy cells (None: none)."""
+    preset: Literal["quick", "paper"] = "quick"
+    """The `--preset` of every run (PPO settings; the sizes above override its sizes)."""
+    layout: Literal["comparison", "ablation"] = "comparison"
+    """comparison: Table I's layout (a column per task); ablation: also Table II's."""
+    reference: str = "oscar"
+    """The controller the headline compares with the best of the others."""
+    cpus_per_cell: int = 1
+    """Cores each cell gets (its torch and MuJoCo threads); the local executor runs
+    cores // cpus_per_cell cells at once unless told otherwise."""
+
+    def variants(self) -> dict[str, Variant]:
+        """The spec's controllers by name."""
+        return {name: VARIANTS[name] for name in self.controllers}
+
+
+# -- validation and (de)serialization ---------------------------------------------------------
+def validate(spec: ExperimentSpec) -> ExperimentSpec:
+    """Check every name and size of a spec; returns it. Raises `SpecError` with the first
+    problem, naming the valid choices."""
+    from oscar.controllers import controller_names
+    from oscar.tasks import distributions, task_names
+
+    tasks = [t for t in task_names() if t != "pretrain"]
+    _unique("tasks", spec.tasks)
+    _unique("controllers", spec.controllers)
+    _unique("seeds", spec.seeds)
+    if not spec.tasks or not spec.controllers or not spec.seeds:
+        raise SpecError(f"spec {spec.name!r} needs at least one task, controller and seed")
+    for task in spec.tasks:
+        if task not in tasks:
+            raise SpecError(f"unknown task {task!r}; valid: {tasks}")
+    for name in spec.controllers:
+        v = variant(name)
+        if v.controller not in controller_names():
+            raise SpecError(f"variant {name!r} names controller {v.controller!r}; valid: "
+                            f"{controller_names()}")  # fmt: skip
+    if spec.reference not in spec.controllers:
+        raise SpecError(f"reference {spec.reference!r} is not one of the spec's controllers "
+                        f"{list(spec.controllers)}")  # fmt: skip
+    missing = [t for t in spec.tasks if t not in spec.train]
+    extra = [t for t in spec.train if t not in spec.tasks]
+    if missing or extra:
+        raise SpecError(f"train sizes must be given for exactly the spec's tasks {list(spec.tasks)}"
+                        f" (missing {missing}, extra {extra})")  # fmt: skip
+    sizes = {f"train.{t}": s for t, s in spec.train.items()}
+    if spec.pretrain is not None:
+        sizes["pretrain"] = spec.pretrain
+    for where, size in sizes.items():
+        if size.num_envs < 1 or size.iterations < 1:
+            raise SpecError(f"{where}: num_envs and iterations must be >= 1, got {size}")
+    if spec.pretrain is None and any(VARIANTS[c].pretrained for c in spec.controllers):
+        raise SpecError("a pretrained controller needs the spec's pretrain size")
+    for task in spec.tasks:
+        valid = list(distributions(task))
+        wanted = list(spec.eval.distributions)
+        if spec.finetune is not None:
+            wanted.append(spec.finetune.distribution)
+        if spec.accuracy is not None:
+            wanted += list(spec.accuracy.distributions)
+        for dist in wanted:
+            if dist not in valid:
+                raise SpecError(f"unknown distribution {dist!r} of task {task!r}; valid: {valid}")
+    if spec.eval.episodes < 1 or spec.eval.num_envs < 1:
+        raise SpecError("eval.episodes and eval.num_envs must be >= 1")
+    if spec.finetune is not None and min(spec.finetune.iterations, spec.finetune.num_envs,
+                                         spec.finetune.episodes) < 1:  # fmt: skip
+        raise SpecError("finetune.iterations, num_envs and episodes must be >= 1")
+    if spec.accuracy is not None and min(spec.accuracy.steps, spec.accuracy.num_envs) < 1:
+        raise SpecError("accuracy.steps and accuracy.num_envs must be >= 1")
+    if spec.cpus_per_cell < 1:
+        raise SpecError(f"cpus_per_cell must be >= 1, got {spec.cpus_per_cell}")
+    if spec.preset not in ("quick", "paper") or spec.layout not in ("comparison", "ablation"):
+        raise SpecError(f"preset must be quick or paper and layout comparison or ablation, got "
+                        f"{spec.preset!r}, {spec.layout!r}")  # fmt: skip
+    return spec
+
+
+def _unique(what: str, values: tuple) -> None:
+    if len(set(values)) != len(values):
+        raise SpecError(f"{what} must not repeat, got {list(values)}")
+
+
+def spec_to_dict(spec: ExperimentSpec) -> dict[str, Any]:
+    """A JSON-able dict of a spec (tuples as lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(spec)))
+
+
+_NESTED: dict[str, type] = {"pretrain": Size, "eval": EvalSpec, "finetune": FinetuneSpec,
+                            "accuracy": AccuracySpec}  # fmt: skip
+
+
+def spec_from_dict(data: Mapping[str, Any], check: bool = True) -> ExperimentSpec:
+    """Inverse of `spec_to_dict`, validated (`check`: also its names and sizes, which imports
+    the task registry); unknown fields are a `SpecError` naming the valid ones, not silently
+    dropped."""
+    if not isinstance(data, Mapping):
+        raise SpecError(f"a spec must be a JSON object, got {type(data).__name__}")
+    kwargs = dict(_fields(ExperimentSpec, data, "spec"))
+    if "train" in kwargs:
+        if not isinstance(kwargs["train"], Mapping):
+            raise SpecError("train must map each task to {num_envs, iterations}")
+        kwargs["train"] = {
+            t: Size(**_fields(Size, s, f"train.{t}")) for t, s in kwargs["train"].items()
+        }
+    for key, cls in _NESTED.items():
+        if kwargs.get(key) is not None:
+            kwargs[key] = cls(**_fields(cls, kwargs[key], key))
+    for key in ("tasks", "controllers", "seeds"):
+        if key in kwargs:
+            kwargs[key] = tuple(kwargs[key])
+    required = [f.name for f in dataclasses.fields(ExperimentSpec)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]  # fmt: skip
+    absent = [k for k in required if k not in kwargs]
+    if absent:
+        raise SpecError(f"spec is missing the fields {absent}")
+    spec = ExperimentSpec(**kwargs)
+    return validate(spec) if check else spec
+
+
+def _fields(cls: type, data: Any, where: str) -> dict[str, Any]:
+    if not isinstance(data, Mapping):
+        raise SpecError(f"{where} must be an object of {[f.name for f in dataclasses.fields(cls)]}")
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise SpecError(f"unknown field {where}.{unknown[0]}; valid: {names}")
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name in data:
+            value = data[f.name]
+            out[f.name] = tuple(value) if isinstance(value, list) and f.name != "train" else value
+    return out
+
+
+def spec_diff(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """The dotted field names where two spec dicts differ."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, Mapping) and isinstance(vb, Mapping):
+            out += spec_diff(va, vb, f"{prefix}{key}.")
+        elif va != vb:
+            out.append(prefix + key)
+    return out
+
+
+# -- the registered specs ---------------------------------------------------------------------
+_CPU_SIZING = """
+
+Sizes: estimated, not measured, from the figures in docs/results/notes.md (quick pretraining at
+256 envs: 3.3 s per iteration, its H error 0.3 after ~130 iterations and 0.08 after 400) and an
+estimate of ~2.2 s per task iteration at 128 envs on one core (as the quick preset's 128-256
+envs), for two cells at a time on the 2-core development machine within two hours. They must be
+re-derived from `benchmarks/train_iteration.py` on an idle machine before the committed runs
+(the report's timing table gives the seconds per iteration every cell measured), and `version`
+bumped."""
+
+
+def _doc(factory: Callable[[], ExperimentSpec]) -> str:
+    return inspect.cleandoc(factory.__doc__ or "")
+
+
+def smoke() -> ExperimentSpec:
+    """Two controllers (OSCAR and osc_nominal), two seeds, 3 iterations at 8 envs on trace, one
+    evaluation episode with one env: every kind of cell and dependency in a few minutes on 2
+    cores; for tests and for trying it out (its numbers mean nothing)."""
+    return ExperimentSpec(
+        name="smoke",
+        description=_doc(smoke),
+        version=1,
+        tasks=("trace",),
+        controllers=("oscar", "osc_nominal"),
+        seeds=(1, 2),
+        pretrain=Size(8, 3),
+        train={"trace": Size(8, 3)},
+        eval=EvalSpec(episodes=1, num_envs=1),
+        finetune=FinetuneSpec(iterations=1, num_envs=1, episodes=1),
+        accuracy=AccuracySpec(steps=20, num_envs=1),
+    )
+
+
+TABLE_I_CONTROLLERS = PAPER_CONTROLLERS + ("osc_nominal",)
+"""Table I's seven controllers and osc_nominal."""
+
+
+def trace_cpu() -> ExperimentSpec:
+    """Path tracing, the seven controllers and osc_nominal, 3 seeds: pretraining per seed,
+    training, evaluation on the train and zero-shot distributions, finetuning and its
+    evaluation; sized for two hours on the 2-core CPU machine."""
+    return ExperimentSpec(
+        name="trace-cpu",
+        description=_doc(trace_cpu) + _CPU_SIZING,
+        version=1,
+        tasks=("trace",),
+        controllers=TABLE_I_CONTROLLERS,
+        seeds=(1, 2, 3),
+        pretrain=Size(256, 300),
+        train={"trace": Size(128, 80)},
+        eval=EvalSpec(episodes=8, num_envs=4),
+        finetune=FinetuneSpec(iterations=8, episodes=8),
+        accuracy=AccuracySpec(steps=300, num_envs=4),
+    )
+
+
+def pour_cpu() -> ExperimentSpec:
+    """Cup pouring, where the paper's zero-shot margin is largest (73.8 % filled against 1.9 %
+    for joint position): OSCAR against OSC, joint position (the paper's next best on pour) and
+    osc_nominal, 3 seeds; sized for two hours on the 2-core CPU machine."""
+    return ExperimentSpec(
+        name="pour-cpu",
+        description=_doc(pour_cpu) + _CPU_SIZING,
+        version=1,
+        tasks=("pour",),
+        controllers=("joint_position", "osc", "osc_nominal", "oscar"),
+        seeds=(1, 2, 3),
+        pretrain=Size(256, 300),
+        train={"pour": Size(128, 150)},
+        eval=EvalSpec(episodes=8, num_envs=4),
+        finetune=FinetuneSpec(iterations=8, episodes=8),
+        accuracy=AccuracySpec(steps=150, num_envs=4),
+    )
+
+
+def push_cpu() -> ExperimentSpec:
+    """Puck pushing (the paper: 76.0 % completed zero-shot against 46.5 % for OSC): OSCAR
+    against OSC, IK (the paper's next best on push after OSC) and osc_nominal, 3 seeds; sized
+    for two hours on the 2-core CPU machine."""
+    return ExperimentSpec(
+        name="push-cpu",
+        description=_doc(push_cpu) + _CPU_SIZING,
+        version=1,
+        tasks=("push",),
+        controllers=("ik", "osc", "osc_nominal", "oscar"),
+        seeds=(1, 2, 3),
+        pretrain=Size(256, 300),
+        train={"push": Size(128, 150)},
+        eval=EvalSpec(episodes=8, num_envs=4),
+        finetune=FinetuneSpec(iterations=8, episodes=8),
+        accuracy=AccuracySpec(steps=300, num_envs=4),
+    )
+
+
+def ablation_trace_cpu() -> ExperimentSpec:
+    """OSCAR's six Table II variants on path tracing (and osc_nominal for reference), 3 seeds,
+    at trace-cpu's sizes, without the finetune phase."""
+    base = trace_cpu()
+    return dataclasses.replace(
+        base,
+        name="ablation-trace-cpu",
+        description=_doc(ablation_trace_cpu) + _CPU_SIZING,
+        version=1,
+        controllers=ABLATIONS + ("osc_nominal",),
+        finetune=None,
+        layout="ablation",
+    )
+
+
+def paper() -> ExperimentSpec:
+    """The paper's grid at the original's sizes, for a GPU or a cluster: the three tasks, the
+    seven controllers and osc_nominal, 3 seeds; pretraining 4000 iterations at 2048 envs,
+    training 4000 (trace) or 8000 (pour, push) iterations at 2048 envs, finetuning 1000
+    iterations with 4 envs, evaluation of 40 episodes with 4 envs."""
+    return ExperimentSpec(
+        name="paper",
+        description=_doc(paper),
+        version=1,
+        tasks=("trace", "pour", "push"),
+        controllers=TABLE_I_CONTROLLERS,
+        seeds=(1, 2, 3),
+        pretrain=Size(2048, 4000),
+        train={"trace": Size(2048, 4000), "pour": Size(2048, 8000), "push": Size(2048, 8000)},
+        eval=EvalSpec(episodes=40, num_envs=4),
+        finetune=FinetuneSpec(iterations=1000, episodes=40),
+        accuracy=AccuracySpec(steps=600, num_envs=16),
+        preset="paper",
+    )
+
+
+def ablation_pour_paper() -> ExperimentSpec:
+    """The paper's Table II: OSCAR's six variants on cup pouring at the original's sizes (and
+    osc_nominal for reference), 3 seeds, without the finetune phase."""
+    base = paper()
+    return dataclasses.replace(
+        base,
+        name="ablation-pour-paper",
+        description=_doc(ablation_pour_paper),
+        version=1,
+        tasks=("pour",),
+        controllers=ABLATIONS + ("osc_nominal",),
+        train={"pour": Size(2048, 8000)},
+        finetune=None,
+        layout="ablation",
+    )
+
+
+SPECS: dict[str, Callable[[], ExperimentSpec]] = {
+    "smoke": smoke,
+    "trace-cpu": trace_cpu,
+    "pour-cpu": pour_cpu,
+    "push-cpu": push_cpu,
+    "ablation-trace-cpu": ablation_trace_cpu,
+    "paper": paper,
+    "ablation-pour-paper": ablation_pour_paper,
+}
+"""Registry: spec name -> factory of a fresh spec."""
+
+
+def spec_names() -> list[str]:
+    """The registered spec names."""
+    return list(SPECS)
+
+
+def get_spec(name: str) -> ExperimentSpec:
+    """A fresh, validated registered spec."""
+    try:
+        factory = SPECS[name]
+    except KeyError:
+        raise SpecError(f"unknown experiment spec {name!r}; valid: {spec_names()} "
+                        "or a spec's JSON file") from None  # fmt: skip
+    return validate(factory())
+
+
+def load_spec(name_or_path: str) -> ExperimentSpec:
+    """A registered spec by name, or a spec read from a JSON file (`spec_from_dict`)."""
+    if name_or_path in SPECS or not name_or_path.endswith(".json"):
+        return get_spec(name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise SpecError(f"no spec file {path}; registered specs: {spec_names()}")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise SpecError(f"{path} is not valid JSON: {err}") from None
+    return spec_from_dict(data)

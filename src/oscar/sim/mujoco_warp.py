@@ -1,0 +1,898 @@
+"""GPU backend: N envs of one MuJoCo scene on MuJoCo Warp (`mujoco_warp`), batched on one device.
+
+The same interface and physics as `MujocoCpuBackend`, run by MuJoCo Warp's kernels: on a CUDA
+GPU for thousands of envs, or on Warp's CPU device (slowly, for tests). The scene is the same
+MJCF model; every env is a Warp "world".
+
+Precision: MuJoCo Warp computes in float32. The interface's views are float64 (what tasks and
+controllers expect), so the backend keeps float64 copies of Warp's arrays on the device and
+refreshes them in place after every `step`, `reset`, `forward` and `set_free_body` (one cast per
+field on the device, no copy to the host): they are live like the CPU backend's. `qpos`, `qvel`
+and `mocap_pos` are writable; what is written into them reaches Warp (rounded to float32) at the
+next call. `model_field` likewise hands out float64 per-env values, which `commit_model` (required
+before the next step by the ordering rule) hands to Warp's float32 arrays. On a GPU the views
+are CUDA tensors, so torch must be a CUDA build there (`make test` installs the CPU build).
+
+How each quantity is obtained (the CPU backend's formulas, checked against it in the tests):
+
+- Stages: a physics step is MuJoCo Warp's `step2` (actuation, acceleration, constraint solver,
+  integration) followed by `step1` (position and velocity stages, and their sensors) at the new
+  state, so that, as in the CPU backend's persistent batch, the views describe the current state
+  and the next step continues from those stages at no extra cost. `step1` clears the sensor
+  data, so the acceleration-stage sensors (contact forces) of the last substep are saved before
+  it and put back after: they read as in the CPU backend, from the last substep.
+- Jacobian: column i is [a_i x (p - o_i); a_i] with the world joint axes a_i and anchors o_i.
+- Mass matrix: the arm block of MuJoCo Warp's CSR inertia `M` (crb + armature).
+- Gravity torques: g_i = -m_i (a_i x (c_i - o_i)) . g with the subtree mass m_i
+  (`body_subtreemass`, per env after `commit_model`) and subtree centre of mass c_i.
+- Bias torques: `qfrc_bias`. Contact forces: a `contact` sensor per requested body, negated.
+- End-effector orientation: the site's body orientation times the site's local quaternion.
+
+Per-env model parameters: MuJoCo Warp reads every batched model field as `field[world %
+field.shape[0]]`, so a field shared by all envs has a leading size of 1. The first per-env use of
+a field (`model_field` or a setter) replaces it with an (N, ...) copy; if mj_setConst reads the
+field, the fields it derives are given per-env copies too, so that `commit_model` (MuJoCo Warp's
+`set_const`, which runs on all envs; the constants of envs outside the commit are put back) has
+somewhere to write each env's constants. The CPU backend runs mj_setConst in float64, MuJoCo
+Warp in float32. `commit_model` then recomputes the stages, so the views follow the new model.
+
+Divergence guard: after each step, an env whose state is not finite (or beyond mjMAXVAL) or whose
+arm exceeds `max_joint_speed` is reset to the home pose and flagged in `diverged`; finding out
+whether any env diverged costs one device-to-host read of a flag per step.
+
+Graphs: the Warp work of `step` (per substep count), of the stage recomputation and of the reset
+is captured once and replayed (CUDA graphs on a GPU, Warp's recorded launches on its CPU device),
+which removes the launch and Python overhead of MuJoCo Warp's many small kernels; the results are
+those of eager launches, bit for bit. Giving a field per-env storage replaces an array, so the
+graphs are captured again after it. `set_const` is not captured.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+
+try:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING  # no banner and module-load lines, warnings kept
+    import mujoco_warp as mjw
+except ImportError as err:  # the optional extra
+    raise ImportError(
+        "the warp backend needs MuJoCo Warp: pip install 'oscar-mujoco[gpu]'"
+    ) from err
+
+from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
+from oscar.sim.backend import SimBackend
+
+# contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
+_CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
+_DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
+_STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)  # the CPU batch's state rows, the same layout
+
+# the model fields mj_setConst reads, as MuJoCo lists them (the CPU backend's test as well)
+_SETCONST_INPUTS = frozenset(getattr(mujoco.MjModel, "_setconst_inputs", ()))
+# the batched fields MuJoCo Warp's set_const writes
+_SETCONST_OUTPUTS = (
+    "body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0",
+    "actuator_acc0", "tendon_length0", "eq_data", "geom_aabb", "geom_rbound", "geom_size",
+    "cam_pos0", "cam_poscom0", "cam_mat0", "light_pos0", "light_poscom0", "light_dir0",
+)  # fmt: skip
+# MjModel fields of C MuJoCo's own midphase that MuJoCo Warp has no use for: per-env values are
+# kept beside the model (float64, on the device) for `env_model`, so that tasks written for the
+# CPU backend run unchanged
+_HOST_ONLY_FIELDS = frozenset({"bvh_aabb"})
+# the MuJoCo Warp Data arrays the views read (and ctrl, written by `step`)
+_DATA_VIEWS = ("qpos", "qvel", "ctrl", "mocap_pos", "time", "site_xpos", "xpos", "xquat",
+               "xanchor", "xaxis", "subtree_com", "M", "qfrc_bias", "actuator_force",
+               "sensordata")  # fmt: skip
+
+
+def _batched_specs(cls: type) -> dict[str, Any]:
+    """Name -> array spec of the fields of a MuJoCo Warp dataclass with a per-world leading
+    dimension ("*")."""
+    return {
+        f.name: f.type
+        for f in dataclasses.fields(cls)
+        if getattr(f.type, "shape", ())[:1] == ("*",)
+    }
+
+
+_MODEL_BATCHED = _batched_specs(mjw.Model)
+_OPTION_BATCHED = _batched_specs(mjw.Option)
+
+
+def _is_setconst_input(name: str) -> bool:
+    """Whether mj_setConst reads model field `name` (MjOption fields included)."""
+    return name.startswith("opt.") or not _SETCONST_INPUTS or name in _SETCONST_INPUTS
+
+
+@wp.kernel
+def _gather_columns(
+    src: wp.array2d(dtype=wp.float32),
+    index: wp.array(dtype=wp.int32),
+    out: wp.array2d(dtype=wp.float32),
+):
+    """out[w, i] = src[w, index[i]]."""
+    world, i = wp.tid()
+    out[world, i] = src[world, index[i]]
+
+
+@wp.kernel
+def _scatter_columns(
+    src: wp.array2d(dtype=wp.float32),
+    index: wp.array(dtype=wp.int32),
+    out: wp.array2d(dtype=wp.float32),
+):
+    """out[w, index[i]] = src[w, i]."""
+    world, i = wp.tid()
+    out[world, index[i]] = src[world, i]
+
+
+def _quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product of (..., 4) quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        dim=-1,
+    )
+
+
+def _warp_device(device: str | torch.device | None) -> wp.context.Device:
+    """The Warp device of a torch-style device name; None picks CUDA where there is one."""
+    if device is None:
+        return wp.get_preferred_device()
+    name = str(device)
+    if name == "cuda":
+        name = "cuda:0"
+    try:
+        return wp.get_device(name)
+    except Exception as err:  # Warp raises a bare RuntimeError/ValueError for unknown devices
+        devices = [str(d) for d in wp.get_devices()]
+        raise ValueError(f"no Warp device {name!r}; devices: {devices}") from err
+
+
+class MujocoWarpBackend(SimBackend):
+    """N envs of a scene built around the Panda (`oscar.robot.panda.build_panda`), on MuJoCo
+    Warp."""
+
+    def __init__(
+        self,
+        spec: mujoco.MjSpec,
+        num_envs: int,
+        ee_site: str = "ee",
+        contact_bodies: Sequence[str] = (),
+        home_qpos: np.ndarray | None = None,
+        nthread: int = 0,
+        max_joint_speed: float = 200.0,
+        device: str | torch.device | None = None,
+        nconmax: int | None = None,
+        njmax: int | None = None,
+        graph: bool = True,
+    ):
+        """Compile the scene and put N copies of it on the device.
+
+        Args:
+          spec: the scene; copied, not modified.
+          num_envs: N, at least 1.
+          ee_site: the site whose pose, twist and Jacobian are the end effector's.
+          contact_bodies: bodies whose net contact force `contact_force` reports.
+          home_qpos: (7,) rad pose a diverged env is reset to; the model's qpos0 if None.
+          nthread: unused (the CPU backend's worker threads); accepted so that every backend
+            takes the env's options.
+          max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
+          device: the Warp/torch device ("cuda", "cuda:1", "cpu"); None picks CUDA if there is
+            a GPU, else Warp's CPU device.
+          nconmax: contacts allocated per env (MuJoCo Warp's default if None; raise it for
+            scenes with many contacts).
+          njmax: constraint rows allocated per env (MuJoCo Warp's default if None).
+          graph: replay the Warp work from captured graphs (see the module docstring); False
+            launches every kernel eagerly. The results are the same.
+        """
+        super().__init__()
+        del nthread
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        spec = spec.copy()
+        self._contact_bodies = tuple(contact_bodies)
+        body_names = {b.name for b in spec.bodies}
+        for name in self._contact_bodies:
+            if name not in body_names:
+                raise KeyError(
+                    f"contact body {name!r} is not in the scene;"
+                    f" bodies: {sorted(body_names - {''})}"
+                )
+            sensor = spec.add_sensor(
+                name=f"contact_{name}",
+                type=mujoco.mjtSensor.mjSENS_CONTACT,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                objname=name,
+            )
+            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = (
+                _CONTACT_FORCE,
+                _REDUCE_NETFORCE,
+                1,
+            )
+        self.model = spec.compile()
+        self.spec = spec
+        m = self.model
+        self.num_envs = num_envs
+        self.timestep = float(m.opt.timestep)
+        self.max_joint_speed = max_joint_speed
+        self._wp_device = _warp_device(device)
+        self.device = torch.device(wp.device_to_torch(self._wp_device))
+        self._graph = graph
+
+        joint_ids = np.array([m.joint(n).id for n in JOINT_NAMES])
+        if not (np.array_equal(m.jnt_qposadr[joint_ids], np.arange(7))
+                and np.array_equal(m.jnt_dofadr[joint_ids], np.arange(7))):  # fmt: skip
+            raise ValueError("the arm's joints must be the scene's first 7 qpos and dofs")
+        if m.nu < 7:
+            raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")
+        self._joint_ids = torch.from_numpy(joint_ids).to(self.device)
+        link_ids = np.array([m.body(n).id for n in LINK_NAMES[1:]])  # body of joint i
+        self._link_ids = torch.from_numpy(link_ids).to(self.device)
+        self.ee_site = ee_site
+        self._ee = self._site_id(ee_site)
+        self._ee_body = int(m.site_bodyid[self._ee])
+        if not self._in_subtree(self._ee_body, int(link_ids[-1])):
+            raise ValueError(f"ee site {ee_site!r} must be on link7 or a body welded below it")
+        self.home_qpos = np.array(m.qpos0[:7] if home_qpos is None else home_qpos, dtype=np.float64)
+        if self.home_qpos.shape != (7,):
+            raise ValueError(f"home_qpos must have shape (7,), got {self.home_qpos.shape}")
+        self._home = torch.from_numpy(self.home_qpos).to(self.device)
+        self._mass_index = torch.from_numpy(self._arm_mass_index(m)).reshape(-1).to(self.device)
+        self._rk4 = m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+
+        data = mujoco.MjData(m)
+        data.qpos[:7] = self.home_qpos
+        mujoco.mj_forward(m, data)
+        with wp.ScopedDevice(self._wp_device):
+            self._m = mjw.put_model(m)
+            self._d = mjw.put_data(m, data, nworld=num_envs, nconmax=nconmax, njmax=njmax)
+            self._reset_mask = wp.zeros(num_envs, dtype=bool)
+            # acceleration-stage sensor entries, kept across the stage recomputation
+            needs_acc = m.sensor_needstage == int(mujoco.mjtStage.mjSTAGE_ACC)
+            acc_index = np.concatenate(
+                [np.arange(m.sensor_adr[s], m.sensor_adr[s] + m.sensor_dim[s])
+                 for s in np.flatnonzero(needs_acc)] or [np.zeros(0, np.int64)]
+            ).astype(np.int32)  # fmt: skip
+            self._acc_index = wp.array(acc_index, dtype=wp.int32)
+            self._acc_saved = wp.zeros((num_envs, acc_index.size), dtype=wp.float32)
+        self._stream_cache: dict[int, Any] = {}
+        self._graphs: dict[Any, Any] = {}
+
+        # Warp's arrays as float32 torch views, and their float64 copies (the interface's views)
+        d = self._d
+        self._w = {name: wp.to_torch(getattr(d, name)) for name in _DATA_VIEWS
+                   if getattr(d, name).size}  # fmt: skip
+        if d.M.shape[1] != m.nC:
+            raise ValueError(f"MuJoCo Warp's M has {d.M.shape[1]} entries, MuJoCo's nC is {m.nC}")
+        shapes = {"mocap_pos": (num_envs, m.nmocap, 3), "sensordata": (num_envs, 0)}
+        self._f64 = {
+            name: torch.zeros(
+                tuple(self._w[name].shape) if name in self._w else shapes[name],
+                dtype=torch.float64,
+                device=self.device,
+            )
+            for name in (*self._w, *(k for k in shapes if k not in self._w))
+            if name != "ctrl"
+        }
+        self._ee_quat = torch.zeros(num_envs, 4, dtype=torch.float64, device=self.device)
+        self._model_views: dict[str, torch.Tensor] = {}
+        self._per_env: set[str] = set()  # model fields given (N, ...) storage
+        self._fields: dict[str, torch.Tensor] = {}  # float64 values handed out by model_field
+        self._written: set[str] = set()  # model fields given per-env values (for checkpoints)
+        self._diverged = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
+        self.num_diverged_total = 0
+        """Diverged envs since construction, summed over steps."""
+        self._cache: dict[str, torch.Tensor] = {}
+
+        self._run("stages", self._stages)
+        self._pull()
+
+    # -- construction helpers ---------------------------------------------------------------
+    def _site_id(self, name: str) -> int:
+        try:
+            return self.model.site(name).id
+        except KeyError:
+            names = [self.model.site(i).name for i in range(self.model.nsite)]
+            raise KeyError(f"no site named {name!r}; sites: {names}") from None
+
+    def _body_id(self, name: str) -> int:
+        try:
+            return self.model.body(name).id
+        except KeyError:
+            names = [self.model.body(i).name for i in range(self.model.nbody)]
+            raise KeyError(f"no body named {name!r}; bodies: {names}") from None
+
+    def _in_subtree(self, body: int, root: int) -> bool:
+        """Whether `body` is `root` or welded/jointed somewhere below it."""
+        while body > 0:
+            if body == root:
+                return True
+            body = self.model.body_parentid[body]
+        return root == 0
+
+    @staticmethod
+    def _arm_mass_index(m: mujoco.MjModel) -> np.ndarray:
+        """(7, 7) indices of the arm block's entries in the CSR inertia M (lower triangle,
+        MuJoCo's `M_rowadr`, `M_rownnz`, `M_colind`, the layout MuJoCo Warp keeps)."""
+        index = np.full((7, 7), -1, dtype=np.int64)
+        for row in range(7):
+            for adr in range(m.M_rowadr[row], m.M_rowadr[row] + m.M_rownnz[row]):
+                col = m.M_colind[adr]
+                if col < 7:
+                    index[row, col] = index[col, row] = adr
+        if (index < 0).any():
+            raise ValueError("the arm's mass-matrix block is not dense: are the joints a chain?")
+        return index
+
+    # -- Warp calls: device, streams, graphs --------------------------------------------------
+    @contextmanager
+    def _on_device(self) -> Iterator[None]:
+        """Warp work on the backend's device, ordered after the torch work queued before it and
+        before the torch work queued after it (CUDA: Warp's stream waits on torch's and back)."""
+        with wp.ScopedDevice(self._wp_device):
+            if not self._wp_device.is_cuda:
+                yield
+                return
+            handle = torch.cuda.current_stream(self.device).cuda_stream
+            if handle not in self._stream_cache:
+                self._stream_cache[handle] = wp.stream_from_torch(
+                    torch.cuda.current_stream(self.device)
+                )
+            torch_stream, warp_stream = self._stream_cache[handle], self._wp_device.stream
+            warp_stream.wait_stream(torch_stream)
+            yield
+            torch_stream.wait_stream(warp_stream)
+
+    def _run(self, key: Any, program: Callable[[], None]) -> None:
+        """Run `program` (Warp launches only), through a captured graph if graphs are on."""
+        with self._on_device():
+            if not self._graph:
+                program()
+                return
+            if key not in self._graphs:
+                with wp.ScopedCapture() as capture:
+                    program()
+                self._graphs[key] = capture.graph
+            wp.capture_launch(self._graphs[key])
+
+    def _stages(self) -> None:
+        """Position and velocity stages at the current state (MuJoCo Warp's `step1`), keeping the
+        acceleration-stage sensor values."""
+        n = self._acc_index.shape[0]
+        if n:
+            wp.launch(_gather_columns, dim=(self.num_envs, n),
+                      inputs=[self._d.sensordata, self._acc_index], outputs=[self._acc_saved])  # fmt: skip
+        mjw.step1(self._m, self._d)
+        if n:
+            wp.launch(_scatter_columns, dim=(self.num_envs, n),
+                      inputs=[self._acc_saved, self._acc_index], outputs=[self._d.sensordata])  # fmt: skip
+
+    def _substeps(self, substeps: int) -> None:
+        """`substeps` physics steps from the current stages, ending with the stages at the new
+        state."""
+        for s in range(substeps):
+            if self._rk4:  # step2 integrates with Euler only: RK4 runs whole steps
+                mjw.step(self._m, self._d)
+            else:
+                mjw.step2(self._m, self._d)
+                if s < substeps - 1:
+                    mjw.step1(self._m, self._d)
+        self._stages()
+
+    def _reset_program(self) -> None:
+        mjw.reset_data(self._m, self._d, reset=self._reset_mask)
+
+    def _push(self) -> None:
+        """Hand what was written into the float64 state views to Warp."""
+        for name in ("qpos", "qvel", "mocap_pos"):
+            if name in self._w:
+                self._w[name].copy_(self._f64[name])
+
+    def _pull(self) -> None:
+        """Refresh the float64 views from Warp's arrays."""
+        for name, view in self._w.items():
+            if name != "ctrl":
+                self._f64[name].copy_(view)
+        site_quat = self._model_array_view("site_quat")[:, self._ee].double()  # (1 or N, 4)
+        quat = _quat_mul(self._f64["xquat"][:, self._ee_body], site_quat)
+        self._ee_quat.copy_(quat / quat.norm(dim=-1, keepdim=True))
+        self._cache.clear()
+
+    # -- ids and values -----------------------------------------------------------------------
+    def _ids(self, env_ids: torch.Tensor | np.ndarray | Sequence[int]) -> torch.Tensor:
+        """Validated int64 env ids (any order, unique) on the device."""
+        ids = torch.as_tensor(
+            np.asarray(env_ids) if not isinstance(env_ids, torch.Tensor) else env_ids
+        )
+        if ids.ndim != 1 or (ids.numel() and (ids.is_floating_point() or ids.dtype == torch.bool)):
+            raise ValueError(
+                f"env_ids must be a 1-D integer array, got shape {tuple(ids.shape)} {ids.dtype}"
+            )
+        ids = ids.to(device=self.device, dtype=torch.int64)
+        if ids.numel():
+            low, high, unique = ids.min(), ids.max(), torch.unique(ids).numel()
+            if low < 0 or high >= self.num_envs:
+                bad = ids[(ids < 0) | (ids >= self.num_envs)][0]
+                raise IndexError(f"env id {int(bad)} out of range [0, {self.num_envs})")
+            if unique != ids.numel():
+                raise ValueError("env_ids must be unique")
+        return ids
+
+    def _rows(
+        self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str
+    ) -> torch.Tensor:
+        array = torch.as_tensor(values, dtype=torch.float64).to(self.device)
+        if tuple(array.shape) == shape:
+            array = array.expand(n, *shape)
+        if tuple(array.shape) != (n, *shape):
+            raise ValueError(
+                f"{what} must have shape ({n}, {', '.join(map(str, shape))}), got {tuple(array.shape)}"
+            )
+        return array
+
+    # -- driving ----------------------------------------------------------------------------
+    def step(self, ctrl: torch.Tensor, substeps: int = 4) -> None:
+        if ctrl.shape != (self.num_envs, 7):
+            raise ValueError(f"ctrl must have shape ({self.num_envs}, 7), got {tuple(ctrl.shape)}")
+        if substeps < 1:
+            raise ValueError(f"substeps must be at least 1, got {substeps}")
+        self._require_committed("step")
+        self._push()
+        self._w["ctrl"][:, :7] = ctrl.to(self.device)
+        self._run(("step", substeps), lambda: self._substeps(substeps))
+        self._pull()
+        self._check_divergence()
+
+    def _check_divergence(self) -> None:
+        qpos, qvel = self._f64["qpos"], self._f64["qvel"]
+        speed = qvel[:, :7].abs().amax(dim=1)  # (N,) rad/s
+        # NaN compares False: a non-finite state fails both bounds
+        bound = mujoco.mjMAXVAL
+        healthy = (qpos.abs() <= bound).all(dim=1) & (qvel.abs() <= bound).all(dim=1)
+        bad = ~healthy | ~(speed <= self.max_joint_speed)
+        self._diverged.copy_(bad)
+        if bool(bad.any()):  # the step's one device-to-host read
+            ids = bad.nonzero().squeeze(1)
+            self.num_diverged_total += int(ids.numel())
+            self.reset(ids, self._home.expand(ids.numel(), 7))
+
+    def reset(
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        qpos: torch.Tensor,
+        qvel: torch.Tensor | None = None,
+        free_bodies: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> None:
+        self._require_committed("reset")
+        ids = self._ids(env_ids)
+        n = ids.numel()
+        qpos_rows = self._rows(qpos, n, (7,), "qpos")
+        qvel_rows = None if qvel is None else self._rows(qvel, n, (7,), "qvel")
+        writes = []
+        for name, (pos, quat) in (free_bodies or {}).items():
+            adr = int(self.model.jnt_qposadr[self._free_joint(name)])
+            writes.append((adr, self._rows(pos, n, (3,), f"{name} pos"),
+                           self._rows(quat, n, (4,), f"{name} quat")))  # fmt: skip
+        if n == 0:
+            return
+        self._push()
+        mask = wp.to_torch(self._reset_mask)
+        mask.zero_()
+        mask[ids] = True
+        self._run("reset", self._reset_program)
+        self._w["actuator_force"][ids] = 0.0  # as MuJoCo's reset (MuJoCo Warp's keeps it)
+        qpos32, qvel32 = self._w["qpos"], self._w["qvel"]
+        qpos32[ids, :7] = qpos_rows.to(qpos32.dtype)
+        if qvel_rows is not None:
+            qvel32[ids, :7] = qvel_rows.to(qvel32.dtype)
+        for adr, pos, quat in writes:
+            qpos32[ids, adr : adr + 3] = pos.to(qpos32.dtype)
+            qpos32[ids, adr + 3 : adr + 7] = (quat / quat.norm(dim=1, keepdim=True)).to(
+                qpos32.dtype
+            )
+        self._run("stages", self._stages)
+        self._pull()
+
+    def set_free_body(
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        name: str,
+        pos: torch.Tensor,
+        quat: torch.Tensor,
+    ) -> None:
+        self._require_committed("set_free_body")
+        ids = self._ids(env_ids)
+        joint = self._free_joint(name)
+        adr, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
+        pos_rows = self._rows(pos, ids.numel(), (3,), f"{name} pos")
+        quat_rows = self._rows(quat, ids.numel(), (4,), f"{name} quat")
+        qpos, qvel = self._f64["qpos"], self._f64["qvel"]
+        qpos[ids, adr : adr + 3] = pos_rows
+        qpos[ids, adr + 3 : adr + 7] = quat_rows / quat_rows.norm(dim=1, keepdim=True)
+        qvel[ids, dof : dof + 6] = 0.0
+        self.forward()
+
+    def _free_joint(self, name: str) -> int:
+        """Id of the free joint of body `name`."""
+        body = self._body_id(name)
+        m = self.model
+        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                return j
+        raise ValueError(f"body {name!r} has no free joint")
+
+    def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+        """Recompute the views from the current state. MuJoCo Warp recomputes every env; those
+        outside `env_ids` get the values they had (their state did not change)."""
+        self._require_committed("forward")
+        if env_ids is not None:
+            self._ids(env_ids)
+        self._push()
+        self._run("stages", self._stages)
+        self._pull()
+
+    # -- state views ------------------------------------------------------------------------
+    @property
+    def q(self) -> torch.Tensor:
+        return self._f64["qpos"][:, :7]
+
+    @property
+    def qd(self) -> torch.Tensor:
+        return self._f64["qvel"][:, :7]
+
+    @property
+    def qpos(self) -> torch.Tensor:
+        return self._f64["qpos"]
+
+    @property
+    def qvel(self) -> torch.Tensor:
+        return self._f64["qvel"]
+
+    @property
+    def mocap_pos(self) -> torch.Tensor:
+        return self._f64["mocap_pos"]
+
+    @property
+    def ee_pos(self) -> torch.Tensor:
+        return self._f64["site_xpos"][:, self._ee]
+
+    @property
+    def ee_quat(self) -> torch.Tensor:
+        return self._ee_quat
+
+    def _moment_arms(self) -> None:
+        """Jacobian and gravity torques together, from the joint frames (a_i, o_i):
+        J_p,i = a_i x (p - o_i), J_r,i = a_i; g_i = -m_i a_i . ((c_i - o_i) x g_world)."""
+        axis = self._f64["xaxis"][:, self._joint_ids]  # (N, 7, 3)
+        anchor = self._f64["xanchor"][:, self._joint_ids]  # (N, 7, 3) m
+        lever = self.ee_pos[:, None, :] - anchor
+        jac_p = torch.linalg.cross(axis, lever, dim=-1)  # (N, 7, 3) m
+        self._cache["jacobian"] = torch.cat((jac_p, axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
+        com = self._f64["subtree_com"][:, self._link_ids] - anchor  # (N, 7, 3) m
+        gravity = self._model_array_view("opt.gravity").double()[:, None, :]  # (1 or N, 1, 3)
+        moment = (axis * torch.linalg.cross(com, gravity.expand_as(com), dim=-1)).sum(-1)
+        mass = self._model_array_view("body_subtreemass")[:, self._link_ids].double()
+        self._cache["gravity"] = -moment * mass  # (N, 7) N m
+
+    @property
+    def jacobian(self) -> torch.Tensor:
+        if "jacobian" not in self._cache:
+            self._moment_arms()
+        return self._cache["jacobian"]
+
+    @property
+    def ee_vel(self) -> torch.Tensor:
+        if "ee_vel" not in self._cache:
+            self._cache["ee_vel"] = torch.bmm(self.jacobian, self.qd.unsqueeze(-1)).squeeze(-1)
+        return self._cache["ee_vel"]
+
+    @property
+    def mass_matrix(self) -> torch.Tensor:
+        if "mass_matrix" not in self._cache:
+            dense = self._f64["M"].index_select(1, self._mass_index)
+            self._cache["mass_matrix"] = dense.view(-1, 7, 7)
+        return self._cache["mass_matrix"]
+
+    @property
+    def gravity(self) -> torch.Tensor:
+        if "gravity" not in self._cache:
+            self._moment_arms()
+        return self._cache["gravity"]
+
+    @property
+    def bias(self) -> torch.Tensor:
+        return self._f64["qfrc_bias"][:, :7]
+
+    @property
+    def applied_torque(self) -> torch.Tensor:
+        """(N, 7) N m joint torques the actuators applied in the last substep (motor torques after
+        clipping to the limits, or the servos' output)."""
+        return self._f64["actuator_force"][:, :7]
+
+    @property
+    def diverged(self) -> torch.Tensor:
+        return self._diverged
+
+    @property
+    def time(self) -> torch.Tensor:
+        return self._f64["time"]
+
+    def body_pos(self, name: str) -> torch.Tensor:
+        return self._f64["xpos"][:, self._body_id(name)]
+
+    def body_quat(self, name: str) -> torch.Tensor:
+        return self._f64["xquat"][:, self._body_id(name)]
+
+    def site_pos(self, name: str) -> torch.Tensor:
+        return self._f64["site_xpos"][:, self._site_id(name)]
+
+    def contact_force(self, name: str) -> torch.Tensor:
+        if name not in self._contact_bodies:
+            raise KeyError(
+                f"no contact sensor on {name!r}; pass it in contact_bodies"
+                f" (have: {list(self._contact_bodies)})"
+            )
+        adr = int(self.model.sensor_adr[self.model.sensor(f"contact_{name}").id])
+        return -self._f64["sensordata"][:, adr : adr + 3]
+
+    def sensor(self, name: str) -> torch.Tensor:
+        try:
+            sid = self.model.sensor(name).id
+        except KeyError:
+            names = [self.model.sensor(i).name for i in range(self.model.nsensor)]
+            raise KeyError(f"no sensor named {name!r}; sensors: {names}") from None
+        adr, dim = int(self.model.sensor_adr[sid]), int(self.model.sensor_dim[sid])
+        return self._f64["sensordata"][:, adr : adr + dim]
+
+    # -- per-env model parameters (domain randomization) ------------------------------------
+    def _model_array(self, name: str) -> tuple[Any, Any, str]:
+        """(owner, Warp array, attribute) of a batched model field named as in MjModel."""
+        if name.startswith("opt."):
+            owner, attr, specs = self._m.opt, name[4:], _OPTION_BATCHED
+        else:
+            owner, attr, specs = self._m, name, _MODEL_BATCHED
+        if attr not in specs or getattr(owner, attr, None) is None:
+            raise ValueError(
+                f"{name!r} is not a per-env model field of MuJoCo Warp; its batched fields: "
+                f"{sorted(_MODEL_BATCHED)} and opt.{sorted(_OPTION_BATCHED)}"
+            )
+        return owner, getattr(owner, attr), attr
+
+    def _mj_shape(self, name: str) -> tuple[int, ...]:
+        """Shape of one env's values of a field in MjModel's layout."""
+        if name.startswith("opt."):
+            return tuple(np.shape(getattr(self.model.opt, name[4:])))
+        return tuple(getattr(self.model, name).shape)
+
+    def _model_array_view(self, name: str) -> torch.Tensor:
+        """(1 or N, ...) zero-copy float32 torch view of a model field's Warp array, in MjModel's
+        layout where the sizes agree (Warp's own otherwise)."""
+        if name not in self._model_views:
+            _, array, _ = self._model_array(name)
+            view = wp.to_torch(array)
+            shape = (view.shape[0], *self._mj_shape(name))
+            if view.numel() == int(np.prod(shape)):
+                view = view.reshape(shape)
+            self._model_views[name] = view
+        return self._model_views[name]
+
+    def _expand(self, name: str) -> None:
+        """Give a model field per-env storage in Warp (and, for an input of mj_setConst, the
+        fields set_const derives), on first use."""
+        self._model_array(name)  # a clear error for unknown fields, before any change
+        if name in self._per_env:
+            return
+        fields = [name]
+        if _is_setconst_input(name):
+            fields += [f for f in _SETCONST_OUTPUTS if f in _MODEL_BATCHED]
+        for field in fields:
+            if field in self._per_env:
+                continue
+            owner, array, attr = self._model_array(field)
+            if array.shape[0] != self.num_envs:
+                with wp.ScopedDevice(self._wp_device):
+                    per_env = wp.empty((self.num_envs, *array.shape[1:]), dtype=array.dtype)
+                shared = wp.to_torch(array)
+                wp.to_torch(per_env).copy_(shared.expand(self.num_envs, *shared.shape[1:]))
+                per_env._is_batched = True
+                setattr(owner, attr, per_env)
+                self._model_views.pop(field, None)
+                self._graphs.clear()  # they hold the old array
+            self._per_env.add(field)
+
+    def _field(self, name: str) -> torch.Tensor:
+        """The (N, ...) float64 per-env values of a model field that `model_field` hands out."""
+        if name not in self._fields:
+            if name in _HOST_ONLY_FIELDS:
+                nominal = torch.from_numpy(np.array(getattr(self.model, name), np.float64))
+                values = nominal.to(self.device).expand(self.num_envs, *nominal.shape)
+            else:
+                self._expand(name)
+                values = self._model_array_view(name)
+            self._fields[name] = values.to(torch.float64, copy=True)
+        return self._fields[name]
+
+    def model_field(self, name: str) -> torch.Tensor:
+        """(N, ...) live, writable float64 per-env values of a batched MjModel field, on
+        `device`, in MjModel's per-env layout (e.g. geom_aabb (N, ngeom, 6)): a float64 mirror
+        of MuJoCo Warp's float32 array (the field becomes per-env in Warp on first use), handed
+        to Warp by `commit_model`, which the ordering rule requires before the next step. (The
+        CPU backend's is MuJoCo's own array, zero-copy.) `bvh_aabb` (C MuJoCo's midphase, which
+        MuJoCo Warp does not use) is kept only here, for `env_model`."""
+        values = self._field(name)
+        self._written.add(name)
+        self._mark_pending(name)
+        return values
+
+    def set_dof_params(
+        self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
+    ) -> None:
+        if field not in _DOF_FIELDS:
+            raise ValueError(f"unknown dof field {field!r}; valid: {list(_DOF_FIELDS)}")
+        ids = self._ids(env_ids)
+        self.model_field(field)[ids, :7] = self._rows(values, ids.numel(), (7,), field)
+
+    def set_body_mass(
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        body: str,
+        mass: torch.Tensor,
+        scale_inertia: bool = True,
+    ) -> None:
+        ids = self._ids(env_ids)
+        new = self._rows(mass, ids.numel(), (), f"{body} mass")
+        if bool((new <= 0).any()):
+            raise ValueError(f"{body} mass must be positive")
+        bid = self._body_id(body)
+        masses = self.model_field("body_mass")
+        if scale_inertia:
+            inertia = self.model_field("body_inertia")
+            inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
+        masses[ids, bid] = new
+
+    def body_mass(self, name: str) -> torch.Tensor:
+        """(N,) kg a named body's mass in each env (a copy: write through `set_body_mass`)."""
+        bid = self._body_id(name)
+        if "body_mass" in self._fields:
+            return self._fields["body_mass"][:, bid].clone()
+        masses = self._model_array_view("body_mass")[:, bid].double()
+        return masses.expand(self.num_envs).clone()
+
+    def set_geom_friction(
+        self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
+    ) -> None:
+        ids = self._ids(env_ids)
+        try:
+            gid = self.model.geom(geom).id
+        except KeyError:
+            raise KeyError(f"no geom named {geom!r}") from None
+        values = self._rows(friction, ids.numel(), (), f"{geom} friction")
+        if bool((values < 0).any()):
+            raise ValueError(f"{geom} friction must be non-negative")
+        self.model_field("geom_friction")[ids, gid, 0] = values
+
+    def commit_model(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+        """Hand the pending fields' values to MuJoCo Warp (float32, every env, as the CPU
+        backend's writes are immediate), recompute the constants of envs `env_ids` (all if
+        None) with set_const if a pending field is one of mj_setConst's inputs, then the stages,
+        so that the views follow the new model; clear the pending writes. set_const runs on
+        every env: the constants of the others are put back as they were."""
+        ids = None if env_ids is None else self._ids(env_ids)
+        pending = [name for name in self._take_pending() if name not in _HOST_ONLY_FIELDS]
+        for name in pending:
+            self._model_array_view(name).copy_(self._fields[name])
+        if not pending or (ids is not None and not ids.numel()):
+            return
+        if any(_is_setconst_input(name) for name in pending):
+            self._set_const(ids)
+        for name in {*pending, *_SETCONST_OUTPUTS} & set(self._fields):  # what Warp holds now
+            self._fields[name].copy_(self._model_array_view(name))
+        self._run("stages", self._stages)
+        self._pull()
+
+    def _set_const(self, ids: torch.Tensor | None) -> None:
+        """MuJoCo Warp's set_const, its results kept in envs `ids` only (all if None)."""
+        others = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        if ids is not None:
+            others[ids] = False
+        kept = {}
+        if ids is not None and bool(others.any()):
+            for name in _SETCONST_OUTPUTS:
+                if name in self._per_env:
+                    kept[name] = self._model_array_view(name)[others].clone()
+        self._push()
+        with self._on_device():
+            mjw.set_const(self._m, self._d)
+        for name, values in kept.items():
+            self._model_array_view(name)[others] = values
+
+    # -- checkpointing ----------------------------------------------------------------------
+    def _state_rows(self) -> np.ndarray:
+        """(N, nstate) float64 mjSTATE_INTEGRATION rows of every env (the CPU batch's layout)."""
+        self._push()
+        size = mujoco.mj_stateSize(self.model, _STATE)
+        with self._on_device():
+            rows = wp.zeros((self.num_envs, size), dtype=wp.float32)
+            mjw.get_state(self._m, self._d, rows, _STATE)
+        return rows.numpy().astype(np.float64)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The integration state of every env (MuJoCo's mjSTATE_INTEGRATION rows, as the CPU
+        backend's, float32 values), the per-env model parameters written so far (MjModel's
+        layout) and the divergence count; numpy, on the host. A CPU backend's state_dict loads
+        here and this one there (values rounded to float32 here)."""
+        expanded = {name: self._fields[name].cpu().numpy().copy() for name in sorted(self._written)}
+        return {
+            "state": self._state_rows(),
+            "expanded": expanded,
+            "num_diverged_total": self.num_diverged_total,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict` of a backend (Warp or CPU) of the same scene and size."""
+        rows = np.asarray(state["state"])
+        size = mujoco.mj_stateSize(self.model, _STATE)
+        if rows.shape != (self.num_envs, size):
+            raise ValueError(
+                f"state of shape {rows.shape} does not fit this backend's {(self.num_envs, size)}"
+            )
+        for name, values in state["expanded"].items():
+            field = self.model_field(name)
+            field[...] = torch.from_numpy(np.asarray(values)).reshape(field.shape).to(field)
+        self.commit_model()
+        with self._on_device():
+            mjw.set_state(self._m, self._d, wp.array(rows.astype(np.float32)), _STATE)
+        self.num_diverged_total = int(state["num_diverged_total"])
+        self._run("stages", self._stages)
+        self._pull()
+
+    # -- one env as plain MuJoCo objects ----------------------------------------------------
+    def env_model(self, env: int, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
+        """Env `env`'s model with its per-env parameters (for rendering or any mj_ function):
+        the nominal model with every per-env field (and the constants set_const derived) of that
+        env written in; into `model` if given (a model of this scene, e.g. an earlier result)."""
+        env = int(self._ids([env])[0])
+        model = copy.copy(self.model) if model is None else model
+        for name in sorted(self._per_env | set(self._fields)):
+            source = self._fields.get(name)
+            if source is None:
+                source = self._model_array_view(name)
+            values = source[env].cpu().numpy()
+            if name.startswith("opt."):
+                target = np.asarray(getattr(model.opt, name[4:]))
+                if target.shape:
+                    getattr(model.opt, name[4:])[...] = values.reshape(target.shape)
+                else:
+                    setattr(model.opt, name[4:], values.item())
+                continue
+            target = getattr(model, name)
+            if values.size == target.size:
+                target[...] = values.reshape(target.shape)
+        return model
+
+    def env_data(self, env: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
+        """Env `env`'s whole MjData: its state (float32 values) with C MuJoCo's `mj_forward`
+        on `env_model(env)`."""
+        env = int(self._ids([env])[0])
+        model = self.env_model(env)
+        data = mujoco.MjData(model) if data is None else data
+        mujoco.mj_setState(model, data, self._state_rows()[env], _STATE)
+        mujoco.mj_forward(model, data)
+        return data

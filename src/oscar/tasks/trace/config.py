@@ -1,0 +1,58 @@
+"""The trace task's config and its named distributions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from oscar.sim.randomization import Range, fixed, joint_randomization
+from oscar.tasks.base import TaskConfig
+from oscar.tasks.trace.paths import CircleConfig, CursiveConfig, PathConfig, SquareConfig, Workspace
+from oscar.tasks.trace.scene import ROBOT_BASE
+
+
+@dataclass
+class TraceTaskConfig(TaskConfig):
+    """A path-tracing distribution."""
+
+    name: str = "trace"
+    path: PathConfig = field(default_factory=CircleConfig)
+    """Which paths and their ranges."""
+    payload: bool = True
+    """Carry the closed pitcher with the ball (False: the bare arm, as in pretraining)."""
+    pitcher_radius: float = 0.06
+    """m inner radius of the pitcher."""
+    pitcher_height: float = 0.12
+    """m inner height of the pitcher."""
+    pitcher_wall: float = 0.015
+    """m wall, base and lid thickness."""
+    pitcher_mass: float = 0.5
+    """kg pitcher mass."""
+    ball_radius: float = 0.04
+    """m radius of the free ball inside."""
+    ball_density: Range = field(default_factory=lambda: Range(500.0, 5000.0))
+    """kg/m^3 ball density, log-uniform per reset (0.134-1.34 kg at r = 0.04)."""
+    workspace: Workspace | None = field(default_factory=lambda: Workspace(base=ROBOT_BASE))
+    """Redraw paths that leave the tool-down workspace (None: keep every draw, as the
+    original)."""
+
+
+def trace_config(distribution: str = "train") -> TraceTaskConfig:
+    """The original's trace distributions: "train" (circles), "zero_shot" (squares, bigger pitcher,
+    heavy ball, out-of-distribution joints), "finetune" (the cursive stroke, same dynamics as
+    zero_shot)."""
+    if distribution == "train":
+        return TraceTaskConfig(distribution="train", joints=joint_randomization("train"))
+    if distribution in ("zero_shot", "finetune"):
+        return TraceTaskConfig(
+            distribution=distribution,
+            path=SquareConfig() if distribution == "zero_shot" else CursiveConfig(),
+            pitcher_radius=0.08,
+            pitcher_height=0.15,
+            ball_density=fixed(10000.0),
+            joints=joint_randomization(distribution),
+            # the cursive stroke is one fixed shape, its right end just past the reach bound
+            workspace=Workspace(base=ROBOT_BASE) if distribution == "zero_shot" else None,
+        )
+    raise ValueError(
+        f"unknown trace distribution {distribution!r}; valid: ['train', 'zero_shot', 'finetune']"
+    )

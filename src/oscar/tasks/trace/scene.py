@@ -1,0 +1,64 @@
+"""The trace scene: the Panda on its stand, the closed pitcher with a free ball, a goal marker.
+
+World frame, m (the original's numbers): a stand 0.2 x 0.2 x 0.4 centred at (-0.5, 0, 1.225) on
+a small table (`oscar.tasks.scene.add_stand`), the robot base on it at (-0.45, 0, 1.425); paths
+are centred near (0, 0, 1.5), 0.45 m in front of the base. With a payload, the closed pitcher
+hangs off the flange (`oscar.robot.payloads.attach_pitcher`) and the free ball `ball` (compiled
+at 1 kg; resets set its mass) rolls inside it. The goal marker is a visual-only mocap sphere.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import mujoco
+
+from oscar.robot.panda import ENV_CONAFFINITY, ENV_CONTYPE, PandaConfig, build_panda
+from oscar.robot.payloads import attach_pitcher
+from oscar.tasks.base import Scene
+from oscar.tasks.scene import add_stand
+
+if TYPE_CHECKING:
+    from oscar.tasks.trace.config import TraceTaskConfig
+
+ROBOT_BASE = (-0.45, 0.0, 1.425)
+"""m the trace robot base, world frame."""
+
+
+def build_trace_scene(task: TraceTaskConfig, panda: PandaConfig) -> Scene:
+    """The trace scene of `task` on a Panda built with `panda` (its base moved to `ROBOT_BASE`);
+    the controlled site is the flange's `ee`."""
+    panda.base_pos = ROBOT_BASE
+    spec = build_panda(panda)
+    add_stand(spec, ROBOT_BASE)
+    t = task
+    if t.payload:
+        attach_pitcher(
+            spec,
+            radius=t.pitcher_radius,
+            height=t.pitcher_height,
+            wall=t.pitcher_wall,
+            mass=t.pitcher_mass,
+            lid=True,
+        )
+        ball = spec.worldbody.add_body(name="ball", pos=[0.0, 0.0, 2.0])
+        ball.add_freejoint()
+        ball.add_geom(
+            name="ball_geom",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[t.ball_radius, 0.0, 0.0],
+            mass=1.0,
+            rgba=[0.8, 0.2, 0.2, 1.0],
+            contype=ENV_CONTYPE,
+            conaffinity=ENV_CONAFFINITY,
+        )
+    # the goal marker: visual only
+    marker = spec.worldbody.add_body(name="goal_marker", mocap=True, pos=[0.0, 0.0, 1.5])
+    marker.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.02, 0.0, 0.0],
+        rgba=[0.1, 0.9, 0.2, 0.7],
+        contype=0,
+        conaffinity=0,
+    )
+    return Scene(spec, ee_site="ee")

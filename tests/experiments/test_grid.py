@@ -1,0 +1,177 @@
+"""Running grids with the real `oscar` commands: a grid killed mid-cell and run again ends with
+the results of one run straight through, a failed cell is reported and blocks only what needs
+it, and the local and the Ray executors give the same cell results.
+
+The fast tests run part of the smoke spec (`--only`: osc_nominal's training and one accuracy
+cell, which need no pretraining); the slow one runs all of it, killing the grid's own process.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from oscar.experiments.grid import GridDir, RunOptions, expand, prepare, run_grid, select
+from oscar.experiments.specs import get_spec
+from oscar.experiments.status import cell_statuses, status_text
+
+SMOKE = get_spec("smoke")
+ONLY = ("trace/osc_nominal/s1/accuracy-zero_shot",)
+CELLS = [c.id for c in select(expand(SMOKE), ONLY)]
+VOLATILE = ("timing", "versions", "command")  # wall times, dates and the --resume flag
+
+DRIVER = """
+import sys
+from oscar.experiments.grid import RunOptions, run_grid
+from oscar.experiments.specs import get_spec
+if __name__ == "__main__":
+    run_grid(get_spec("smoke"), sys.argv[1], RunOptions(workers=2, only=tuple(sys.argv[2:]),
+                                                        report=False))
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def results(out, cells) -> dict:
+    """The cells' results without what may differ between identical runs."""
+    grid = GridDir(out)
+    found = {}
+    for cid in cells:
+        r = grid.result(cid)
+        found[cid] = None if r is None else {k: v for k, v in r.items() if k not in VOLATILE}
+    return found
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("straight") / "grid"
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    assert sorted(outcome["done"]) == sorted(CELLS) and not outcome["failed"]
+    return out
+
+
+def test_straight_run_results_and_a_rerun_skips_everything(straight):
+    found = results(straight, CELLS)
+    assert all(found.values())
+    train = found["trace/osc_nominal/s1/train"]
+    assert train["iterations"] == 3 and [p["iteration"] for p in train["curve"]] == [0, 1, 2]
+    assert [p["env_steps"] for p in train["curve"]] == [8 * 32 * i for i in (1, 2, 3)]
+    acc = found["trace/osc_nominal/s1/accuracy-zero_shot"]["accuracy"]
+    assert acc["controller"] == "osc_nominal" and acc["states"] == 20 and acc["H_rel_err"] > 0
+    outcome = run_grid(SMOKE, straight, RunOptions(workers=2, only=ONLY, report=False))
+    assert outcome["done"] == [] and sorted(outcome["skipped"]) == sorted(CELLS)
+    assert "2 done" in status_text(straight)
+
+
+def test_a_cell_killed_mid_run_resumes_to_the_same_results(straight, tmp_path):
+    """The train cell is killed after its first checkpoint: the grid records it as killed and
+    blocks its accuracy cell; run again, the cell resumes from model_0.pt and the grid ends with
+    the straight run's results (bit for bit)."""
+    out = tmp_path / "grid"
+    grid = GridDir(out)
+    victim = "trace/osc_nominal/s1/train"
+    run = out / "runs" / victim
+    outcome = {}
+    thread = threading.Thread(target=lambda: outcome.update(
+        run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))))  # fmt: skip
+    thread.start()
+    killed = False
+    while thread.is_alive() and not killed:
+        state = grid.state(victim) or {}
+        if (run / "model_0.pt").exists() and not (run / "model_2.pt").exists() and "pid" in state:
+            os.kill(state["pid"], signal.SIGKILL)
+            killed = True
+        time.sleep(0.01)
+    thread.join()
+    assert killed, "the cell was not caught mid-run"
+    assert outcome["failed"] == [victim] and outcome["blocked"] == [CELLS[-1]]
+    assert "killed" in grid.state(victim)["error"] and grid.result(victim) is None
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    assert outcome["done"] == CELLS and not outcome["failed"]
+    state = grid.state(victim)
+    assert state["resumed"] is True and state["attempt"] == 2  # continued from model_0.pt
+    assert "=== attempt 2" in (out / state["log"]).read_text()
+    assert results(out, CELLS) == results(straight, CELLS)
+
+
+def test_a_failed_cell_is_reported_and_blocks_only_its_dependents(tmp_path):
+    out = tmp_path / "grid"
+    grid = prepare(SMOKE, out)
+    broken = out / "runs/trace/osc_nominal/s1/train"
+    broken.mkdir(parents=True)
+    (broken / "model_0.pt").write_bytes(b"not a checkpoint")  # the resume will fail on it
+    only = ("trace/osc_nominal/s1/finetune-eval", "trace/osc_nominal/s2/train")
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=only, report=True))
+    assert outcome["failed"] == ["trace/osc_nominal/s1/train"]
+    assert sorted(outcome["blocked"]) == ["trace/osc_nominal/s1/finetune",
+                                          "trace/osc_nominal/s1/finetune-eval"]  # fmt: skip
+    assert outcome["done"] == ["trace/osc_nominal/s2/train"]  # the rest of the grid went on
+    state = grid.state("trace/osc_nominal/s1/train")
+    assert state["status"] == "failed" and state["exit_code"] != 0 and state["error"]
+    assert (out / state["log"]).is_file()
+    text = status_text(out)
+    assert "trace/osc_nominal/s1/train: " + state["error"] in text and state["log"] in text
+    report = (out / "report.md").read_text()
+    assert "## Failed cells" in report and "cells_failed = 1" in report
+
+
+def test_ray_and_local_executors_give_the_same_results(straight, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "grid"
+    outcome = run_grid(SMOKE, out, RunOptions(executor="ray", workers=2, only=ONLY, report=False))
+    assert sorted(outcome["done"]) == sorted(CELLS) and not outcome["failed"]
+    assert results(out, CELLS) == results(straight, CELLS)
+    sessions = json.loads((out / "grid.json").read_text())["sessions"]
+    assert sessions[-1]["executor"] == "ray"
+
+
+@pytest.mark.slow
+def test_whole_smoke_grid_killed_twice_and_on_ray_equals_one_straight_run(tmp_path):
+    """All 30 cells: straight; killed in a pretraining or training cell and again in a finetune
+    cell, then finished; and on a local Ray."""
+    ids = [c.id for c in expand(SMOKE)]
+    straight = tmp_path / "straight"
+    assert not run_grid(SMOKE, straight, RunOptions(workers=2))["failed"]
+    out = tmp_path / "killed"
+    script = tmp_path / "driver.py"
+    script.write_text(DRIVER)
+    grid = GridDir(out)
+    for kinds in (("pretrain", "train"), ("finetune",)):
+        driver = subprocess.Popen([sys.executable, str(script), str(out)])
+        caught = None
+        while caught is None and driver.poll() is None:
+            for c in expand(SMOKE):
+                if (
+                    c.kind in kinds
+                    and grid.result(c) is None
+                    and (out / c.run / "model_0.pt").exists()
+                ):
+                    caught = c.id
+            time.sleep(0.02)
+        driver.send_signal(signal.SIGKILL)
+        driver.wait()
+        assert caught is not None, f"no {kinds} cell was caught mid-run"
+        pid = grid.state(caught)["pid"]
+        for _ in range(500):  # the cell dies with its parent, the fork server
+            if not _alive(pid):
+                break
+            time.sleep(0.02)
+        status = {st.cell.id: st.status for st in cell_statuses(SMOKE, expand(SMOKE), grid)}
+        assert status[caught] == "interrupted"
+    assert not run_grid(SMOKE, out, RunOptions(workers=2))["failed"]
+    assert results(out, ids) == results(straight, ids)
+    pytest.importorskip("ray")
+    on_ray = tmp_path / "ray"
+    assert not run_grid(SMOKE, on_ray, RunOptions(executor="ray", workers=2))["failed"]
+    assert results(on_ray, ids) == results(straight, ids)

@@ -1,0 +1,176 @@
+"""Experiment specs: the registry, validation with one-line errors, JSON round trips, and the
+expansion into cells in dependency order."""
+
+import dataclasses
+import json
+
+import pytest
+
+from oscar.experiments.grid import GridDir, command, expand, select
+from oscar.experiments.specs import (
+    ABLATIONS,
+    PAPER_CONTROLLERS,
+    VARIANTS,
+    SpecError,
+    get_spec,
+    load_spec,
+    spec_from_dict,
+    spec_names,
+    spec_to_dict,
+)
+
+
+def test_the_issues_specs_are_registered_and_valid():
+    names = spec_names()
+    for name in ("smoke", "trace-cpu", "pour-cpu", "push-cpu", "ablation-trace-cpu", "paper",
+                 "ablation-pour-paper"):  # fmt: skip
+        assert name in names
+    for name in names:
+        spec = get_spec(name)
+        assert spec.name == name and "osc_nominal" in spec.controllers  # the beyond-paper baseline
+        assert spec.reference in spec.controllers and spec.seeds
+    assert set(PAPER_CONTROLLERS) <= set(get_spec("trace-cpu").controllers)
+    assert set(get_spec("paper").tasks) == {"trace", "pour", "push"}
+    assert get_spec("ablation-trace-cpu").controllers[: len(ABLATIONS)] == ABLATIONS
+    assert get_spec("pour-cpu").controllers == ("joint_position", "osc", "osc_nominal", "oscar")
+    assert get_spec("push-cpu").controllers == ("ik", "osc", "osc_nominal", "oscar")
+    smoke = get_spec("smoke")
+    assert len(smoke.controllers) == 2 and len(smoke.seeds) == 2
+
+
+def test_unknown_names_and_fields_are_one_line_naming_the_valid_choices(tmp_path):
+    with pytest.raises(SpecError) as err:
+        get_spec("trace")
+    assert "'trace'" in str(err.value) and "smoke" in str(err.value) and "\n" not in str(err.value)
+    data = spec_to_dict(get_spec("smoke"))
+    bad_controller = {**data, "controllers": ["oscar", "osc_vices"]}
+    with pytest.raises(SpecError, match="unknown controller 'osc_vices'; valid: ") as err:
+        spec_from_dict(bad_controller)
+    assert all(name in str(err.value) for name in VARIANTS)
+    with pytest.raises(SpecError, match=r"unknown field spec.seed; valid: \[.*'seeds'"):
+        spec_from_dict({**data, "seed": 3})
+    with pytest.raises(
+        SpecError,
+        match=r"unknown field eval.episode; valid: \['distributions', 'episodes', 'num_envs'\]",
+    ):
+        spec_from_dict({**data, "eval": {"episode": 3}})
+    with pytest.raises(SpecError, match="unknown task 'stack'"):
+        spec_from_dict(
+            {**data, "tasks": ["stack"], "train": {"stack": {"num_envs": 1, "iterations": 1}}}
+        )
+    with pytest.raises(SpecError, match="unknown distribution 'ood' of task 'trace'"):
+        spec_from_dict({**data, "eval": {"distributions": ["ood"]}})
+    with pytest.raises(SpecError, match="pretrained controller needs the spec's pretrain size"):
+        spec_from_dict({**data, "pretrain": None})
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({**data, "name": "mine", "seeds": [7]}))
+    assert load_spec(str(path)).seeds == (7,)
+    with pytest.raises(SpecError, match="no spec file"):
+        load_spec(str(tmp_path / "absent.json"))
+
+
+def test_a_spec_survives_its_json_round_trip():
+    for name in spec_names():
+        spec = get_spec(name)
+        assert spec_from_dict(json.loads(json.dumps(spec_to_dict(spec)))) == spec
+
+
+def test_smoke_expands_into_its_cells_in_dependency_order():
+    cells = expand(get_spec("smoke"))
+    ids = [c.id for c in cells]
+    assert len(ids) == len(set(ids)) == 2 + 2 * 2 * (1 + 2 + 2 + 2)  # pretrain + per run 7 cells
+    assert ids[:2] == ["pretrain/s1", "pretrain/s2"]
+    per_run = {i.rsplit("/", 1)[1] for i in ids if i.startswith("trace/oscar/s1/")}
+    assert per_run == {"train", "eval-train", "eval-zero_shot", "accuracy-train",
+                       "accuracy-zero_shot", "finetune", "finetune-eval"}  # fmt: skip
+    position = {cid: k for k, cid in enumerate(ids)}
+    by_id = {c.id: c for c in cells}
+    for c in cells:
+        assert all(position[d] < position[c.id] for d in c.deps)  # every dependency first
+    assert by_id["trace/oscar/s2/train"].deps == ("pretrain/s2",)  # OSCAR waits for its seed's
+    assert by_id["trace/osc_nominal/s2/train"].deps == ()  # a baseline needs no pretraining
+    assert by_id["trace/oscar/s1/finetune"].deps == ("trace/oscar/s1/train",)
+    assert by_id["trace/oscar/s1/finetune-eval"].deps == ("trace/oscar/s1/finetune",)
+    assert by_id["trace/oscar/s1/eval-zero_shot"].deps == ("trace/oscar/s1/train",)
+    assert by_id["trace/oscar/s1/eval-zero_shot"].run == "runs/trace/oscar/s1/train"
+    assert by_id["trace/oscar/s1/finetune-eval"].run == "runs/trace/oscar/s1/finetune"
+
+
+def test_paper_grid_size_and_the_model_accuracy_cells():
+    cells = expand(get_spec("paper"))
+    kinds = {}
+    for c in cells:
+        kinds[c.kind] = kinds.get(c.kind, 0) + 1
+    runs = 3 * 8 * 3  # tasks x controllers (seven and osc_nominal) x seeds
+    assert kinds == {"pretrain": 3, "train": runs, "eval": 3 * runs, "finetune": runs,
+                     "accuracy": 3 * 2 * 3 * 2}  # (oscar, osc_nominal) x tasks x seeds x dists  # fmt: skip
+    assert {c.variant for c in cells if c.kind == "accuracy"} == {"oscar", "osc_nominal"}
+    ablation = expand(get_spec("ablation-trace-cpu"))
+    assert not any(c.kind == "finetune" for c in ablation)
+    assert {c.variant for c in ablation if c.kind == "train" and not c.deps} == {
+        "oscar_base_scratch", "osc_nominal"}  # fmt: skip
+
+
+def test_select_takes_the_cells_a_pattern_needs():
+    cells = expand(get_spec("smoke"))
+    chosen = [c.id for c in select(cells, ["trace/oscar/s1/finetune-eval"])]
+    assert chosen == ["pretrain/s1", "trace/oscar/s1/train", "trace/oscar/s1/finetune",
+                      "trace/oscar/s1/finetune-eval"]  # fmt: skip
+    assert len(select(cells, ["pretrain/*"])) == 2 and select(cells, []) == cells
+    with pytest.raises(ValueError, match="no cell matches"):
+        select(cells, ["push/*"])
+
+
+def test_cell_commands_are_the_clis(tmp_path):
+    spec = dataclasses.replace(get_spec("ablation-trace-cpu"))
+    grid = GridDir(tmp_path)
+    by_id = {c.id: c for c in expand(spec)}
+    train = command(
+        by_id["trace/oscar_base_finetune/s2/train"], spec, grid, threads=1, resume=False
+    )
+    argv = list(train.argv)
+    assert argv[:5] == ["train", "--task", "trace", "--controller", "oscar"]
+    assert argv[argv.index("--residual") + 1] == "none" and "--no-freeze-base" in argv
+    assert argv[argv.index("--pretrained") + 1] == str(tmp_path.resolve() / "runs/pretrain/s2")
+    assert argv[argv.index("--iterations") + 1] == str(spec.train["trace"].iterations)
+    scratch = command(by_id["trace/oscar_base_scratch/s1/train"], spec, grid, 1, resume=True)
+    assert "--pretrained" not in scratch.argv and scratch.argv[-1] == "--resume"
+    ev = command(by_id["trace/oscar/s1/eval-zero_shot"], spec, grid, 1, resume=False)
+    assert ev.argv[:4] == (
+        "eval",
+        str(grid.root / "runs/trace/oscar/s1/train"),
+        "--distribution",
+        "zero_shot",
+    )
+    assert ev.locks  # two evals of one run take turns on its eval.json
+    smoke = get_spec("smoke")
+    ft = {c.id: c for c in expand(smoke)}["trace/oscar/s1/finetune"]
+    fresh, resumed = (command(ft, smoke, grid, 1, resume=r).argv for r in (False, True))
+    assert fresh[:2] == ("finetune", str(grid.root / "runs/trace/oscar/s1/train"))
+    assert resumed[:2] == ("train", "--resume")
+
+
+@pytest.mark.parametrize("problem", ["spec", "controller", "field"])
+def test_the_command_line_says_one_line_and_writes_nothing(tmp_path, capsys, problem):
+    from oscar.cli import main
+
+    data = spec_to_dict(get_spec("smoke"))
+    target, expected = {
+        "spec": ("nope", "unknown experiment spec 'nope'; valid: ['smoke', "),
+        "controller": (
+            {**data, "controllers": ["oscar", "vices"]},
+            "unknown controller 'vices'; valid: ",
+        ),
+        "field": ({**data, "seed": 1}, "unknown field spec.seed; valid: "),
+    }[problem]
+    if isinstance(target, dict):
+        path = tmp_path / "spec.json"
+        path.write_text(json.dumps(target))
+        target = str(path)
+    out = tmp_path / "grid"
+    with pytest.raises(SystemExit) as exit_:
+        main(["experiment", "run", target, "--out", str(out)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("oscar: error: " + expected) and "\n" not in err
+    assert not out.exists()

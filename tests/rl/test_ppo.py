@@ -1,0 +1,107 @@
+"""OscarPPO's update loop: without a learner it is rsl_rl's PPO, bit for bit; with one, the
+dynamics step runs once per minibatch, on exactly that minibatch's samples; what it cannot do
+(a recurrent policy with a learner, a window length the model does not read) it refuses when
+the runner is built."""
+
+import copy
+
+import pytest
+import torch
+from rsl_rl.algorithms import PPO
+
+from oscar.dynamics.extrinsics import ExtrinsicsConfig
+from oscar.dynamics.learner import DynamicsLearner
+from oscar.dynamics.model import DynamicsModel, model_variant
+from oscar.dynamics.sample import DynamicsSample
+from oscar.rl.config import PPOConfig, TrainConfig, to_rsl_rl_dict
+from oscar.rl.ppo import DYNAMICS_GROUP
+from oscar.rl.runner import OscarRunner, build_run
+from oscar.tasks import EnvConfig, make_env, task_config
+
+TINY = PPOConfig(num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=2)
+
+
+def config(controller: str) -> TrainConfig:
+    return TrainConfig(task="trace", controller=controller, num_envs=4, ppo=TINY, seed=0)
+
+
+def filled_runner(controller: str):
+    """A run's setup and runner whose storage holds one rollout and its returns, as
+    `OnPolicyRunner.learn` leaves it before `update`."""
+    cfg = config(controller)
+    torch.manual_seed(cfg.seed)
+    setup = build_run(cfg)
+    runner = setup.runner(cfg, log_dir=None)
+    alg, env = runner.alg, runner.env
+    obs = env.get_observations()
+    alg.train_mode()
+    with torch.inference_mode():
+        for _ in range(TINY.num_steps_per_env):
+            obs, rewards, dones, extras = env.step(alg.act(obs))
+            alg.process_env_step(obs, rewards, dones, extras)
+        alg.compute_returns(obs)
+    return setup, runner
+
+
+def states_equal(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_without_a_learner_the_update_is_rsl_rls_ppo():
+    _, runner = filled_runner("osc")
+    twin = copy.deepcopy(runner.alg)
+    rng = torch.get_rng_state()
+    ours = runner.alg.update()
+    torch.set_rng_state(rng)  # the same minibatch order and action samples
+    theirs = PPO.update(twin)
+    assert list(ours.items()) == list(theirs.items())
+    assert states_equal(runner.alg.actor.state_dict(), twin.actor.state_dict())
+    assert states_equal(runner.alg.critic.state_dict(), twin.critic.state_dict())
+    assert runner.alg.learning_rate == twin.learning_rate
+
+
+def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
+    setup, runner = filled_runner("oscar")
+    learner = setup.learner
+    assert runner.alg.dynamics_learner is learner and learner.model is setup.model
+    twin = DynamicsLearner(copy.deepcopy(learner.model), learner.config)
+    twin.load_state_dict(copy.deepcopy(learner.state_dict()))
+    before = copy.deepcopy(learner.model.state_dict())
+    rng = torch.get_rng_state()
+    losses = runner.alg.update()
+    steps = TINY.num_learning_epochs * TINY.num_mini_batches
+    assert learner.updates == steps and {"dynamics_loss", "dynamics_valid"} <= set(losses)
+    # replay: rsl_rl draws the minibatch order once, from the global generator, at its start
+    torch.set_rng_state(rng)
+    T = runner.env.cfg.history_length
+    for batch in runner.alg.storage.mini_batch_generator(TINY.num_mini_batches,
+                                                         TINY.num_learning_epochs):  # fmt: skip
+        twin.update(DynamicsSample.from_flat(batch.observations[DYNAMICS_GROUP].clone(), T, 7))
+    after = learner.model.state_dict()
+    assert not states_equal(after, before)  # the step ran, and moved the model ...
+    assert states_equal(after, twin.model.state_dict())  # ... by exactly the learner's updates
+    assert twin.updates == steps
+
+
+def test_a_recurrent_policy_with_a_learner_is_refused():
+    cfg = config("oscar")
+    setup = build_run(cfg)
+    train_cfg = to_rsl_rl_dict(cfg)
+    train_cfg["actor"]["class_name"] = "RNNModel"
+    with pytest.raises(ValueError, match="recurrent actor or critic"):
+        OscarRunner(setup.env, train_cfg, None, dynamics_learner=setup.learner)
+
+
+def test_a_window_length_mismatch_is_an_error_at_construction():
+    short = model_variant("oscar", extrinsics=ExtrinsicsConfig(history_length=10))
+    env_cfg = EnvConfig(num_envs=2, controller="oscar")
+    T = env_cfg.history_length
+    assert T != 10
+    with pytest.raises(ValueError, match=f"windows of {T} steps, but .* reads 10"):
+        make_env("trace", "train", env_cfg, dynamics=DynamicsModel(short),
+                 task_cfg=task_config("trace", "train"))  # fmt: skip
+    cfg = config("oscar")
+    setup = build_run(cfg)  # an env of T steps, its model reading T ...
+    learner = DynamicsLearner(DynamicsModel(short))  # ... and a learner reading 10
+    with pytest.raises(ValueError, match=f"windows of {T} steps, but .* reads 10"):
+        OscarRunner(setup.env, to_rsl_rl_dict(cfg), None, dynamics_learner=learner)
