@@ -1,16 +1,22 @@
 """MuJoCo Warp backend: env steps per second of the trace env on a GPU, one `paper`-preset
 training iteration, and how far the Warp views are from the CPU backend's.
 
-GPU figures (CUDA only): policy steps/s of the trace env (`TaskEnv.step`: controller,
-observations, rewards, resets, randomization) driven by random commands, with OSC (MuJoCo
+Everything runs through the training path: the `paper` preset's trace run with
+`backend="warp"` and the device, built by `oscar.rl.runner.build_run` (the env, its controller,
+and for OSCAR the learned model, all on the device) as `oscar train --preset paper --backend
+warp` builds it.
+
+GPU figures (CUDA only): policy steps/s of that env (`TaskEnv.step`: controller, observations,
+rewards, resets, randomization) driven by random commands made on the device, with OSC (MuJoCo
 Warp's own model) and with OSCAR (its learned model, untrained), at 1024, 4096 and 8192 envs;
-and the time of one training iteration of the `paper` preset (OSCAR, 2048 envs) on the warp
-backend, after one warm-up iteration.
+and the time of one training iteration of the `paper` preset (OSCAR, 2048 envs: rollout, PPO
+and dynamics updates), after one warm-up iteration.
 
 Views (every device): the bare Panda at random float32 states, identical in both backends;
 per view (J, M, gravity, bias, ee pose and twist), max over envs of max|warp - cpu| / max|cpu|.
 On Warp's CPU device at 8 envs always, on the GPU at 1024 envs where there is one. Without CUDA
-the script prints the CPU-device figure, says that the GPU figures need CUDA, and exits 0.
+the script prints the CPU-device figures (the views, and the trace env's steps/s at 8 envs on
+Warp's CPU device, which checks the path), says that the GPU figures need CUDA, and exits 0.
 
     python benchmarks/gpu_throughput.py [--quick]
 """
@@ -18,7 +24,6 @@ the script prints the CPU-device figure, says that the GPU figures need CUDA, an
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -26,8 +31,10 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from oscar.rl.config import TrainConfig, preset
+from oscar.rl.runner import build_run
 from oscar.robot.panda import DEFAULT_QPOS, JOINT_LOWER, JOINT_UPPER, build_panda
-from oscar.sim import make_backend
+from oscar.sim import cuda_available, make_backend
 
 VIEWS = ("jacobian", "mass_matrix", "gravity", "bias", "ee_pos", "ee_quat", "ee_vel")
 HOME = DEFAULT_QPOS["trace"]
@@ -57,20 +64,16 @@ def synchronize() -> None:
         torch.cuda.synchronize()
 
 
-def env_steps_per_s(controller: str, n: int, steps: int) -> float:
-    """Policy steps/s of the trace env on the warp backend (random commands)."""
-    from oscar.rl.config import preset
-    from oscar.rl.phases import build_dynamics
-    from oscar.tasks import EnvConfig, make_env
+def warp_config(controller: str, n: int, device: str, **overrides) -> TrainConfig:
+    """The `paper` preset's trace run of `controller` at n envs on the warp backend."""
+    return preset("paper", task="trace", controller=controller, num_envs=n, backend="warp",
+                  device=device, **overrides)  # fmt: skip
 
-    if controller == "oscar":
-        model, _ = build_dynamics(preset("paper", task="trace", controller="oscar"))
-        dynamics = model.to("cuda")
-    else:
-        dynamics = "oracle"
-    env = make_env(
-        "trace", "train", EnvConfig(num_envs=n, controller=controller, backend="warp"), dynamics
-    )
+
+def env_steps_per_s(controller: str, n: int, steps: int, device: str = "cuda") -> float:
+    """Policy steps/s of the trace env of a training run (`build_run`: the env, and for oscar its
+    learned model, on the run's device), driven by random commands made on the device."""
+    env = build_run(warp_config(controller, n, device)).env
     actions = 2 * torch.rand(steps + 3, n, env.num_actions, device=env.device) - 1
     with torch.inference_mode():
         for k in range(3):  # graph capture, warm-up
@@ -83,15 +86,10 @@ def env_steps_per_s(controller: str, n: int, steps: int) -> float:
     return n * steps / (time.perf_counter() - start)
 
 
-def paper_iteration_s() -> float:
-    """Seconds of one `paper`-preset training iteration (OSCAR, trace) on the warp backend."""
-    from oscar.rl.config import preset
-    from oscar.rl.runner import build_run
-
-    cfg = preset("paper", task="trace", controller="oscar")
-    if not any(f.name == "backend" for f in dataclasses.fields(cfg)):
-        raise RuntimeError("the training config has no backend field yet (--backend)")
-    cfg = dataclasses.replace(cfg, backend="warp")
+def paper_iteration_s(device: str = "cuda") -> float:
+    """Seconds of one `paper`-preset training iteration (OSCAR, trace, 2048 envs) on the warp
+    backend: rsl_rl's `learn` of the run's runner, after one warm-up iteration."""
+    cfg = warp_config("oscar", preset("paper").num_envs, device)
     runner = build_run(cfg).runner(cfg, log_dir=None)
     runner.learn(1)  # warm-up: graph capture, allocations
     synchronize()
@@ -115,12 +113,12 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer timed steps")
     args = parser.parse_args()
     try:
-        from oscar.sim.mujoco_warp import wp  # Warp, quiet (the backend sets its log level)
+        import oscar.sim.mujoco_warp  # noqa: F401  (Warp, quiet: the backend sets its log level)
     except ImportError:
         print("the warp backend is not installed: pip install 'oscar-mujoco[gpu]'")
         print("warp_vs_cpu_views_max_rel_err = nan")
         return
-    cuda = wp.is_cuda_available() and torch.cuda.is_available()
+    cuda = cuda_available()
 
     errors = {"cpu": views_rel_err("cpu", 8)}
     if cuda:
@@ -151,7 +149,15 @@ def main() -> None:
         for failure in failures:
             print(f"not measured: {failure}")
     else:
-        print("\nno CUDA device: the GPU figures (env steps/s, paper iteration) need CUDA")
+        print("\ntrace env on Warp's CPU device, 5 timed policy steps")
+        print(f"{'controller':>10} {'envs':>6} {'env steps/s':>12}")
+        for controller in ("osc", "oscar"):
+            sps = attempt(f"{controller} on the CPU device",
+                          lambda c=controller: env_steps_per_s(c, 8, 5, "cpu"), failures)  # fmt: skip
+            print(f"{controller:>10} {8:>6} {sps:>12,.1f}")
+        for failure in failures:
+            print(f"failed: {failure}")
+        print("no CUDA device: the GPU figures (env steps/s, paper iteration) need CUDA")
     print(f"warp_trace_osc_env_steps_per_s_4096 = {rows.get(('osc', 4096), math.nan):.0f}")
     print(f"warp_trace_oscar_env_steps_per_s_4096 = {rows.get(('oscar', 4096), math.nan):.0f}")
     print(f"warp_paper_iteration_s = {iteration:.3f}")

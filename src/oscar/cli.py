@@ -6,20 +6,35 @@ oscar finetune RUN --distribution finetune --num-envs 4
 oscar eval RUN --distribution zero_shot --episodes 40 [--video out.mp4]
 oscar demo                                              simulator and tracing demos
 oscar experiment list|run|status|report                 grids of the above (oscar.experiments)
+
+Every training command (pretrain, train, finetune) and eval takes `--backend cpu|warp` and
+`--device cpu|cuda|cuda:<index>`, recorded in the run's config: the env, controller, dynamics
+model and PPO all run on the backend's device (`--preset paper` picks warp where CUDA is
+available).
+
+`oscar train|pretrain --resume --run-dir RUN` and `oscar finetune SRC --resume` continue a run
+where it stopped, up to its own total unless --iterations gives another. Every option is
+checked before any work starts: a bad value, path or file is a `UserError`, printed as one
+line (`oscar: error: ...`, exit code 2) naming the value and what is allowed; any other error
+is a defect and shows its traceback. OSCAR_DEBUG=1 shows the traceback of a user error too.
+Ctrl-C during training saves the iteration it came in and prints the command that continues
+the run (exit code 130); a second Ctrl-C stops at once.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import tyro
 
 from oscar.demos.hold_pose import HoldPoseDemoConfig, run_hold_pose
 from oscar.demos.trace import TraceDemoConfig, run_trace_demo
+from oscar.errors import UserError
 from oscar.experiments.command import ExperimentArgs
 from oscar.experiments.quick import QuickConfig
 
@@ -31,18 +46,33 @@ class RunArgs:
     preset: Literal["quick", "paper"] = "quick"
     """quick: small sizes for a CPU; paper: 2048 envs and the original's iterations (a GPU)."""
     iterations: int | None = None
-    """Total PPO iterations (the preset's if not given)."""
+    """Total PPO iterations (the preset's if not given; with --resume the run's own total, and
+    a given one becomes the run's new total)."""
     num_envs: int | None = None
     """Parallel envs (the preset's if not given)."""
-    seed: int = 1
-    """Seed."""
+    seed: int | None = None
+    """Seed (1 if not given)."""
     run_dir: str | None = None
     """Run directory (a new one under runs/ if not given)."""
     resume: bool = False
-    """Continue the run in --run-dir where it stopped."""
-    torch_threads: int = 1
-    """Torch threads for the updates (0: all cores; 1 keeps torch's OpenMP workers from
-    spin-waiting beside the simulator's threads, docs/results/notes.md)."""
+    """Continue the run in --run-dir where it stopped: from its newest intact checkpoint (from
+    its beginning if it has none), up to its own total unless --iterations is given. Options
+    that define the run (task, controller, seed, envs, model) must be left out or be the
+    run's."""
+    torch_threads: int | None = None
+    """Torch threads for the updates (1 if not given; 0: all cores; 1 keeps torch's OpenMP
+    workers from spin-waiting beside the simulator's threads, docs/results/notes.md)."""
+    save_interval: int | None = None
+    """Iterations between checkpoints (the preset's if not given: 50); the last iteration is
+    always saved, and so is the one a Ctrl-C comes in."""
+    backend: str | None = None
+    """Simulator backend: cpu (threaded C MuJoCo) or warp (MuJoCo Warp, for GPUs: the gpu
+    extra). The preset's if not given (quick: cpu; paper: warp where CUDA is available)."""
+    device: str | None = None
+    """Device of the run: cpu, cuda or cuda:<index> (the backend's default if not given: cpu
+    on the cpu backend; on warp the GPU where there is one, else Warp's CPU device)."""
+    verbose: bool = False
+    """Print rsl_rl's full block per iteration instead of one line (`oscar.rl.progress`)."""
 
 
 @dataclass
@@ -55,10 +85,11 @@ class PretrainArgs(RunArgs):
 class TrainArgs(RunArgs):
     """Train a policy on a task with a controller; oscar starts from a pretrained base."""
 
-    task: str = "trace"
-    """Task: pretrain, trace, push, pour."""
-    controller: str = "osc"
-    """joint_position, joint_velocity, joint_torque, ik, osc_fixed, osc, oscar."""
+    task: str | None = None
+    """Task: pretrain, trace, push, pour (trace if not given)."""
+    controller: str | None = None
+    """joint_position, joint_velocity, joint_torque, ik, osc_fixed, osc, oscar (osc if not
+    given)."""
     pretrained: str | None = None
     """oscar: the `oscar pretrain` run whose base model to load and freeze (none: the base
     trains from scratch, the "no pretraining" ablation)."""
@@ -84,14 +115,25 @@ class FinetuneArgs:
 
     run: tyro.conf.Positional[str]
     """The trained run's directory."""
-    distribution: str = "finetune"
-    """The distribution to finetune on."""
-    num_envs: int = 4
-    """Parallel envs (the original: 4)."""
-    iterations: int = 20
-    """Finetune iterations (each 1024 steps per env)."""
+    distribution: str | None = None
+    """The distribution to finetune on (finetune if not given)."""
+    num_envs: int | None = None
+    """Parallel envs (4 if not given, the original's)."""
+    iterations: int | None = None
+    """Finetune iterations, each 1024 steps per env (20 if not given; with --resume the
+    run's own total)."""
     run_dir: str | None = None
     """Where the finetune run writes (default: <run>/finetune_<distribution>)."""
+    resume: bool = False
+    """Continue the finetune run in --run-dir (default: <run>/finetune_<distribution>) where it
+    stopped, up to its own total unless --iterations is given."""
+    save_interval: int | None = None
+    """Iterations between checkpoints (the trained run's if not given); the last iteration is
+    always saved."""
+    backend: str | None = None
+    """Simulator backend: cpu or warp (the trained run's if not given)."""
+    device: str | None = None
+    """Device: cpu, cuda or cuda:<index> (the trained run's if not given)."""
 
 
 @dataclass
@@ -108,32 +150,48 @@ class EvalArgs:
     """Parallel envs."""
     video: str | None = None
     """Write a video of env 0's first episode to this mp4 path."""
+    backend: str | None = None
+    """Simulator backend: cpu or warp (the run's if not given)."""
+    device: str | None = None
+    """Device: cpu, cuda or cuda:<index> (the run's if not given)."""
 
 
 def pretrain(args: PretrainArgs) -> None:
     from oscar.rl.phases import PRETRAIN_TASK, run_config
     from oscar.rl.runner import train
 
-    cfg = run_config(args.preset, PRETRAIN_TASK, seed=args.seed, torch_threads=args.torch_threads)
+    _check_run_args(args)
+    if args.resume:
+        _resume(args, ("pretrain",), {})
+        return
+    cfg = run_config(args.preset, PRETRAIN_TASK, seed=_or(args.seed, 1),
+                     torch_threads=_or(args.torch_threads, 1))  # fmt: skip
     cfg = _sized(cfg, args)
-    train(cfg, resume=args.resume)
+    cfg = _placed(cfg, args.backend, args.device)
+    train(cfg)
 
 
 def train_cmd(args: TrainArgs) -> None:
     from oscar.controllers import controller_names
     from oscar.rl.phases import run_config
     from oscar.rl.runner import train
-    from oscar.rl.runs import RunError
     from oscar.tasks import task_names
 
-    if args.task not in task_names():
-        raise RunError(f"unknown task {args.task!r}; valid: {task_names()}")
-    if args.controller not in controller_names():
-        raise RunError(f"unknown controller {args.controller!r}; valid: {controller_names()}")
-    if args.pretrained is not None and args.controller != "oscar":
-        raise RunError("--pretrained only applies to --controller oscar")
-    cfg = run_config(args.preset, args.task, controller=args.controller, seed=args.seed,
-                     pretrained=args.pretrained, torch_threads=args.torch_threads)  # fmt: skip
+    _check_run_args(args)
+    task, controller = _or(args.task, "trace"), _or(args.controller, "osc")
+    if task not in task_names():
+        raise UserError(f"unknown task {task!r}; valid: {task_names()}")
+    if controller not in controller_names():
+        raise UserError(f"unknown controller {controller!r}; valid: {controller_names()}")
+    if args.pretrained is not None and controller != "oscar" and not args.resume:
+        raise UserError("--pretrained only applies to --controller oscar")
+    if args.dynamics_samples is not None and args.dynamics_samples < 0:
+        raise UserError(f"--dynamics-samples must be >= 0 (0: all), got {args.dynamics_samples}")
+    if args.resume:
+        _resume(args, ("train", "finetune"), _given_train_options(args))
+        return
+    cfg = run_config(args.preset, task, controller=controller, seed=_or(args.seed, 1),
+                     pretrained=args.pretrained, torch_threads=_or(args.torch_threads, 1))  # fmt: skip
     cfg.dynamics = dataclasses.replace(
         cfg.dynamics,
         residual=args.residual,
@@ -143,31 +201,66 @@ def train_cmd(args: TrainArgs) -> None:
     if args.normalize_dynamics is not None:
         cfg.dynamics.normalize_joints = args.normalize_dynamics
     if args.dynamics_samples is not None:
-        if args.dynamics_samples < 0:
-            raise RunError(f"--dynamics-samples must be >= 0 (0: all), got {args.dynamics_samples}")
         cfg.dynamics.max_samples = args.dynamics_samples or None
     cfg = _sized(cfg, args)
-    train(cfg, resume=args.resume)
+    cfg = _placed(cfg, args.backend, args.device)
+    train(cfg)
 
 
 def finetune(args: FinetuneArgs) -> None:
     from oscar.rl.phases import finetune_config
-    from oscar.rl.runner import train
+    from oscar.rl.runner import resume_run, train
+    from oscar.rl.runs import load_config
+    from oscar.tasks import distributions
 
-    train(finetune_config(args.run, args.distribution, args.num_envs, args.iterations,
-                          args.run_dir))  # fmt: skip
+    _check_run_args(args)
+    distribution = _or(args.distribution, "finetune")
+    run_dir = args.run_dir or os.path.join(args.run, f"finetune_{distribution}")
+    if args.resume:
+        given = {"init_from": (args.run, args.run), "num_envs": _given("--num-envs", args.num_envs),
+                 "distribution": _given("--distribution", args.distribution)}  # fmt: skip
+        resume_run(run_dir, args.iterations, phases=("finetune",),
+                   expect={k: v for k, v in given.items() if v is not None},
+                   override=_overrides(args))  # fmt: skip
+        return
+    task = load_config(args.run).task
+    if distribution not in distributions(task):
+        raise UserError(f"unknown distribution {distribution!r} of task {task!r}; valid: "
+                        f"{list(distributions(task))}")  # fmt: skip
+    cfg = finetune_config(args.run, distribution, _or(args.num_envs, 4), _or(args.iterations, 20),
+                          run_dir)  # fmt: skip
+    if args.save_interval is not None:
+        cfg.ppo.save_interval = args.save_interval
+    train(_placed(cfg, args.backend, args.device))
 
 
 def evaluate_cmd(args: EvalArgs) -> None:
-    from oscar.rl.evaluate import evaluate
+    from oscar.files import check_file_path, read_json
+    from oscar.rl.evaluate import EVAL_FILE, evaluate
+    from oscar.rl.runs import load_config
 
-    summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video)
+    _at_least(("--episodes", args.episodes, 1), ("--num-envs", args.num_envs, 1))
+    load_config(args.run)  # a run directory with a config that loads
+    if os.path.exists(os.path.join(args.run, EVAL_FILE)):
+        read_json(os.path.join(args.run, EVAL_FILE))  # parses, so the results can be added
+    if args.video is not None:
+        check_file_path(args.video, "--video")
+
+    summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video,
+                       backend=args.backend, device=args.device)  # fmt: skip
     print(json.dumps(summary, indent=2))
 
 
 def quick(cfg) -> None:
     from oscar.experiments.quick import run_quick
+    from oscar.files import check_dir_path
 
+    check_dir_path(cfg.out, "--out")
+    if cfg.out.is_dir() and any(cfg.out.iterdir()):
+        raise UserError(f"--out {cfg.out} exists and is not empty: remove it or pass another --out")
+    _at_least(("--num-envs", cfg.num_envs, 1), ("--pretrain-iterations", cfg.pretrain_iterations, 1),
+              ("--train-iterations", cfg.train_iterations, 1),
+              ("--eval-episodes", cfg.eval_episodes, 1), ("--seed", cfg.seed, 0))  # fmt: skip
     run_quick(cfg)
 
 
@@ -176,6 +269,12 @@ def demo(cfg: HoldPoseDemoConfig) -> None:
     are kicked (`hold_pose.mp4`), then a scripted OSC expert traces a circle and the cursive
     stroke (`trace_circle.mp4`, `trace_cursive.mp4`); tables on the terminal, videos in
     `--out` (outputs/demo)."""
+    from oscar.files import check_dir_path
+
+    check_dir_path(cfg.out, "--out")
+    _at_least(("--num-envs", cfg.num_envs, 1), ("--seed", cfg.seed, 0))
+    if not cfg.seconds > 0:
+        raise UserError(f"--seconds must be > 0, got {cfg.seconds}")
     run_hold_pose(cfg)
     run_trace_demo(TraceDemoConfig(out=cfg.out, video=cfg.video, seed=cfg.seed))
 
@@ -183,7 +282,10 @@ def demo(cfg: HoldPoseDemoConfig) -> None:
 def experiment(args: ExperimentArgs) -> None:
     """Experiment grids (`oscar.experiments.command`)."""
     from oscar.experiments.command import experiment as run_experiment
+    from oscar.files import check_dir_path
 
+    if args.out is not None:
+        check_dir_path(args.out, "--out")
     run_experiment(args)
 
 
@@ -194,7 +296,95 @@ def _sized(cfg, args: RunArgs):
         for k in ("iterations", "num_envs", "run_dir")
         if getattr(args, k) is not None
     }
-    return dataclasses.replace(cfg, **changes)
+    cfg = dataclasses.replace(cfg, **changes)
+    if args.save_interval is not None:
+        cfg.ppo = dataclasses.replace(cfg.ppo, save_interval=args.save_interval)
+    return cfg
+
+
+def _or(value: Any, default: Any) -> Any:
+    """`value`, or `default` where it is None (an option not given)."""
+    return default if value is None else value
+
+
+def _at_least(*checks: tuple[str, Any, int]) -> None:
+    """A UserError for the first (option, value, least) whose value is below its least."""
+    for option, value, least in checks:
+        if value is not None and value < least:
+            raise UserError(f"{option} must be at least {least}, got {value}")
+
+
+def _check_run_args(args: RunArgs | FinetuneArgs) -> None:
+    """The sizes and the run directory of a training command, before any work."""
+    from oscar.files import check_dir_path
+
+    _at_least(("--num-envs", args.num_envs, 1), ("--iterations", args.iterations, 1),
+              ("--save-interval", args.save_interval, 1),
+              ("--seed", getattr(args, "seed", None), 0))  # fmt: skip
+    threads = getattr(args, "torch_threads", None)
+    if threads is not None and threads < 0:
+        raise UserError(f"--torch-threads must be >= 0 (0: all cores), got {threads}")
+    if args.run_dir is not None:
+        check_dir_path(args.run_dir, "--run-dir")
+    if args.resume and args.run_dir is None and not isinstance(args, FinetuneArgs):
+        raise UserError("--resume continues the run in --run-dir: give it (--run-dir RUN)")
+
+
+def _given(option: str, value: Any) -> tuple[str, Any] | None:
+    """How an option was given on the command line, and its value (None if not given)."""
+    return None if value is None else (f"{option} {value}", value)
+
+
+def _overrides(args: RunArgs | FinetuneArgs) -> dict[str, Any]:
+    """The settings a resumed run takes from the command line: those that do not define it."""
+    given = {"torch_threads": getattr(args, "torch_threads", None),
+             "ppo.save_interval": args.save_interval, "backend": args.backend,
+             "device": args.device}  # fmt: skip
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def _resume(args: RunArgs, phases: tuple[str, ...], given: dict[str, tuple[str, Any]]) -> None:
+    """Continue the run in --run-dir (`oscar.rl.runner.resume_run`), refusing options that
+    differ from the run's."""
+    from oscar.rl.runner import resume_run
+
+    options = {"seed": _given("--seed", args.seed), "num_envs": _given("--num-envs", args.num_envs)}
+    expect = {k: v for k, v in {**options, **given}.items() if v is not None}
+    assert args.run_dir is not None
+    resume_run(args.run_dir, args.iterations, phases=phases, expect=expect,
+               override=_overrides(args))  # fmt: skip
+
+
+def _given_train_options(args: TrainArgs) -> dict[str, tuple[str, Any]]:
+    """The run-defining options of `oscar train` that the command line gives (those at their
+    defaults are taken as not given), as `resume_run`'s `expect`."""
+    given = {
+        "task": _given("--task", args.task),
+        "controller": _given("--controller", args.controller),
+        "pretrained": _given("--pretrained", args.pretrained),
+        "dynamics.normalize_joints": _given("--normalize-dynamics", args.normalize_dynamics),
+    }
+    if args.dynamics_samples is not None:
+        given["dynamics.max_samples"] = (f"--dynamics-samples {args.dynamics_samples}",
+                                         args.dynamics_samples or None)  # fmt: skip
+    if args.residual != "multiplicative":
+        given["dynamics.residual"] = _given("--residual", args.residual)
+    if not args.extrinsics and args.residual != "none":
+        given["dynamics.extrinsics"] = ("--no-extrinsics", False)
+    if not args.freeze_base:
+        given["dynamics.freeze_base"] = ("--no-freeze-base", False)
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def _placed(cfg, backend: str | None, device: str | None):
+    """The config with the backend and device the command line gives (the config's where not
+    given), checked before any work: a bad name is a UserError that names the valid ones."""
+    from oscar.sim.registry import backend_device
+
+    changes = {k: v for k, v in (("backend", backend), ("device", device)) if v is not None}
+    cfg = dataclasses.replace(cfg, **changes)
+    backend_device(cfg.backend, cfg.device)
+    return cfg
 
 
 COMMANDS = {  # name: (options, job)
@@ -209,21 +399,30 @@ COMMANDS = {  # name: (options, job)
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Parse the command line and run the job; user errors print one line and exit 2
-    (OSCAR_DEBUG=1 shows the traceback)."""
-    import os
-
-    from oscar.rl.runs import RunError
-
+    """Parse the command line and run the job. A `UserError` prints one line and exits 2, a
+    Ctrl-C one line and exits 130 (OSCAR_DEBUG=1 shows their tracebacks); any other error shows
+    its traceback."""
     args = tyro.extras.subcommand_cli_from_dict({k: v[0] for k, v in COMMANDS.items()}, args=argv)
     job = next(v[1] for v in COMMANDS.values() if isinstance(args, v[0]))
+    from oscar.rl.progress import set_verbose
+
+    set_verbose(getattr(args, "verbose", False))
     try:
         job(args)
-    except (RunError, ValueError) as err:
+    except UserError as err:
         if os.environ.get("OSCAR_DEBUG"):
             raise
-        print(f"oscar: error: {err}", file=sys.stderr)
+        print(f"oscar: error: {_one_line(err)}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt as err:
+        if os.environ.get("OSCAR_DEBUG"):
+            raise
+        print(f"\noscar: {_one_line(err) or 'interrupted'}", file=sys.stderr)
+        raise SystemExit(130) from None
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).splitlines())
 
 
 if __name__ == "__main__":

@@ -268,6 +268,30 @@ def test_a_diverging_env_is_reset_and_flagged_not_propagated(warp):
     assert not warp.diverged.any()
 
 
+def test_the_validity_flags_are_the_cpu_backends_on_identical_states(warp, cpu):
+    """Random torques up to the limits from random poses: the arm at its joint limits and the
+    weight (here part of the arm: no payload declared) or a link on the floor, in some substep
+    of most steps. Each step starts both backends from the same float32 state; their flags
+    agree, every step and env, and both flags occur."""
+    q, qd = float32_poses(N, seed=8, spread=1.0)
+    cpu.reset(torch.arange(N), q, qd)
+    rng = np.random.default_rng(8)
+    seen = torch.zeros(2)
+    for _ in range(25):
+        state = cpu.state_dict()
+        state["state"] = state["state"].astype(np.float32).astype(np.float64)
+        for be in (warp, cpu):
+            be.load_state_dict(state)
+        ctrl = torch.from_numpy(rng.normal(scale=40.0, size=(N, 7)))
+        for be in (warp, cpu):
+            be.step(ctrl.clone())
+        assert warp.arm_limit_hit.dtype == torch.bool
+        assert torch.equal(warp.arm_limit_hit, cpu.arm_limit_hit)
+        assert torch.equal(warp.arm_world_contact, cpu.arm_world_contact)
+        seen += torch.stack((cpu.arm_limit_hit.any(), cpu.arm_world_contact.any())).float()
+    assert seen.min() > 0, seen
+
+
 def test_state_dict_round_trip_is_exact_and_cpu_checkpoints_load(warp, cpu):
     q, qd = float32_poses(N, seed=5)
     warp.set_dof_params("dof_damping", torch.tensor([0, 3]), torch.full((2, 7), 2.0))

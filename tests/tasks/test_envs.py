@@ -55,7 +55,7 @@ def test_vecenv_contract_attributes():
     assert env.episode_length_buf.shape == (3,) and env.device == torch.device("cpu")
     obs = env.get_observations()
     assert obs["policy"].shape == (3, 54)  # 18 per frame x 3 frames, as the original
-    assert obs["critic"].shape[1] > 54 and obs["dynamics"].shape == (3, 29 + 25 * 28)
+    assert obs["critic"].shape[1] > 54 and obs["dynamics"].shape == (3, 31 + 25 * 28)
     env2 = make_env("trace", "train", EnvConfig(num_envs=3, controller="osc_fixed"))
     assert env2.num_actions == 6
 

@@ -13,6 +13,7 @@ class StubEnv:
     def __init__(self, lengths: list[list[int]]):
         self.lengths = lengths
         self.num_envs, self.num_actions = len(lengths), 1
+        self.device = torch.device("cpu")  # where its tensors live, as a VecEnv says
         self.t = torch.zeros(self.num_envs, dtype=torch.long)
         self.episode = torch.zeros(self.num_envs, dtype=torch.long)
         self.calls = 0

@@ -14,7 +14,8 @@ starts high (`pretrain_learner_config`: 1e-2) and needs the decay.
 
 A dataset is anything with `len(data)` and `data[index]` for a (B,) long tensor giving a batch
 the learner takes: a `DynamicsSample`, or a mapping of equally long tensors ("q", "qd", "qdd",
-"tau", optional "history" and "mask"), indexed per key.
+"tau", optional "history", "mask" and the constraint flags `oscar.dynamics.learner.
+CONSTRAINT_KEYS`), indexed per key.
 """
 
 from __future__ import annotations

@@ -9,8 +9,11 @@ qdd_hat = H^-1 (tau - c - g) and dE/dt_hat = qd^T H qdd + 1/2 qd^T Hdot qd + qd^
     loss    = w_inv mean(L_inv) + w_fwd mean(L_fwd) + w_power mean(L_power)
 
 The means run over valid samples only: a sample is invalid where any |qd_j| exceeds the joint
-velocity limit (if the config sets one), or where the batch's mask (a `DynamicsSample`'s
-`valid`, a mapping's optional "mask") is False. The scales s are 1 (the
+velocity limit (if the config sets one), where the batch's mask (a `DynamicsSample`'s
+`valid`, a mapping's optional "mask") is False, or, with `mask_constrained` (the default),
+where its step had an arm joint at its limit or an arm body touching the static world (a
+`DynamicsSample`'s `joint_limit` and `arm_world_contact`, a mapping's optional keys of those
+names): there the applied torque is not H qdd + c + g. The scales s are 1 (the
 original: unnormalized, so the 87 N m joints dominate) or, with `normalize_joints`, running
 standard deviations of each target over all valid samples seen (saved with the learner).
 
@@ -35,7 +38,9 @@ from oscar.dynamics.model import DynamicsModel
 from oscar.dynamics.sample import DynamicsSample
 
 BATCH_KEYS = ("q", "qd", "qdd", "tau")
-OPTIONAL_KEYS = ("history", "mask")
+CONSTRAINT_KEYS = ("joint_limit", "arm_world_contact")
+"""The batch's (B,) bool flags of steps a constraint outside the model acted in."""
+OPTIONAL_KEYS = ("history", "mask", *CONSTRAINT_KEYS)
 
 Batch = DynamicsSample | Mapping[str, torch.Tensor]
 """What the learner trains on: a `DynamicsSample`, or a mapping with its tensors by name."""
@@ -65,6 +70,11 @@ class LearnerConfig:
     """(n,) rad/s; samples with any |qd_j| above it are masked (None: no masking)."""
     max_samples: int | None = None
     """Train on a random subset of at most this many samples of each batch (None: all)."""
+    mask_constrained: bool = True
+    """Leave out the samples whose step had an arm joint at its limit or an arm body touching
+    the static world (the batch's `CONSTRAINT_KEYS`): the limit's or the contact's force is
+    not in the applied torque the model is fitted to (how many there are: docs/results/notes.md,
+    "Dynamics samples under a constraint"). False trains on them, as the original does."""
     compile: bool = False
     """Run the loss (model forward and derivatives) through `torch.compile`: faster per step on
     the CPU, after a compile per new batch shape (docs/results/notes.md, "Learned-dynamics
@@ -165,7 +175,9 @@ class DynamicsLearner:
     def _batch(self, batch: Batch) -> dict[str, torch.Tensor]:
         if isinstance(batch, DynamicsSample):
             batch = {"q": batch.q, "qd": batch.qd, "qdd": batch.qdd, "tau": batch.tau,
-                     "mask": batch.valid, "history": batch.history}  # fmt: skip
+                     "mask": batch.valid, "history": batch.history,
+                     "joint_limit": batch.joint_limit,
+                     "arm_world_contact": batch.arm_world_contact}  # fmt: skip
         missing = [k for k in BATCH_KEYS if k not in batch]
         if missing:
             raise KeyError(f"batch is missing {missing}; needs {list(BATCH_KEYS)}, optional "
@@ -181,8 +193,9 @@ class DynamicsLearner:
         out = {k: batch[k].to(dtype) for k in BATCH_KEYS}
         if self.model.uses_extrinsics:
             out["history"] = batch["history"]
-        if "mask" in batch:
-            out["mask"] = batch["mask"].to(torch.bool)
+        for key in ("mask", *CONSTRAINT_KEYS):
+            if key in batch:
+                out[key] = batch[key].to(torch.bool)
         B = out["q"].shape[0]
         cap = self.config.max_samples
         if cap is not None and B > cap:
@@ -191,13 +204,18 @@ class DynamicsLearner:
         return out
 
     def valid_mask(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """(B,) bool: within the velocity limits and the batch's own mask."""
+        """(B,) bool: within the velocity limits, the batch's own mask and, with
+        `mask_constrained`, no constraint flag."""
         qd = batch["qd"]
         valid = torch.ones(qd.shape[0], dtype=torch.bool, device=qd.device)
         if self.velocity_limit is not None:
             valid &= (qd.abs() <= self.velocity_limit).all(-1)
         if "mask" in batch:
             valid &= batch["mask"]
+        if self.config.mask_constrained:
+            for key in CONSTRAINT_KEYS:
+                if key in batch:
+                    valid &= ~batch[key]
         return valid
 
     # -- losses ---------------------------------------------------------------------------
@@ -288,7 +306,11 @@ class DynamicsLearner:
         for k, v in state["stats"].items():
             self.stats[k].load_state_dict(v)
         self.updates = int(state["updates"])
-        self._generator.set_state(state["generator"])
+        generator = state["generator"].cpu()
+        if generator.numel() == self._generator.get_state().numel():
+            self._generator.set_state(generator)
+        # else: saved on another kind of device (a CUDA generator's state does not fit a CPU
+        # one): the subsampling draws restart from the learner's seed
 
 
 def normalized_mse(pred: torch.Tensor, target: torch.Tensor) -> float:

@@ -10,16 +10,27 @@ One sample per env and policy step, batch-first, for n joints and a history wind
                                   observation after construction)
     history  (B, T, 4n)           the window [cos q, sin q, qd, tau / tau_max] of steps t-T ..
                                   t-1, the one the step's model saw (`oscar.dynamics.extrinsics`)
+    joint_limit        (B,) bool  an arm joint's limit acted in some substep of the step
+    arm_world_contact  (B,) bool  an arm body touched the static world (stand, table, floor) in
+                                  some substep of the step
+
+The last two say why a valid sample may still not be one the rigid-body model explains: there
+the applied torque is not H qdd + c + g, the limit's or the contact's force is missing from it
+(`oscar.sim.backend` says which bodies count; the task's own contacts, such as the ball in the
+pitcher, set neither). `clean` is the samples with none of the three reasons; the learner
+trains on those (`oscar.dynamics.learner.LearnerConfig.mask_constrained`).
 
 The env hands samples to PPO's rollout storage as the flat `dynamics` observation group, one
 row per sample, the fields concatenated in the order above (bool as 0/1):
 
-    [q | qd | qdd | tau | valid | history flattened time-major]    width 4n + 1 + 4n T
+    [q | qd | qdd | tau | valid | history flattened time-major | joint_limit |
+     arm_world_contact]                                            width 4n + 1 + 4n T + 2
 
-(29 + 28 T for the Panda). `DynamicsSample.to_flat` writes that row and `from_flat` reads it
+(31 + 28 T for the Panda). `DynamicsSample.to_flat` writes that row and `from_flat` reads it
 back (as views); `FLAT_LAYOUT` is the one place the order and the widths are written down. A
 new field is a dataclass field and a line of `FLAT_LAYOUT` (appended, so that the offsets of
-the others stay).
+the others stay). Rows of an earlier layout, such as a checkpoint of an older run holds (width
+4n + 1 + 4n T, before the last two fields), become rows of this one with `pad_flat`.
 """
 
 from __future__ import annotations
@@ -38,11 +49,16 @@ FLAT_LAYOUT: dict[str, Callable[[int, int], tuple[int, ...]]] = {
     "tau": lambda n, T: (n,),
     "valid": lambda n, T: (),
     "history": lambda n, T: (T, 4 * n),
+    "joint_limit": lambda n, T: (),
+    "arm_world_contact": lambda n, T: (),
 }
 """Field name -> per-sample shape for n joints and history length T, in flat order."""
 
-BOOL_FIELDS = ("valid",)
+BOOL_FIELDS = ("valid", "joint_limit", "arm_world_contact")
 """Fields stored as 0/1 in the flat row and read back as `x > 0.5`."""
+
+FLAT_LAYOUT_SINCE = 6
+"""Fields of the earliest layout `DynamicsSample.pad_flat` reads (q .. history)."""
 
 
 @dataclass
@@ -58,15 +74,55 @@ class DynamicsSample:
     tau: torch.Tensor
     """(B, n) N m, the applied torque."""
     valid: torch.Tensor
-    """(B,) bool, False for samples the learner must not train on."""
+    """(B,) bool, False for samples that are no data (a diverged step, the placeholder before
+    the first step)."""
     history: torch.Tensor
     """(B, T, 4n), the history window before the step."""
+    joint_limit: torch.Tensor | None = None
+    """(B,) bool, an arm joint's limit acted during the step (all False if None)."""
+    arm_world_contact: torch.Tensor | None = None
+    """(B,) bool, an arm body touched the static world during the step (all False if None)."""
+
+    def __post_init__(self) -> None:
+        for name in ("joint_limit", "arm_world_contact"):
+            if getattr(self, name) is None:
+                setattr(self, name, torch.zeros_like(self.valid, dtype=torch.bool))
+
+    @property
+    def clean(self) -> torch.Tensor:
+        """(B,) bool: valid samples of steps without a joint limit or an arm-world contact,
+        those whose motion the rigid-body model explains."""
+        return self.valid & ~self.joint_limit & ~self.arm_world_contact
 
     # -- layout ---------------------------------------------------------------------------
     @staticmethod
-    def width(history_length: int, num_joints: int) -> int:
-        """Columns of the flat row: 4n + 1 + 4n T (29 + 28 T for the Panda's 7 joints)."""
-        return sum(math.prod(shape(num_joints, history_length)) for shape in FLAT_LAYOUT.values())
+    def width(history_length: int, num_joints: int, fields: int | None = None) -> int:
+        """Columns of the flat row: 4n + 1 + 4n T + 2 (31 + 28 T for the Panda's 7 joints); of
+        the layout's first `fields` fields only, if given (an earlier layout's width)."""
+        shapes = list(FLAT_LAYOUT.values())[:fields]
+        return sum(math.prod(shape(num_joints, history_length)) for shape in shapes)
+
+    @classmethod
+    def pad_flat(cls, flat: torch.Tensor, history_length: int, num_joints: int) -> torch.Tensor:
+        """Flat rows (B, w) of this or an earlier layout (its fields a prefix of
+        `FLAT_LAYOUT`'s, as in an older run's checkpoint) as rows of the current one: the
+        fields appended since are zeros (False). Rows of the current width are returned
+        unchanged.
+
+        Raises:
+          ValueError: w is the width of no layout (the message lists the valid widths).
+        """
+        widths = [cls.width(history_length, num_joints, k) for k in range(1, len(FLAT_LAYOUT) + 1)]
+        if flat.ndim != 2 or flat.shape[-1] not in widths[FLAT_LAYOUT_SINCE - 1 :]:
+            raise ValueError(
+                f"flat dynamics samples of {num_joints} joints and history_length "
+                f"{history_length} have {widths[-1]} columns (or {widths[FLAT_LAYOUT_SINCE - 1 : -1]}"
+                f" in an earlier layout), got shape {tuple(flat.shape)}"
+            )
+        missing = widths[-1] - flat.shape[-1]
+        if not missing:
+            return flat
+        return torch.cat((flat, flat.new_zeros(flat.shape[0], missing)), dim=-1)
 
     @property
     def num_joints(self) -> int:
@@ -93,9 +149,13 @@ class DynamicsSample:
         """The samples of flat rows (B, width); every float field is a view of `flat`."""
         width = cls.width(history_length, num_joints)
         if flat.ndim != 2 or flat.shape[-1] != width:
+            earlier = [cls.width(history_length, num_joints, k)
+                       for k in range(FLAT_LAYOUT_SINCE, len(FLAT_LAYOUT))]  # fmt: skip
+            hint = " (rows of an earlier layout: read them with pad_flat)" if (
+                flat.ndim == 2 and flat.shape[-1] in earlier) else ""  # fmt: skip
             raise ValueError(
                 f"flat dynamics samples must have shape (B, {width}) for history_length "
-                f"{history_length} and {num_joints} joints, got {tuple(flat.shape)}"
+                f"{history_length} and {num_joints} joints, got {tuple(flat.shape)}{hint}"
             )
         fields, start = {}, 0
         for name, shape in FLAT_LAYOUT.items():

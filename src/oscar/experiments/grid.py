@@ -69,6 +69,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from oscar.errors import UserError
 from oscar.experiments.specs import (
     ExperimentSpec,
     spec_diff,
@@ -87,7 +88,7 @@ CURVE_POINTS = 300
 CLI_ENTRY, ACCURACY_ENTRY = "oscar.cli:main", "oscar.experiments.accuracy:main"
 
 
-class GridError(ValueError):
+class GridError(UserError):
     """A grid cannot be run or read as asked (the message says why)."""
 
 

@@ -32,10 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from oscar.errors import UserError
+
 Residual = Literal["multiplicative", "additive", "none"]
 
 
-class SpecError(ValueError):
+class SpecError(UserError):
     """A spec, or a field or name in it, is not valid (the message names the valid choices)."""
 
 

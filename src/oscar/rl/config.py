@@ -2,7 +2,7 @@
 
 Defaults are the original OSCAR's PPO (`docs/oscar-original.md` section 5). Presets are
 functions returning fresh configs: `quick` (small sizes for a CPU) and `paper` (2048 envs and the
-original's epoch counts, for a GPU).
+original's epoch counts, for a GPU: the warp backend where CUDA is available).
 
 Action bounds: the policy is rsl_rl's Gaussian with a learned state-independent std (initial 1,
 as the original's sigma); the env clips commands to [-1, 1] (the controllers map [-1, 1] onto
@@ -109,6 +109,14 @@ class TrainConfig:
     """Controller name (`oscar.controllers.controller_names()`)."""
     num_envs: int = 256
     """Parallel envs."""
+    backend: str = "cpu"
+    """Simulator backend (`oscar.sim.backend_names()`): cpu (threaded C MuJoCo) or warp (MuJoCo
+    Warp, for GPUs; the `gpu` extra). The env, controller, dynamics model and PPO all run on its
+    device. Configs saved before this field load with "cpu"."""
+    device: str | None = None
+    """The run's device: "cpu", "cuda" or "cuda:<index>" (`oscar.sim.backend_device`); None for
+    the backend's default (cpu: the CPU; warp: the GPU where CUDA is available, else Warp's CPU
+    device). Configs saved before this field load with None."""
     iterations: int = 100
     """Total PPO iterations of the run (a resumed run continues up to this total)."""
     seed: int = 1
@@ -132,6 +140,13 @@ class TrainConfig:
     cores, torch's OpenMP workers spin-wait on each other and the updates slow down several
     times over (docs/results/notes.md, "Torch threads on a shared CPU"). Env steps always run
     torch single-threaded."""
+    update_threads: int | None = None
+    """Torch threads of the update phase alone (PPO's and the dynamics steps, while the
+    simulator is idle: `OscarPPO.update_threads`); 0: every CPU this process may run on; None:
+    `torch_threads`. Every CPU pays on a machine nothing else uses and costs twice the time
+    when another process competes for the cores (docs/results/notes.md, "Torch threads on a
+    shared CPU"). A run is bit-reproducible for a given thread count. Configs saved before this
+    field load with None."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
 
@@ -162,8 +177,11 @@ def quick_preset(**overrides: Any) -> TrainConfig:
 
 
 def paper_preset(**overrides: Any) -> TrainConfig:
-    """The original's scale, for a GPU: 2048 envs, 4000 iterations (8000 for pour and push)."""
-    cfg = TrainConfig(num_envs=2048, iterations=4000)
+    """The original's scale, for a GPU: 2048 envs, 4000 iterations (8000 for pour and push), on
+    the warp backend where CUDA is available (`oscar.sim.default_backend`), else on cpu."""
+    from oscar.sim.registry import default_backend
+
+    cfg = TrainConfig(num_envs=2048, iterations=4000, backend=default_backend())
     if overrides.get("task") in ("pour", "push"):
         cfg.iterations = 8000
     return _override(cfg, overrides)
@@ -200,6 +218,9 @@ def to_rsl_rl_dict(cfg: TrainConfig, algorithm: str = "oscar.rl.ppo:OscarPPO") -
         "init_std": p.init_std,
         "std_type": "scalar",
     }
+    algorithm_cfg: dict[str, Any] = {"class_name": algorithm}
+    if cfg.update_threads is not None:  # OscarPPO's own argument
+        algorithm_cfg["update_threads"] = cfg.update_threads
     return {
         "num_steps_per_env": p.num_steps_per_env,
         "save_interval": p.save_interval,
@@ -208,7 +229,7 @@ def to_rsl_rl_dict(cfg: TrainConfig, algorithm: str = "oscar.rl.ppo:OscarPPO") -
         "run_name": f"{cfg.task}/{cfg.controller}/seed{cfg.seed}",
         "logger": "tensorboard",
         "algorithm": {
-            "class_name": algorithm,
+            **algorithm_cfg,
             "num_learning_epochs": p.num_learning_epochs,
             "num_mini_batches": p.num_mini_batches,
             "learning_rate": p.learning_rate,

@@ -5,13 +5,13 @@ the run's `eval.json` (one entry per distribution), optionally with a video of e
 
 from __future__ import annotations
 
-import json
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from oscar.files import write_json
+from oscar.files import check_file_path, read_json, write_json
 from oscar.rl.runner import build_run
 from oscar.rl.runs import RunError, latest_checkpoint, load_config
 from oscar.tasks import distributions, run_episodes
@@ -26,6 +26,8 @@ def evaluate(
     num_envs: int = 4,
     video: str | Path | None = None,
     checkpoint: str | Path | None = None,
+    backend: str | None = None,
+    device: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate a run's latest (or a given) checkpoint; returns and records the results.
 
@@ -36,21 +38,30 @@ def evaluate(
       num_envs: parallel envs (the original evaluates with 4).
       video: if given, an mp4 path for a video of env 0's first episode.
       checkpoint: a checkpoint file instead of the run's latest.
+      backend, device: the simulator backend and device to evaluate on (the run's if None); a
+        run trained on one device evaluates on any other.
     """
     run_dir = Path(run)
     cfg = load_config(run_dir)
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in (("backend", backend), ("device", device))
+                                      if v is not None})  # fmt: skip
     if distribution not in distributions(cfg.task):
         raise RunError(f"unknown distribution {distribution!r} of task {cfg.task!r}; valid: "
                        f"{list(distributions(cfg.task))}")  # fmt: skip
     if episodes < 1 or num_envs < 1:
-        raise ValueError("episodes and num_envs must be at least 1")
+        raise RunError(f"episodes and num_envs must be at least 1, got {episodes}, {num_envs}")
+    if (run_dir / EVAL_FILE).is_file():
+        read_json(run_dir / EVAL_FILE)  # fails before the evaluation, not after it
+    if video is not None:
+        check_file_path(video, "video")
     path = Path(checkpoint) if checkpoint else latest_checkpoint(run_dir)
     torch.manual_seed(cfg.seed)
     setup = build_run(cfg, num_envs=num_envs, distribution=distribution)
     env = setup.env
     runner = setup.runner(cfg, log_dir=None)
     runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                     "iteration": False, "dynamics": True})  # fmt: skip
+                                     "iteration": False, "dynamics": True},
+                map_location="cpu")  # fmt: skip
     policy = runner.get_inference_policy()
     recorder = None
     if video is not None:
@@ -79,7 +90,7 @@ def evaluate(
         summary["video"] = str(recorder.save(video))
         recorder.close()
     file = run_dir / EVAL_FILE
-    table = json.loads(file.read_text()) if file.is_file() else {}
+    table = read_json(file) if file.is_file() else {}  # read again: another eval may have added
     table[distribution] = summary
     write_json(file, table)
     return summary

@@ -33,7 +33,7 @@ import torch
 from oscar.dynamics.learner import DynamicsLearner, LearnerConfig
 from oscar.dynamics.model import MODEL_VARIANTS, DynamicsModel, ModelVariant
 from oscar.rl.config import TrainConfig, finetune_ppo, preset
-from oscar.rl.runs import RunError, latest_checkpoint, load_config
+from oscar.rl.runs import RunError, latest_checkpoint, load_checkpoint, load_config
 from oscar.robot.panda import VELOCITY_LIMIT
 
 PRETRAIN_TASK = "pretrain"
@@ -43,7 +43,8 @@ PRETRAIN_TASK = "pretrain"
 class _Loads(Protocol):
     """What `Phase.start` needs of a runner (`oscar.rl.runner.OscarRunner`)."""
 
-    def load(self, path: str, load_cfg: dict | None = None) -> Any: ...
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
+             map_location: Any = None) -> Any: ...  # fmt: skip
 
 
 class Phase:
@@ -125,8 +126,11 @@ class Finetune(Phase):
             if (src_cfg.task, src_cfg.controller) != (cfg.task, cfg.controller):
                 raise RunError(f"{source} is a {src_cfg.task}/{src_cfg.controller} run; this "
                                f"run is {cfg.task}/{cfg.controller}")  # fmt: skip
+        # loaded on the CPU (a run trained on a GPU finetunes anywhere), copied onto the run's
+        # device by the models' load_state_dict
         runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                         "iteration": False, "dynamics": True})  # fmt: skip
+                                         "iteration": False, "dynamics": True},
+                    map_location="cpu")  # fmt: skip
 
 
 PHASES: dict[str, Phase] = {p.name: p for p in (Pretrain(), Train(), Finetune())}
@@ -136,7 +140,7 @@ PHASES: dict[str, Phase] = {p.name: p for p in (Pretrain(), Train(), Finetune())
 def get_phase(name: str) -> Phase:
     """The phase of that name (`PHASES`)."""
     if name not in PHASES:
-        raise ValueError(f"unknown phase {name!r}; valid: {list(PHASES)}")
+        raise RunError(f"unknown phase {name!r}; valid: {list(PHASES)}")
     return PHASES[name]
 
 
@@ -150,14 +154,19 @@ def learner_config(cfg: TrainConfig) -> LearnerConfig:
                          max_samples=d.max_samples, velocity_limit=limit)  # fmt: skip
 
 
-def build_dynamics(cfg: TrainConfig) -> tuple[DynamicsModel | None, DynamicsLearner | None]:
-    """The run's dynamics model, loaded as its phase says, and its learner (None where every
-    parameter is frozen); (None, None) for the controllers that read no learned model."""
+def build_dynamics(
+    cfg: TrainConfig, device: torch.device | str | None = None
+) -> tuple[DynamicsModel | None, DynamicsLearner | None]:
+    """The run's dynamics model, loaded as its phase says and moved to `device` (None: left on
+    the CPU), and its learner (None where every parameter is frozen); (None, None) for the
+    controllers that read no learned model."""
     if cfg.controller != "oscar":
         return None, None
     phase = get_phase(cfg.phase)
     model = DynamicsModel(phase.model_variant(cfg).config())
     phase.load_model(cfg, model)
+    if device is not None:
+        model.to(device)
     learner = DynamicsLearner(model, learner_config(cfg)) if model.trainable_parameters() else None
     return model, learner
 
@@ -169,7 +178,7 @@ def pretrained_base(run: str | os.PathLike) -> dict[str, torch.Tensor]:
     if cfg.phase != Pretrain.name:
         raise RunError(f"--pretrained {run_dir} is a {cfg.phase!r} run ({cfg.task}/{cfg.controller}), "
                        "not an `oscar pretrain` run")  # fmt: skip
-    state = torch.load(latest_checkpoint(run_dir), weights_only=False)
+    _, state = load_checkpoint(run_dir)  # on the CPU; the newest intact one
     if "dynamics_learner" not in state:
         raise RunError(f"{run_dir} has no dynamics model in its checkpoints")
     return state["dynamics_learner"]["model"]

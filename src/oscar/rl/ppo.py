@@ -14,6 +14,16 @@ update loop:
 `ppo_step` is the body of rsl_rl 5.5.1's `PPO.update` loop without the extensions OSCAR does
 not use (RND, symmetry augmentation, several GPUs: refused at construction);
 tests/rl/test_ppo.py checks that without a learner `OscarPPO.update` is rsl_rl's, bit for bit.
+The minibatches are rsl_rl's (`RolloutStorage.mini_batch_generator`: the same shuffle, drawn
+from torch's generator at the start), gathered from the storage with only the observation
+groups the update reads: the actor's and the critic's, and the dynamics group only with a
+learner (its 731 columns per sample are most of what a minibatch would copy).
+
+Threads: the update runs while the simulator is idle, on `update_threads` torch threads (0:
+every CPU this process may run on), and restores the caller's count after; the env steps run
+torch on one thread (`TaskEnv.step`). The update's result depends on the thread count (the
+reductions' partial sums), so a run is reproducible bit for bit for a given `update_threads`
+(docs/results/notes.md, "Torch threads on a shared CPU", has the speeds).
 
 The learner is given to the algorithm explicitly (`attach_dynamics_learner`, by `OscarRunner`);
 its model is the one the env's oscar controller reads in the rollouts (under no-grad). Its
@@ -23,6 +33,10 @@ minibatches, not on samples: with a learner it is refused.
 """
 
 from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
 
 import torch
 from rsl_rl.algorithms import PPO
@@ -40,10 +54,15 @@ DYNAMICS_GROUP = "dynamics"
 class OscarPPO(PPO):
     """rsl_rl PPO that also trains a dynamics model on every minibatch (module docstring)."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args, update_threads: int | None = None, **kwargs):
         """rsl_rl's `PPO` arguments (rsl_rl's `construct_algorithm` builds it from the runner
-        config); without RND, symmetry augmentation or several GPUs."""
+        config); without RND, symmetry augmentation or several GPUs. `update_threads`: torch
+        threads of `update` (0: every CPU of this process; None: the caller's setting)."""
         super().__init__(*args, **kwargs)
+        if update_threads is not None and update_threads < 0:
+            raise ValueError(f"update_threads must be >= 0 or None, got {update_threads}")
+        self.update_threads = update_threads
+        """Torch threads of `update` (0: every CPU; None: the caller's setting)."""
         if self.rnd is not None or self.symmetry is not None or self.is_multi_gpu:
             raise ValueError("OscarPPO's update supports neither RND, symmetry augmentation nor "
                              "several GPUs (rsl_rl's PPO does)")  # fmt: skip
@@ -78,7 +97,12 @@ class OscarPPO(PPO):
 
     # -- the update -------------------------------------------------------------------------
     def update(self) -> dict[str, float]:
-        """One pass of the update loop (module docstring); the mean losses of its steps."""
+        """One pass of the update loop (module docstring), on `update_threads` torch threads;
+        the mean losses of its steps."""
+        with _torch_threads(self.update_threads):
+            return self._update()
+
+    def _update(self) -> dict[str, float]:
         totals = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0}
         dynamics: dict[str, float] = {}
         dynamics_steps = 0
@@ -98,12 +122,41 @@ class OscarPPO(PPO):
         self.storage.clear()
         return losses
 
-    def _minibatches(self):
+    def _minibatches(self) -> Iterator[RolloutStorage.Batch]:
         if self.actor.is_recurrent or self.critic.is_recurrent:
             return self.storage.recurrent_mini_batch_generator(
                 self.num_mini_batches, self.num_learning_epochs
             )
-        return self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs)
+        return self._flat_minibatches()
+
+    def _flat_minibatches(self) -> Iterator[RolloutStorage.Batch]:
+        """rsl_rl 5.5.1's `mini_batch_generator` (the same draw of the shuffle, the same
+        minibatches in the same order), with only the observation groups the update reads."""
+        s = self.storage
+        mini = s.num_envs * s.num_transitions_per_env // self.num_mini_batches
+        indices = torch.randperm(self.num_mini_batches * mini, requires_grad=False, device=s.device)
+        groups = [*self.actor.obs_groups, *self.critic.obs_groups]
+        if self.dynamics_learner is not None:
+            groups.append(DYNAMICS_GROUP)
+        observations = s.observations.select(*dict.fromkeys(groups)).flatten(0, 1)
+        actions = s.actions.flatten(0, 1)
+        values = s.values.flatten(0, 1)
+        returns = s.returns.flatten(0, 1)
+        old_log_prob = s.actions_log_prob.flatten(0, 1)
+        advantages = s.advantages.flatten(0, 1)
+        old_params = tuple(p.flatten(0, 1) for p in s.distribution_params)
+        for _ in range(self.num_learning_epochs):
+            for i in range(self.num_mini_batches):
+                idx = indices[i * mini : (i + 1) * mini]
+                yield RolloutStorage.Batch(
+                    observations=observations[idx],
+                    actions=actions[idx],
+                    values=values[idx],
+                    advantages=advantages[idx],
+                    returns=returns[idx],
+                    old_actions_log_prob=old_log_prob[idx],
+                    old_distribution_params=tuple(p[idx] for p in old_params),
+                )
 
     def ppo_step(self, batch: RolloutStorage.Batch) -> dict[str, float]:
         """One PPO step on a minibatch (rsl_rl 5.5.1's): the clipped surrogate and value
@@ -175,8 +228,10 @@ class OscarPPO(PPO):
             raise RuntimeError("no dynamics learner attached (attach_dynamics_learner)")
         flat = batch.observations[DYNAMICS_GROUP]
         with torch.inference_mode(False), torch.enable_grad():
+            if flat.is_inference():  # a minibatch gathered under inference mode: autograd
+                flat = flat.clone()  # cannot save inference tensors for the backward pass
             sample = DynamicsSample.from_flat(
-                flat.clone(), self.history_length, self.dynamics_learner.model.n
+                flat, self.history_length, self.dynamics_learner.model.n
             )
             return self.dynamics_learner.update(sample)
 
@@ -196,3 +251,18 @@ class OscarPPO(PPO):
             if load_cfg is None or load_cfg.get("dynamics", True):
                 self.dynamics_learner.load_state_dict(learner_state)
         return iteration
+
+
+@contextlib.contextmanager
+def _torch_threads(threads: int | None) -> Iterator[None]:
+    """Run the block on `threads` torch threads (0: every CPU this process may run on; None:
+    leave the setting), restoring the caller's count after."""
+    if threads is None:
+        yield
+        return
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads or len(os.sched_getaffinity(0)))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)

@@ -13,12 +13,25 @@ across a resume. `--resume` restores everything a continuation needs from the la
 checkpoint: policy, critic, optimizer, adaptive learning rate, observation normalizers,
 dynamics model with its optimizer, the env (simulator state, per-env parameters, episode
 progress, goals, frame stacks, history) and the RNG states; on the CPU backend the resumed run
-is bit for bit the run that was not interrupted.
+is bit for bit the run that was not interrupted, and so are its records (`metrics.json`, the
+TensorBoard scalars: the logger's episode buffers and totals are in the checkpoint, and what
+the killed process logged after its checkpoint is dropped).
+
+Faults: `train` checks a request before it writes anything; one process at a time owns a run
+directory (`oscar.rl.runs.RunLock`); `resume_run` continues a run from its newest intact
+checkpoint, or from its beginning if it has none (a run is never a dead end), removes what a
+killed save left, and keeps the run's own total unless it is given another. The first Ctrl-C
+lets the iteration finish, saves it and raises `oscar.errors.Interrupted` with the command that
+continues the run; a second one stops at once.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,29 +44,39 @@ from rsl_rl.utils.logger import Logger
 
 from oscar.dynamics.learner import DynamicsLearner, relative_frobenius
 from oscar.dynamics.model import DynamicsModel
-from oscar.files import atomic_write, write_json
+from oscar.errors import Interrupted, UserError, warn
+from oscar.files import atomic_write, check_dir_path, write_json
 from oscar.rl.config import TrainConfig, config_to_dict, to_rsl_rl_dict
 from oscar.rl.phases import build_dynamics, get_phase
 from oscar.rl.ppo import OscarPPO
+from oscar.rl.progress import print_progress, rsl_rl_block
 from oscar.rl.runs import (
     CONFIG_FILE,
     METRICS_FILE,
     VERSIONS_FILE,
     RunError,
+    RunLock,
     checkpoints,
     default_run_dir,
-    latest_checkpoint,
+    is_fresh,
+    load_checkpoint,
     load_config,
+    read_checkpoint,
     read_records,
+    remove_temporaries,
+    resume_command,
+    truncate_events,
     versions,
 )
+from oscar.sim.registry import backend_device
 from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config
 
 
 # -- logging --------------------------------------------------------------------------------------
 class RecordingLogger(Logger):
     """rsl_rl's logger that also keeps one record per iteration (`records`) and writes them
-    all to `<log_dir>/metrics.json` after each iteration, before rsl_rl's own logging."""
+    all to `<log_dir>/metrics.json` after each iteration, before rsl_rl's own logging; on the
+    terminal one line per iteration (`oscar.rl.progress`; rsl_rl's block under --verbose)."""
 
     def __init__(self, *args: Any, extra: Callable[[], dict[str, float]] | None = None, **kw: Any):
         """rsl_rl's `Logger` arguments; `extra()` adds its entries to every record."""
@@ -61,6 +84,35 @@ class RecordingLogger(Logger):
         self.records: list[dict[str, Any]] = []
         """One dict per iteration, also those before a resume (`OscarRunner.load`)."""
         self.extra = extra
+        self.after_log: Callable[[int], None] | None = None
+        """Called with the iteration after it is logged (`OscarRunner`: stop on Ctrl-C)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """What the records of the iterations to come depend on: the returns and lengths of
+        the last episodes, the running episodes' sums, the step and time totals."""
+        return {
+            "rewbuffer": list(self.rewbuffer),
+            "lenbuffer": list(self.lenbuffer),
+            "cur_reward_sum": self.cur_reward_sum.clone(),
+            "cur_episode_length": self.cur_episode_length.clone(),
+            "tot_timesteps": self.tot_timesteps,
+            "tot_time": self.tot_time,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict` (of a logger of as many envs)."""
+        for name in ("rewbuffer", "lenbuffer"):
+            buffer = getattr(self, name)
+            buffer.clear()
+            buffer.extend(state[name])
+        self.cur_reward_sum.copy_(state["cur_reward_sum"])
+        self.cur_episode_length.copy_(state["cur_episode_length"])
+        self.tot_timesteps, self.tot_time = state["tot_timesteps"], state["tot_time"]
+
+    def flush(self) -> None:
+        """Write the TensorBoard events logged so far to the disk."""
+        if self.writer is not None and hasattr(self.writer, "flush"):
+            self.writer.flush()
 
     def log(self, *, it: int, collect_time: float, learn_time: float, loss_dict: dict,
             learning_rate: float, **rest: Any) -> None:  # fmt: skip
@@ -88,11 +140,21 @@ class RecordingLogger(Logger):
         self.records.append(record)
         if self.log_dir is not None:
             write_json(Path(self.log_dir) / METRICS_FILE, self.records)
-        super().log(it=it, collect_time=collect_time, learn_time=learn_time, loss_dict=loss_dict,
-                    learning_rate=learning_rate, **rest)  # fmt: skip
+        with rsl_rl_block():  # its 30 lines on the terminal only under --verbose
+            super().log(it=it, collect_time=collect_time, learn_time=learn_time,
+                        loss_dict=loss_dict, learning_rate=learning_rate, **rest)  # fmt: skip
+        if self.writer is not None:  # where rsl_rl prints its block: the run's line instead
+            print_progress(record, self.records, rest.get("start_it", 0),
+                           rest.get("total_it", it + 1), Path(self.log_dir).name)  # fmt: skip
+        if self.after_log is not None:
+            self.after_log(it)
 
 
 # -- the runner -----------------------------------------------------------------------------------
+class _Stop(Exception):
+    """Leaves rsl_rl's `learn` after a checkpoint saved on Ctrl-C (`OscarRunner.learn_until`)."""
+
+
 class OscarRunner(OnPolicyRunner):
     """rsl_rl's runner with the dynamics learner given to the algorithm, atomic checkpoints
     that also hold the env and RNG states, total iteration counts, and per-iteration records."""
@@ -135,6 +197,9 @@ class OscarRunner(OnPolicyRunner):
         )
         self.iterations_done = 0
         """Completed iterations, also across resumes."""
+        self.stop_requested = False
+        """Set by the first Ctrl-C in `learn_until`: save and stop after this iteration."""
+        self.logger.after_log = self._stop_if_requested
 
     @property
     def records(self) -> list[dict[str, Any]]:
@@ -142,43 +207,92 @@ class OscarRunner(OnPolicyRunner):
         return self.logger.records
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        """Write a checkpoint of everything a continuation needs (atomically), after the
+        TensorBoard events logged so far are on the disk."""
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["iterations_done"] = self.current_learning_iteration + 1
         saved["infos"] = infos
         saved["env"] = self.env.state_dict()
         saved["torch_rng"] = torch.get_rng_state()
+        saved["logger"] = self.logger.state_dict()
+        self.logger.flush()
         atomic_write(Path(path), lambda tmp: torch.save(saved, tmp))
         self.logger.save_model(path, self.current_learning_iteration)
 
     def load(
         self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None
     ) -> dict:
-        """Load a checkpoint; with the default `load_cfg` (everything) also the env, RNG and
-        iteration count, so that `learn` continues the run exactly."""
+        """Load a checkpoint file (`load_state`; a RunError naming it if it is unreadable). It
+        is read onto the CPU unless `map_location` says otherwise; the models copy it onto
+        their device."""
+        if map_location in (None, "cpu"):
+            return self.load_state(read_checkpoint(path), load_cfg, strict)
         loaded = torch.load(path, weights_only=False, map_location=map_location)
+        return self.load_state(loaded, load_cfg, strict)
+
+    def load_state(self, loaded: dict, load_cfg: dict | None = None, strict: bool = True) -> dict:
+        """Load a checkpoint's contents; with the default `load_cfg` (everything) also the env,
+        RNG, logger state and iteration count, so that `learn` continues the run exactly and
+        its records are those of the run that was not interrupted (the run directory's records
+        of the iterations done are kept, those after them dropped)."""
         resume = load_cfg is None
         load_iteration = self.alg.load(loaded, load_cfg, strict)
         if resume:
             self.env.load_state_dict(loaded["env"])
             torch.set_rng_state(loaded["torch_rng"])
+            if "logger" in loaded:  # checkpoints before the field: the buffers start empty
+                self.logger.load_state_dict(loaded["logger"])
         if load_iteration:
             self.iterations_done = int(loaded.get("iterations_done", loaded["iter"] + 1))
             self.current_learning_iteration = self.iterations_done
-            self.logger.records = read_records(Path(path).parent, self.iterations_done)
+            if self.logger.log_dir is not None:
+                self.logger.records = read_records(self.logger.log_dir, self.iterations_done)
         return loaded.get("infos") or {}
 
-    def learn_until(self, total_iterations: int) -> None:
-        """Train until `total_iterations` are done (counting those before a resume).
+    def learn_until(self, total_iterations: int) -> bool:
+        """Train until `total_iterations` are done (counting those before a resume); False if
+        a Ctrl-C stopped it first, after the iteration it came in (saved).
 
         A fresh run starts its envs at random points of their first episode (rsl_rl's
         `init_at_random_ep_len`), so that episodes, and their end-of-episode metrics, do not
         all fall on the same iteration; a resumed run keeps the restored progress.
+
+        Ctrl-C (SIGINT, in the main thread): the first one lets the iteration finish, saves its
+        checkpoint and returns False; a second one stops at once (KeyboardInterrupt), the
+        latest checkpoint being the one to continue from.
         """
         remaining = total_iterations - self.iterations_done
-        if remaining > 0:
+        if remaining <= 0:
+            return True
+        self.stop_requested = False
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, self._on_sigint) if main else None
+        try:
             self.learn(remaining, init_at_random_ep_len=self.iterations_done == 0)
-            self.iterations_done = total_iterations
+        except _Stop:
+            self.iterations_done = self.current_learning_iteration + 1
+            return False
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
+            if self.logger.writer is not None and hasattr(self.logger.writer, "close"):
+                self.logger.writer.close()
+        self.iterations_done = total_iterations
+        return True
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        if self.stop_requested:
+            raise KeyboardInterrupt
+        self.stop_requested = True
+        print("\noscar: stopping after this iteration, once its checkpoint is saved (Ctrl-C "
+              "again to stop at once)", file=sys.stderr, flush=True)  # fmt: skip
+
+    def _stop_if_requested(self, it: int) -> None:
+        """After iteration `it` is logged: on a stop request, save it and leave `learn`."""
+        if self.stop_requested and self.logger.log_dir is not None:
+            self.save(str(Path(self.logger.log_dir) / f"model_{it}.pt"))
+            raise _Stop
 
     @torch.no_grad()
     def _model_errors(self) -> dict[str, float]:
@@ -210,62 +324,225 @@ class RunSetup:
     """The model's online learner, or None (no model, or every parameter frozen)."""
 
     def runner(self, cfg: TrainConfig, log_dir: str | None) -> OscarRunner:
-        """rsl_rl's runner of the run, the learner attached to its algorithm."""
-        return OscarRunner(self.env, to_rsl_rl_dict(cfg), log_dir, dynamics_learner=self.learner)
+        """rsl_rl's runner of the run, on the env's device, the learner attached to its
+        algorithm."""
+        return OscarRunner(self.env, to_rsl_rl_dict(cfg), log_dir, device=str(self.env.device),
+                           dynamics_learner=self.learner)  # fmt: skip
 
 
 def build_run(
     cfg: TrainConfig, num_envs: int | None = None, distribution: str | None = None
 ) -> RunSetup:
     """The env of a run, and for oscar the dynamics model and learner of its phase (model
-    first: its initialization draws from torch's global generator before the env and PPO)."""
-    model, learner = build_dynamics(cfg)
+    first: its initialization draws from torch's global generator before the env and PPO), all
+    on the device of the run's backend (`oscar.sim.backend_device`: a bad backend or device is a
+    ValueError naming the valid ones, raised before anything is built)."""
+    device = backend_device(cfg.backend, cfg.device)
+    model, learner = build_dynamics(cfg, device)
     dist = distribution or cfg.distribution
+    env_cfg = EnvConfig(num_envs=num_envs or cfg.num_envs, controller=cfg.controller,
+                        seed=cfg.seed, backend=cfg.backend, device=str(device))  # fmt: skip
     env = make_env(
         cfg.task,
         dist,
-        EnvConfig(num_envs=num_envs or cfg.num_envs, controller=cfg.controller, seed=cfg.seed),
+        env_cfg,
         dynamics=model,
         task_cfg=task_config(cfg.task, dist),
     )
     return RunSetup(env, model, learner)
 
 
+def check_config(cfg: TrainConfig) -> None:
+    """A UserError for a size no run can have (checked before anything is built or written)."""
+    for name, value, least in (("num_envs", cfg.num_envs, 1), ("iterations", cfg.iterations, 1),
+                               ("seed", cfg.seed, 0), ("torch_threads", cfg.torch_threads, 0),
+                               ("ppo.save_interval", cfg.ppo.save_interval, 1)):  # fmt: skip
+        if not isinstance(value, int) or isinstance(value, bool) or value < least:
+            raise UserError(f"{name} must be an integer >= {least}, got {value!r}")
+
+
 def train(cfg: TrainConfig, resume: bool = False) -> Path:
-    """Run (or resume) a training run; returns its directory."""
+    """Start a new training run; returns its directory. With `resume`, continue the run in
+    `cfg.run_dir` up to `cfg.iterations` instead (`resume_run`; its task, controller, seed and
+    envs must be `cfg`'s).
+
+    Everything a request can get wrong is checked before anything is written: the sizes, the
+    phase's requirements, the run directory (new or empty, and writable), the pretrained base
+    or finetune source (loaded). Then the run takes its directory (`RunLock`), writes
+    config.json and versions.json, and trains. A run stopped before its first checkpoint is
+    continued from its beginning by `resume_run`; Ctrl-C saves the iteration it came in and
+    raises `Interrupted` with the command that continues the run."""
     if resume:
         if cfg.run_dir is None:
             raise RunError("--resume needs the run directory (--run-dir)")
-        run_dir = Path(cfg.run_dir)
-        saved = load_config(run_dir)
-        cfg = dataclasses.replace(saved, iterations=max(cfg.iterations, saved.iterations))
-    else:
-        run_dir = Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg)
-        if run_dir.exists() and any(run_dir.iterdir()):
-            raise RunError(
-                f"run directory {run_dir} exists: pass --resume to continue it, or another --run-dir"
-            )
-    cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
+        expect = {k: (f"{k}={getattr(cfg, k)!r}", getattr(cfg, k))
+                  for k in ("task", "controller", "seed", "num_envs")}  # fmt: skip
+        return resume_run(cfg.run_dir, cfg.iterations, expect=expect)
+    check_config(cfg)
     phase = get_phase(cfg.phase)
     phase.check(cfg)
+    run_dir = Path(cfg.run_dir) if cfg.run_dir else default_run_dir(cfg)
+    check_dir_path(run_dir, "--run-dir")
+    cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
+    _check_fresh(cfg, run_dir)
+    runner = _build(cfg)
+    phase.start(runner, cfg)  # loads a finetune run's source: it fails before anything is written
+    with RunLock(run_dir):
+        _check_fresh(cfg, run_dir)  # another process may have started a run there meanwhile
+        write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
+        write_json(run_dir / VERSIONS_FILE, versions())
+        return _learn(cfg, runner, run_dir)
+
+
+def resume_run(
+    run_dir: str | Path,
+    iterations: int | None = None,
+    *,
+    phases: tuple[str, ...] | None = None,
+    expect: dict[str, tuple[str, Any]] | None = None,
+    override: dict[str, Any] | None = None,
+) -> Path:
+    """Continue the run in `run_dir` where it stopped, up to its own total iteration count
+    unless `iterations` gives another; returns the directory.
+
+    The run restarts from its newest intact checkpoint (an unreadable newer one is named and
+    skipped; without any, from its beginning, as a fresh run of its config would), and what a
+    killed process left after that checkpoint is removed first: temporary files of a save,
+    records and TensorBoard events of later iterations. config.json is rewritten only once the
+    checkpoint has loaded, and only if the total or an `override` changed it.
+
+    Args:
+      run_dir: the run directory.
+      iterations: the run's new total (None: its own).
+      phases: the phases the caller continues (None: any); a RunError names the command of
+        another phase's run.
+      expect: settings the caller gave, {config field (dotted: "dynamics.residual"): (how it
+        was given, e.g. "--task push"; value)}; a RunError if one differs from the run's (a
+        resumed run keeps its settings).
+      override: config fields (dotted) the continuation changes, {field: value}: settings that
+        do not define the run (torch threads, checkpoint interval).
+    """
+    run_dir = Path(run_dir)
+    saved = load_config(run_dir)
+    if phases is not None and saved.phase not in phases:
+        raise RunError(f"{run_dir} is a {saved.phase} run ({saved.task}/{saved.controller}): "
+                       f"continue it with `{resume_command(saved, run_dir)}`")  # fmt: skip
+    conflicts = [f"{given} (the run's {field} is {_field(saved, field)!r})"
+                 for field, (given, value) in (expect or {}).items()
+                 if not _same(field, value, _field(saved, field))]  # fmt: skip
+    if conflicts:
+        raise RunError(f"{run_dir} continues with its own settings, not {'; '.join(conflicts)}: "
+                       "drop them, or start a new run in another --run-dir")  # fmt: skip
+    wanted = saved.iterations if iterations is None else iterations
+    moved = saved.run_dir is None or not _same("init_from", str(run_dir), saved.run_dir)
+    cfg = dataclasses.replace(saved, iterations=wanted,
+                              run_dir=str(run_dir) if moved else saved.run_dir)  # fmt: skip
+    for field, value in (override or {}).items():
+        cfg = _with_field(cfg, field, value)
+    check_config(cfg)
+    phase = get_phase(cfg.phase)
+    phase.check(cfg)
+    with RunLock(run_dir):
+        for path in remove_temporaries(run_dir):
+            warn(f"removed {path}, a file that a killed save left half-written")
+        found = load_checkpoint(run_dir, required=False)
+        done = int(found[1].get("iterations_done", found[1]["iter"] + 1)) if found else 0
+        if cfg.iterations < done:
+            raise RunError(f"--iterations {cfg.iterations}: the run in {run_dir} has done {done} "
+                           "iterations already")  # fmt: skip
+        truncate_events(run_dir, done)  # what was logged after the checkpoint
+        if (run_dir / METRICS_FILE).exists():
+            write_json(run_dir / METRICS_FILE, read_records(run_dir, done))
+        total = f"{cfg.iterations} iterations"
+        if cfg.iterations != saved.iterations:
+            total += f" (--iterations; its own total was {saved.iterations})"
+        if done == cfg.iterations:
+            if config_to_dict(cfg) != config_to_dict(saved):
+                write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
+            print(f"{run_dir} has done all its {total}: nothing to train (--iterations N "
+                  "continues it to a total of N)")  # fmt: skip
+            return run_dir
+        runner = _build(cfg)
+        if found is not None:
+            runner.load_state(found[1])
+            print(f"resuming {run_dir} after {done} of {total}, from {found[0].name}")
+        else:
+            phase.start(runner, cfg)
+            why = "none of its checkpoints is intact" if checkpoints(run_dir) else \
+                "it has no checkpoint yet"  # fmt: skip
+            print(f"resuming {run_dir}: {why}, so it starts from its beginning (0 of {total})")
+        if config_to_dict(cfg) != config_to_dict(saved):
+            write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
+        if not (run_dir / VERSIONS_FILE).exists():
+            write_json(run_dir / VERSIONS_FILE, versions())
+        return _learn(cfg, runner, run_dir)
+
+
+def _build(cfg: TrainConfig) -> OscarRunner:
+    """The run's runner, built in the order a fresh run builds it (seed, model, env, PPO)."""
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
-    setup = build_run(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
-    if not resume:
-        write_json(run_dir / VERSIONS_FILE, versions())
-    runner = setup.runner(cfg, log_dir=str(run_dir))
-    if resume:
-        runner.load(str(latest_checkpoint(run_dir)))
-        print(f"resuming {run_dir} after {runner.iterations_done} of {cfg.iterations} iterations")
-    else:
-        phase.start(runner, cfg)
+    return build_run(cfg).runner(cfg, log_dir=str(cfg.run_dir))
+
+
+def _learn(cfg: TrainConfig, runner: OscarRunner, run_dir: Path) -> Path:
+    """Train to the run's total; print the summary; on Ctrl-C, an `Interrupted` that says how
+    to continue."""
     start = time.time()
-    runner.learn_until(cfg.iterations)
+    again = resume_command(cfg, run_dir)
+    try:
+        finished = runner.learn_until(cfg.iterations)
+    except KeyboardInterrupt:
+        saved = checkpoints(run_dir)
+        kept = (f"the latest checkpoint is {saved[-1]}" if saved else
+                "no checkpoint yet, the run starts again from its beginning")  # fmt: skip
+        raise Interrupted(f"interrupted during iteration {runner.current_learning_iteration}: "
+                          f"{kept}; continue with: {again}") from None  # fmt: skip
     summarize(run_dir, runner, time.time() - start)
+    if not finished:
+        last = runner.iterations_done - 1
+        raise Interrupted(f"stopped after iteration {last} (saved: {run_dir / f'model_{last}.pt'}); "
+                          f"continue with: {again}")  # fmt: skip
     return run_dir
+
+
+def _check_fresh(cfg: TrainConfig, run_dir: Path) -> None:
+    """A RunError unless a new run may start in `run_dir` (`is_fresh`), naming the command
+    that continues the run there."""
+    if is_fresh(run_dir):
+        return
+    if not (run_dir / CONFIG_FILE).is_file():
+        raise RunError(f"run directory {run_dir} exists and is not a run directory: pass "
+                       "another --run-dir")  # fmt: skip
+    try:
+        existing = load_config(run_dir)
+    except RunError:
+        existing = cfg
+    raise RunError(f"run directory {run_dir} exists: pass --resume to continue it "
+                   f"(`{resume_command(existing, run_dir)}`), or another --run-dir")  # fmt: skip
+
+
+def _field(cfg: Any, field: str) -> Any:
+    """A config's value at a dotted field name ("dynamics.residual")."""
+    for name in field.split("."):
+        cfg = getattr(cfg, name)
+    return cfg
+
+
+def _with_field(cfg: Any, field: str, value: Any) -> Any:
+    """A copy of a config with the dotted field set to `value`."""
+    head, _, rest = field.partition(".")
+    if not rest:
+        return dataclasses.replace(cfg, **{head: value})
+    return dataclasses.replace(cfg, **{head: _with_field(getattr(cfg, head), rest, value)})
+
+
+def _same(field: str, given: Any, have: Any) -> bool:
+    """Whether a given setting is the run's (paths compared as the files they name)."""
+    if field in ("pretrained", "init_from") and given is not None and have is not None:
+        return os.path.realpath(given) == os.path.realpath(have)
+    return given == have
 
 
 def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, Any]:
@@ -278,9 +555,19 @@ def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, A
                 "Metric/completed", "model/H_rel_err", "model/gravity_err_nm", "steps_per_s"):  # fmt: skip
         if key in last:
             lines.append(f"  {key:>28}: {last[key]:.4g}")
-    lines.append(f"  checkpoint: {latest_checkpoint(run_dir) if checkpoints(run_dir) else 'none'}")
+    saved = checkpoints(run_dir)
+    lines.append(f"  checkpoint: {saved[-1] if saved else 'none'}")
     print("\n".join(lines))
     return last
 
 
-__all__ = ["OscarRunner", "RecordingLogger", "RunSetup", "build_run", "summarize", "train"]
+__all__ = [
+    "OscarRunner",
+    "RecordingLogger",
+    "RunSetup",
+    "build_run",
+    "check_config",
+    "resume_run",
+    "summarize",
+    "train",
+]

@@ -2,6 +2,22 @@
 
 from oscar.sim.backend import SimBackend
 from oscar.sim.mujoco_cpu import MujocoCpuBackend
-from oscar.sim.registry import BACKENDS, backend_names, make_backend
+from oscar.sim.registry import (
+    BACKENDS,
+    backend_device,
+    backend_names,
+    cuda_available,
+    default_backend,
+    make_backend,
+)
 
-__all__ = ["BACKENDS", "MujocoCpuBackend", "SimBackend", "backend_names", "make_backend"]
+__all__ = [
+    "BACKENDS",
+    "MujocoCpuBackend",
+    "SimBackend",
+    "backend_device",
+    "backend_names",
+    "cuda_available",
+    "default_backend",
+    "make_backend",
+]

@@ -23,15 +23,36 @@ so one commit after all of a reset's writes gives the same model as a commit aft
 
 Backends are chosen by name (`oscar.sim.registry.make_backend`): `MujocoCpuBackend` (threaded C
 MuJoCo through `mujoco.batch.Batch`) and, later, a MuJoCo Warp backend for GPUs.
+
+Validity flags: every `step` also says, per env, whether a constraint the arm's rigid-body
+dynamics do not contain acted on the arm in any of its substeps: `arm_limit_hit` (an arm joint
+pushed by its limit) and `arm_world_contact` (an arm body touching the static world). Which
+bodies are which comes from the scene (`validity_bodies`):
+
+- static: the bodies without a joint on their path to the world (the world's own geoms: floor,
+  stand, table; the robot base link0; static bodies such as the push tiles);
+- arm: link1 .. link7 and every body welded below them, except the declared payloads
+  (`payload_bodies`: the pitcher, the pusher weight) and what is welded below those;
+
+so the task's own contacts (the ball in the pitcher, the particles, the puck under the weight)
+never set a flag. Both flags come from sensors the backend adds to the scene
+(`add_validity_sensors`): one `jointlimitfrc` per limited arm joint and one `contact` sensor
+(the largest force, world frame) per (arm body, static body) pair whose geoms can collide; a
+flag is set where one of them read non-zero in a substep.
 """
 
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
+import numpy as np
 import torch
+
+from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
 
 
 class SimBackend(abc.ABC):
@@ -184,6 +205,19 @@ class SimBackend(abc.ABC):
 
     @property
     @abc.abstractmethod
+    def arm_limit_hit(self) -> torch.Tensor:
+        """(N,) bool: envs in which the limit of an arm joint acted (a joint-limit constraint
+        with non-zero force) in any substep of the last `step`; False before the first."""
+
+    @property
+    @abc.abstractmethod
+    def arm_world_contact(self) -> torch.Tensor:
+        """(N,) bool: envs in which an arm body touched a static body (a contact with non-zero
+        force) in any substep of the last `step` (`validity_bodies` says which bodies are
+        which); False before the first."""
+
+    @property
+    @abc.abstractmethod
     def time(self) -> torch.Tensor:
         """(N,) s simulated time of each env since its last reset."""
 
@@ -293,3 +327,135 @@ class SimBackend(abc.ABC):
                 "commit_model(env_ids) after writing per-env model parameters, before step, "
                 "reset, forward or set_free_body"
             )
+
+
+# -- the validity flags' sensors, shared by every backend -----------------------------------------
+# contact sensor intprm: data = force (bit 1), reduce = maxforce (2), one result
+_CONTACT_FORCE, _REDUCE_MAXFORCE = 2, 2
+
+VALIDITY_PREFIX = "validity_"
+"""Name prefix of the sensors `add_validity_sensors` adds."""
+
+
+@dataclass(frozen=True)
+class ValidityBodies:
+    """Which bodies of a scene the validity flags look at (`validity_bodies`), by body id."""
+
+    arm: tuple[int, ...]
+    """link1 .. link7 and the bodies welded below them, without the payloads."""
+    static: tuple[int, ...]
+    """Bodies without a joint on their path to the world (the world body 0 included)."""
+    pairs: tuple[tuple[int, int], ...]
+    """(arm body, static body) pairs with geoms that can collide (contype/conaffinity, or an
+    explicit contact pair)."""
+    limited_joints: tuple[int, ...]
+    """Joint ids of the arm joints that have limits."""
+
+
+def validity_bodies(model: mujoco.MjModel, payload_bodies: Sequence[str] = ()) -> ValidityBodies:
+    """The arm bodies, the static bodies and the pairs of them that can touch, in `model`.
+
+    Args:
+      model: a scene built around the Panda (`oscar.robot.panda.build_panda`).
+      payload_bodies: bodies welded to the arm that are part of the task (payloads), excluded
+        from the arm with every body welded below them.
+
+    Raises:
+      KeyError: a payload body that is not in the scene (the message lists the bodies).
+    """
+    m = model
+    names = [m.body(i).name for i in range(m.nbody)]
+    unknown = [name for name in payload_bodies if name not in names]
+    if unknown:
+        raise KeyError(f"payload bodies {unknown} are not in the scene; bodies: "
+                       f"{[n for n in names if n]}")  # fmt: skip
+    payloads = {names.index(name) for name in payload_bodies}
+    links = {m.body(name).id for name in LINK_NAMES[1:]}
+
+    static, arm = [], []
+    for body in range(m.nbody):
+        chain = [body]  # the body and its ancestors, up to the world
+        while chain[-1] > 0:
+            chain.append(int(m.body_parentid[chain[-1]]))
+        if not any(m.body_jntnum[b] for b in chain):
+            static.append(body)
+            continue
+        link = next((i for i, b in enumerate(chain) if b in links), None)
+        if link is None:
+            continue
+        welded = chain[:link]  # the body and its ancestors below the link
+        if not any(m.body_jntnum[b] for b in welded) and not payloads & set(welded):
+            arm.append(body)
+    geoms = {b: np.flatnonzero(m.geom_bodyid == b) for b in (*arm, *static)}
+    explicit = {frozenset((int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])))
+                for g1, g2 in zip(m.pair_geom1, m.pair_geom2, strict=True)}  # fmt: skip
+    pairs = []
+    for a in arm:
+        for s in static:
+            ga, gs = geoms[a], geoms[s]
+            if not ga.size or not gs.size:
+                continue
+            touch = (m.geom_contype[ga][:, None] & m.geom_conaffinity[gs][None, :]) | (
+                m.geom_contype[gs][None, :] & m.geom_conaffinity[ga][:, None]
+            )
+            if touch.any() or frozenset((a, s)) in explicit:
+                pairs.append((a, s))
+    joints = tuple(m.joint(name).id for name in JOINT_NAMES if m.jnt_limited[m.joint(name).id])
+    return ValidityBodies(tuple(arm), tuple(static), tuple(pairs), joints)
+
+
+@dataclass(frozen=True)
+class ValiditySensors:
+    """The sensors `add_validity_sensors` added, by name."""
+
+    limits: tuple[str, ...]
+    """One `jointlimitfrc` sensor per limited arm joint (N m, dim 1)."""
+    contacts: tuple[str, ...]
+    """One `contact` sensor per (arm body, static body) pair: the force of the pair's contact
+    with the largest normal force (N, world frame, dim 3), zero without one."""
+
+
+def add_validity_sensors(
+    spec: mujoco.MjSpec, payload_bodies: Sequence[str] = (), nsample: int = 0
+) -> ValiditySensors:
+    """Add the sensors of the validity flags to `spec` (see the module docstring).
+
+    Args:
+      spec: the scene, modified in place (a backend's own copy). Bodies of a pair without a
+        name are named `validity_body<id>`.
+      payload_bodies: see `validity_bodies`.
+      nsample: samples of each sensor's MuJoCo history buffer (0: none): a backend that steps
+        several substeps in one call reads the values of each substep from it.
+    """
+    model = spec.compile()
+    found = validity_bodies(model, payload_bodies)
+    by_id = {body.id: body for body in spec.bodies}  # ids of the compiled model
+
+    def name(body: int) -> str:
+        if not by_id[body].name:
+            by_id[body].name = f"{VALIDITY_PREFIX}body{body}"
+        return by_id[body].name
+
+    limits, contacts = [], []
+    for joint in found.limited_joints:
+        sensor = spec.add_sensor(
+            name=f"{VALIDITY_PREFIX}limit_{model.joint(joint).name}",
+            type=mujoco.mjtSensor.mjSENS_JOINTLIMITFRC,
+            objtype=mujoco.mjtObj.mjOBJ_JOINT,
+            objname=model.joint(joint).name,
+        )
+        sensor.nsample = nsample
+        limits.append(sensor.name)
+    for arm, static in found.pairs:
+        sensor = spec.add_sensor(
+            name=f"{VALIDITY_PREFIX}contact_{name(arm)}_{name(static)}",
+            type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            objname=name(arm),
+            reftype=mujoco.mjtObj.mjOBJ_BODY,
+            refname=name(static),
+        )
+        sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = _CONTACT_FORCE, _REDUCE_MAXFORCE, 1
+        sensor.nsample = nsample
+        contacts.append(sensor.name)
+    return ValiditySensors(tuple(limits), tuple(contacts))

@@ -25,6 +25,14 @@ How each quantity is obtained (all exact, checked against MuJoCo's own functions
 - Bias torques: `qfrc_bias` (Coriolis, centrifugal, gravity) of the arm dofs.
 - Contact forces: a MuJoCo `contact` sensor per requested body (net force, world frame),
   negated so that it is the force acting on the body.
+- Validity flags (`arm_limit_hit`, `arm_world_contact`): the sensors of
+  `oscar.sim.backend.add_validity_sensors`, each with a MuJoCo history buffer of
+  `VALIDITY_SAMPLES` samples, which MuJoCo fills with the sensor's value of every substep; after
+  a step the samples stamped at or after the step's start time are its substeps'. A step of
+  more substeps than that runs in batch calls of at most `VALIDITY_SAMPLES`. The buffers are
+  part of MuJoCo's state but not of the integration: checkpoints leave them out (the layout of
+  a scene without them, the Warp backend's), and a restored backend starts them empty. Their
+  cost: docs/results/notes.md, "Dynamics samples under a constraint".
 - Per-env model parameters: the setters and `model_field` write the batch's per-env arrays
   (`Batch.expand`); `commit_model` runs `Batch.set_const` (mj_setConst per env) when a written
   field is one of mj_setConst's inputs, and recomputes the subtree masses m_i of the envs whose
@@ -42,13 +50,16 @@ import torch
 from mujoco.batch import Batch, SimulationError
 
 from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
-from oscar.sim.backend import SimBackend
+from oscar.sim.backend import SimBackend, add_validity_sensors
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 _NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
 
 PERSISTENT_MAX_ENVS = 1024
 """Largest env count for which `persistent=None` picks a persistent batch."""
+
+VALIDITY_SAMPLES = 4
+"""Samples in the history buffer of each validity sensor: the substeps one batch call covers."""
 
 
 def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
@@ -98,6 +109,7 @@ class MujocoCpuBackend(SimBackend):
         nthread: int = 0,
         max_joint_speed: float = 200.0,
         persistent: bool | None = None,
+        payload_bodies: Sequence[str] = (),
     ):
         """Compile the scene and start the batch.
 
@@ -111,6 +123,9 @@ class MujocoCpuBackend(SimBackend):
           max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
           persistent: one MjData per env (True) or per thread (False); None picks True up to
             `PERSISTENT_MAX_ENVS` envs. Both step bit-identically; only the speed differs.
+          payload_bodies: bodies welded to the arm that belong to the task (the pitcher, the
+            pusher weight): their contacts set no validity flag
+            (`oscar.sim.backend.validity_bodies`).
         """
         super().__init__()
         if num_envs < 1:
@@ -135,6 +150,7 @@ class MujocoCpuBackend(SimBackend):
                 _REDUCE_NETFORCE,
                 1,
             )
+        self._validity = add_validity_sensors(spec, payload_bodies, nsample=VALIDITY_SAMPLES)
         self.model = spec.compile()
         self.spec = spec
         m = self.model
@@ -183,6 +199,15 @@ class MujocoCpuBackend(SimBackend):
                  "xpos", "xquat", "actuator_force")  # fmt: skip
         self._out = {n: _torch_view(b.bind(n)) for n in names}
         self._sensordata = _torch_view(b.bind("sensordata")) if m.nsensordata else None
+        self._time_np, self._history = b.bind("time"), b.bind("history")
+        self._flag_index = {
+            key: self._history_index(names)
+            for key, names in (("limit", self._validity.limits),
+                               ("contact", self._validity.contacts))
+        }  # fmt: skip
+        self._state_keep = self._state_columns()
+        self._limit_hit = np.zeros(num_envs, dtype=bool)
+        self._world_contact = np.zeros(num_envs, dtype=bool)
         self._qpos, self._qvel = _torch_view(self._qpos_np), _torch_view(self._qvel_np)
         self._ctrl = _torch_view(self._ctrl_np)
         self._warnings = b.warning[:, _BAD_STATE, 1].copy()
@@ -238,6 +263,36 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError("the arm's mass-matrix block is not dense: are the joints a chain?")
         return index
 
+    def _history_index(self, sensors: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Columns of MjData.history holding the sample times (S, K) and the values
+        (S, K, dim) of the buffers of sensors S (of one dim), K samples each: a buffer is
+        [user slot, cursor, K times, K samples of dim values]."""
+        m = self.model
+        ids = [m.sensor(name).id for name in sensors]
+        dim = int(m.sensor_dim[ids[0]]) if ids else 1
+        k = VALIDITY_SAMPLES
+        times = np.zeros((len(ids), k), np.int64)
+        values = np.zeros((len(ids), k, dim), np.int64)
+        for row, sid in enumerate(ids):
+            adr = int(m.sensor_historyadr[sid]) + 2
+            times[row] = adr + np.arange(k)
+            values[row] = adr + k + np.arange(k * dim).reshape(k, dim)
+        return times, values
+
+    def _state_columns(self) -> np.ndarray:
+        """Columns of the batch's state rows that checkpoints keep: all but the validity
+        sensors' history buffers (mjSTATE_HISTORY follows time, qpos, qvel and act)."""
+        m = self.model
+        before = sum(int(getattr(mujoco.mjtState, f"mjSTATE_{name}"))
+                     for name in ("TIME", "QPOS", "QVEL", "ACT"))  # fmt: skip
+        start = mujoco.mj_stateSize(m, before)
+        keep = np.ones(self._batch.nstate, dtype=bool)
+        for name in (*self._validity.limits, *self._validity.contacts):
+            sid = m.sensor(name).id
+            adr = start + int(m.sensor_historyadr[sid])
+            keep[adr : adr + 2 + VALIDITY_SAMPLES * (1 + int(m.sensor_dim[sid]))] = False
+        return np.flatnonzero(keep)
+
     # -- ids --------------------------------------------------------------------------------
     def _ids(self, env_ids: torch.Tensor | np.ndarray | Sequence[int]) -> np.ndarray:
         """Validated int64 env ids (any order, unique) as numpy."""
@@ -275,13 +330,29 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError(f"substeps must be at least 1, got {substeps}")
         self._require_committed("step")
         self._ctrl[:, :7] = ctrl
-        failed = np.zeros(0, np.int64)
-        try:
-            self._batch.step(nstep=substeps, stage=_VEL)
-        except SimulationError as err:  # those envs kept their previous state
-            failed = np.asarray(err.ids, np.int64)
+        failed = []
+        self._limit_hit[:] = False
+        self._world_contact[:] = False
+        for start in range(0, substeps, VALIDITY_SAMPLES):
+            start_time = self._time_np.copy()
+            try:
+                self._batch.step(nstep=min(VALIDITY_SAMPLES, substeps - start), stage=_VEL)
+            except SimulationError as err:  # those envs kept their previous state
+                failed.append(np.asarray(err.ids, np.int64))
+            self._record_flags(start_time)
         self._cache.clear()
-        self._check_divergence(failed)
+        self._check_divergence(np.concatenate(failed) if failed else np.zeros(0, np.int64))
+
+    def _record_flags(self, start_time: np.ndarray) -> None:
+        """OR into the validity flags the substeps of the last batch call: the history samples
+        stamped at or after `start_time` (N,) s, the envs' times before it."""
+        after = start_time[:, None, None]
+        for key, flags in (("limit", self._limit_hit), ("contact", self._world_contact)):
+            times, values = self._flag_index[key]
+            if not times.size:
+                continue
+            acted = (self._history[:, values] != 0).any(-1)  # (N, S, K)
+            flags |= (acted & (self._history[:, times] >= after)).any(axis=(1, 2))
 
     def _check_divergence(self, failed: np.ndarray) -> None:
         warn = self._batch.warning[:, _BAD_STATE, 1]
@@ -463,6 +534,14 @@ class MujocoCpuBackend(SimBackend):
         return self._diverged
 
     @property
+    def arm_limit_hit(self) -> torch.Tensor:
+        return torch.from_numpy(self._limit_hit)
+
+    @property
+    def arm_world_contact(self) -> torch.Tensor:
+        return torch.from_numpy(self._world_contact)
+
+    @property
     def time(self) -> torch.Tensor:
         return _torch_view(self._batch.bind("time"))
 
@@ -586,11 +665,12 @@ class MujocoCpuBackend(SimBackend):
 
     # -- checkpointing ----------------------------------------------------------------------
     def state_dict(self) -> dict:
-        """The integration state of every env (MuJoCo's full mjSTATE rows), the per-env model
-        parameters written so far, and the divergence bookkeeping."""
+        """The integration state of every env (MuJoCo's mjSTATE_INTEGRATION rows without the
+        validity sensors' history buffers), the per-env model parameters written so far, and
+        the divergence bookkeeping."""
         expanded = {name: np.array(self._batch.expand(name)) for name in sorted(self._written)}
         return {
-            "state": np.array(self._batch.state),
+            "state": self._batch.state[:, self._state_keep],
             "expanded": expanded,
             "subtree_mass": self._subtree_mass.clone(),
             "warnings": self._warnings.copy(),
@@ -598,10 +678,12 @@ class MujocoCpuBackend(SimBackend):
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore a `state_dict` of a backend of the same scene and size."""
-        if state["state"].shape != self._batch.state.shape:
+        """Restore a `state_dict` of a backend of the same scene and size (the validity
+        sensors' history buffers start empty)."""
+        shape = (self.num_envs, self._state_keep.size)
+        if state["state"].shape != shape:
             raise ValueError(
-                f"state of shape {state['state'].shape} does not fit this backend's {self._batch.state.shape}"
+                f"state of shape {state['state'].shape} does not fit this backend's {shape}"
             )
         pending = self._take_pending()
         for name, values in state["expanded"].items():
@@ -609,7 +691,9 @@ class MujocoCpuBackend(SimBackend):
             self._written.add(name)
         if any(_is_setconst_input(name) for name in (*pending, *state["expanded"])):
             self._batch.set_const()
-        self._batch.state[...] = state["state"]
+        rows = np.zeros_like(self._batch.state)  # history buffers empty
+        rows[:, self._state_keep] = state["state"]
+        self._batch.state[...] = rows
         self._subtree_mass[...] = state["subtree_mass"]
         masses = self._batch.expanded("body_mass")
         self._arm_masses[...] = (self.model.body_mass if masses is None else masses)[

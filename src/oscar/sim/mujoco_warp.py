@@ -26,6 +26,9 @@ How each quantity is obtained (the CPU backend's formulas, checked against it in
 - Gravity torques: g_i = -m_i (a_i x (c_i - o_i)) . g with the subtree mass m_i
   (`body_subtreemass`, per env after `commit_model`) and subtree centre of mass c_i.
 - Bias torques: `qfrc_bias`. Contact forces: a `contact` sensor per requested body, negated.
+- Validity flags (`arm_limit_hit`, `arm_world_contact`): the sensors of
+  `oscar.sim.backend.add_validity_sensors`, read on the device after every substep's physics
+  (a kernel sets an env's flag where one of them is non-zero), inside the step's graph.
 - End-effector orientation: the site's body orientation times the site's local quaternion.
 
 Per-env model parameters: MuJoCo Warp reads every batched model field as `field[world %
@@ -70,7 +73,7 @@ except ImportError as err:  # the optional extra
     ) from err
 
 from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
-from oscar.sim.backend import SimBackend
+from oscar.sim.backend import SimBackend, add_validity_sensors
 
 # contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
 _CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
@@ -136,6 +139,25 @@ def _scatter_columns(
     out[world, index[i]] = src[world, i]
 
 
+@wp.kernel
+def _flag_nonzero(
+    src: wp.array2d(dtype=wp.float32),
+    index: wp.array(dtype=wp.int32),
+    flags: wp.array(dtype=wp.bool),
+):
+    """flags[w] = True where src[w, index[i]] != 0 for some i."""
+    world, i = wp.tid()
+    if src[world, index[i]] != 0.0:
+        flags[world] = True
+
+
+@wp.kernel
+def _clear_flags(first: wp.array(dtype=wp.bool), second: wp.array(dtype=wp.bool)):
+    world = wp.tid()
+    first[world] = False
+    second[world] = False
+
+
 def _quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product of (..., 4) quaternions (w, x, y, z)."""
     aw, ax, ay, az = a.unbind(-1)
@@ -182,6 +204,7 @@ class MujocoWarpBackend(SimBackend):
         nconmax: int | None = None,
         njmax: int | None = None,
         graph: bool = True,
+        payload_bodies: Sequence[str] = (),
     ):
         """Compile the scene and put N copies of it on the device.
 
@@ -201,6 +224,9 @@ class MujocoWarpBackend(SimBackend):
           njmax: constraint rows allocated per env (MuJoCo Warp's default if None).
           graph: replay the Warp work from captured graphs (see the module docstring); False
             launches every kernel eagerly. The results are the same.
+          payload_bodies: bodies welded to the arm that belong to the task (the pitcher, the
+            pusher weight): their contacts set no validity flag
+            (`oscar.sim.backend.validity_bodies`).
         """
         super().__init__()
         del nthread
@@ -226,6 +252,7 @@ class MujocoWarpBackend(SimBackend):
                 _REDUCE_NETFORCE,
                 1,
             )
+        self._validity = add_validity_sensors(spec, payload_bodies)
         self.model = spec.compile()
         self.spec = spec
         m = self.model
@@ -272,6 +299,14 @@ class MujocoWarpBackend(SimBackend):
             ).astype(np.int32)  # fmt: skip
             self._acc_index = wp.array(acc_index, dtype=wp.int32)
             self._acc_saved = wp.zeros((num_envs, acc_index.size), dtype=wp.float32)
+            # the validity sensors' sensordata columns, and the flags they set
+            self._flag_columns = {
+                key: wp.array(self._sensor_columns(names), dtype=wp.int32)
+                for key, names in (("limit", self._validity.limits),
+                                   ("contact", self._validity.contacts))
+            }  # fmt: skip
+            self._flags = {key: wp.zeros(num_envs, dtype=wp.bool) for key in self._flag_columns}
+        self._flag_views = {key: wp.to_torch(flags) for key, flags in self._flags.items()}
         self._stream_cache: dict[int, Any] = {}
         self._graphs: dict[Any, Any] = {}
 
@@ -326,6 +361,13 @@ class MujocoWarpBackend(SimBackend):
                 return True
             body = self.model.body_parentid[body]
         return root == 0
+
+    def _sensor_columns(self, names: Sequence[str]) -> np.ndarray:
+        """The sensordata columns of the named sensors, int32."""
+        m = self.model
+        ids = [m.sensor(name).id for name in names]
+        columns = [np.arange(m.sensor_adr[s], m.sensor_adr[s] + m.sensor_dim[s]) for s in ids]
+        return np.concatenate(columns or [np.zeros(0, np.int64)]).astype(np.int32)
 
     @staticmethod
     def _arm_mass_index(m: mujoco.MjModel) -> np.ndarray:
@@ -386,15 +428,26 @@ class MujocoWarpBackend(SimBackend):
 
     def _substeps(self, substeps: int) -> None:
         """`substeps` physics steps from the current stages, ending with the stages at the new
-        state."""
+        state; the validity flags of every substep's sensors."""
+        wp.launch(
+            _clear_flags, dim=self.num_envs, inputs=[self._flags["limit"], self._flags["contact"]]
+        )
         for s in range(substeps):
             if self._rk4:  # step2 integrates with Euler only: RK4 runs whole steps
                 mjw.step(self._m, self._d)
             else:
                 mjw.step2(self._m, self._d)
-                if s < substeps - 1:
-                    mjw.step1(self._m, self._d)
+            self._record_flags()
+            if not self._rk4 and s < substeps - 1:
+                mjw.step1(self._m, self._d)
         self._stages()
+
+    def _record_flags(self) -> None:
+        """Set the flags of the envs whose validity sensors read non-zero in this substep."""
+        for key, columns in self._flag_columns.items():
+            if columns.shape[0]:
+                wp.launch(_flag_nonzero, dim=(self.num_envs, columns.shape[0]),
+                          inputs=[self._d.sensordata, columns], outputs=[self._flags[key]])  # fmt: skip
 
     def _reset_program(self) -> None:
         mjw.reset_data(self._m, self._d, reset=self._reset_mask)
@@ -629,6 +682,14 @@ class MujocoWarpBackend(SimBackend):
     @property
     def diverged(self) -> torch.Tensor:
         return self._diverged
+
+    @property
+    def arm_limit_hit(self) -> torch.Tensor:
+        return self._flag_views["limit"]
+
+    @property
+    def arm_world_contact(self) -> torch.Tensor:
+        return self._flag_views["contact"]
 
     @property
     def time(self) -> torch.Tensor:

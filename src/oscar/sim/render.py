@@ -6,7 +6,6 @@ On a machine without a GPU set `MUJOCO_GL=egl` (Mesa renders on the CPU); the Ma
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import mujoco
@@ -59,16 +58,11 @@ class VideoRecorder:
 
         if not self.frames:
             raise RuntimeError("no frames captured; call capture() first")
+        from oscar.files import atomic_write
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".mp4", dir=path.parent)
-        os.close(fd)
-        try:
-            imageio.mimsave(tmp, self.frames, fps=self.fps, macro_block_size=8)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        atomic_write(path, lambda tmp: imageio.mimsave(tmp, self.frames, fps=self.fps,
+                                                       macro_block_size=8), suffix=".mp4")  # fmt: skip
         return path
 
     def close(self) -> None:

@@ -6,7 +6,7 @@ env's pretraining distribution; `scene` and `rewards` hold what the tasks share;
 policy for whole episodes and collects their metrics.
 """
 
-from oscar.tasks.base import EnvConfig, Scene, TaskConfig, TaskEnv
+from oscar.tasks.base import EnvConfig, Scene, TaskConfig, TaskEnv, env_device
 from oscar.tasks.episodes import Episodes, run_episodes
 from oscar.tasks.registry import distributions, make_env, task_config, task_names
 
@@ -17,6 +17,7 @@ __all__ = [
     "TaskConfig",
     "TaskEnv",
     "distributions",
+    "env_device",
     "make_env",
     "run_episodes",
     "task_config",

@@ -22,8 +22,10 @@ One policy step (`step`), as data:
 6. Observations are assembled: per-frame task terms, frame-stacked (oldest first, zeros after a
    reset), clipped; the critic also sees privileged terms; the `dynamics` group carries the
    sample the dynamics learner trains on (q, qd, qdd estimate, applied torque, valid, the
-   history window at the step's start: `oscar.dynamics.sample.DynamicsSample`, as its flat
-   row), so PPO's storage keeps it with each transition.
+   history window at the step's start, and whether an arm joint's limit or an arm-world
+   contact acted in the step, the backend's validity flags: `oscar.dynamics.sample.
+   DynamicsSample`, as its flat row), so PPO's storage keeps it with each transition; the
+   step's log has the fractions of its samples with each flag (`masked_fractions`).
 
 Subclasses (one per task) implement the scene and the task hooks marked below.
 """
@@ -57,7 +59,7 @@ from oscar.robot.panda import (
 )
 from oscar.sim.backend import SimBackend
 from oscar.sim.randomization import JointRandomization, apply_joint_randomization
-from oscar.sim.registry import make_backend
+from oscar.sim.registry import backend_device, make_backend
 
 
 @dataclass
@@ -93,7 +95,12 @@ class EnvConfig:
     seed: int = 0
     """Seed of every random draw of the env (resets, randomization, paths)."""
     backend: str = "cpu"
-    """Simulator backend (`oscar.sim.backend_names()`); the env's tensors live on its device."""
+    """Simulator backend (`oscar.sim.backend_names()`): cpu (threaded C MuJoCo) or warp (MuJoCo
+    Warp); the env's tensors, its controller and its history live on the backend's device."""
+    device: str | None = None
+    """Device of the backend ("cpu", "cuda", "cuda:<index>"; `oscar.sim.backend_device`); None:
+    the backend's default (cpu: the CPU; warp: the GPU where there is one, else Warp's CPU
+    device)."""
     nthread: int = 0
     """Physics threads of the cpu backend, 0 for all CPUs."""
 
@@ -124,10 +131,29 @@ class Scene:
     """The end-effector site the controller drives and the task measures."""
     contact_bodies: tuple[str, ...] = ()
     """Bodies whose contact forces the task reads."""
+    payload_bodies: tuple[str, ...] = ()
+    """Bodies welded to the arm that belong to the task (the pitcher, the pusher weight): their
+    contacts do not flag the dynamics samples (`oscar.sim.backend.validity_bodies`)."""
+
+
+def env_device(cfg: EnvConfig) -> torch.device:
+    """The device an env of `cfg` lives on: its backend's (`oscar.sim.backend_device`). Task
+    envs create their buffers there, before `TaskEnv.__init__` builds the backend.
+
+    Raises:
+      ValueError: an unknown backend or device, or a device the backend cannot run on.
+    """
+    return backend_device(cfg.backend, cfg.device)
 
 
 class TaskEnv(VecEnv, abc.ABC):
-    """Batched env of one task and distribution, with one controller (rsl_rl `VecEnv`)."""
+    """Batched env of one task and distribution, with one controller (rsl_rl `VecEnv`).
+
+    Every tensor of the env lives on `device`, the backend's: a step copies no buffer to the
+    host. It reads back only a few flags (whether any env finished and which, to reset them;
+    whether the controller has envs to initialize; the warp backend's divergence flag). Random
+    draws are made on the CPU, from `generator`, and moved to the device, so that an env draws
+    the same numbers on every backend and device (those of resets, at resets only)."""
 
     def __init__(self, cfg: EnvConfig, task: TaskConfig, dynamics: Any = None):
         """Build the scene, the backend and the controller, and reset every env.
@@ -149,16 +175,20 @@ class TaskEnv(VecEnv, abc.ABC):
         self.task = task
         self.num_envs = cfg.num_envs
         self.max_episode_length = task.episode_length
-        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long)
+        self.device = dev = env_device(cfg)
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
         self.generator = torch.Generator().manual_seed(cfg.seed)
-        self.default_qpos = torch.tensor(task.default_qpos, dtype=torch.float64)
+        """The env's random numbers: a CPU generator, whose draws are moved to `device`."""
+        self.default_qpos = torch.tensor(task.default_qpos, dtype=torch.float64, device=dev)
 
         ctrl_cfg = cfg.controller_config
         if ctrl_cfg is None:  # the named variant, its posture at the task's default pose
             ctrl_cfg = default_controller_config(cfg.controller)
             if any(f.name == "rest_qpos" for f in dataclasses.fields(ctrl_cfg)):
                 ctrl_cfg = dataclasses.replace(ctrl_cfg, rest_qpos=tuple(task.default_qpos))
-        self.controller: Controller = make_controller(cfg.controller, ctrl_cfg, self.num_envs)
+        self.controller: Controller = make_controller(
+            cfg.controller, ctrl_cfg, self.num_envs, device=dev
+        )
         self.num_actions = self.controller.command_dim
 
         panda = PandaConfig(
@@ -172,25 +202,26 @@ class TaskEnv(VecEnv, abc.ABC):
             cfg.backend,
             scene.spec,
             self.num_envs,
+            device=dev,
             ee_site=scene.ee_site,
             contact_bodies=scene.contact_bodies,
+            payload_bodies=scene.payload_bodies,
             home_qpos=np.asarray(task.default_qpos),
             nthread=cfg.nthread,
         )
-        self.device = self.backend.device
         self.policy_dt = cfg.substeps * self.backend.timestep
         self.dynamics = self._dynamics_source(dynamics)
-        self.torque_limit = torch.from_numpy(TORQUE_LIMIT)
-        self.history = HistoryBuffer(self.num_envs, cfg.history_length, TORQUE_LIMIT)
+        self.torque_limit = torch.from_numpy(TORQUE_LIMIT).to(dev)
+        self.history = HistoryBuffer(self.num_envs, cfg.history_length, TORQUE_LIMIT, device=dev)
         self.accel = AccelerationEstimator(
-            self.num_envs, 7, dt=self.policy_dt, smoothing=cfg.accel_smoothing
+            self.num_envs, 7, dt=self.policy_dt, smoothing=cfg.accel_smoothing, device=dev
         )
         self._frames: torch.Tensor | None = None  # (N, F, D) stacked task observations
         self.joint_params = {
-            "friction": torch.zeros(self.num_envs, 7, dtype=torch.float64),
-            "damping": torch.zeros(self.num_envs, 7, dtype=torch.float64),
-            "armature": torch.zeros(self.num_envs, 7, dtype=torch.float64),
-            "inertia_offset": torch.zeros(self.num_envs, dtype=torch.float64),
+            "friction": torch.zeros(self.num_envs, 7, dtype=torch.float64, device=dev),
+            "damping": torch.zeros(self.num_envs, 7, dtype=torch.float64, device=dev),
+            "armature": torch.zeros(self.num_envs, 7, dtype=torch.float64, device=dev),
+            "inertia_offset": torch.zeros(self.num_envs, dtype=torch.float64, device=dev),
         }
         self.dynamics_sample = DynamicsSample.zeros(
             self.num_envs, cfg.history_length, 7, device=self.device
@@ -198,7 +229,7 @@ class TaskEnv(VecEnv, abc.ABC):
         """The last step's dynamics sample (all zeros, invalid, before the first step)."""
         self.num_diverged = 0
         """Envs reset because their simulation diverged, since construction."""
-        self._reset_envs(torch.arange(self.num_envs))
+        self._reset_envs(torch.arange(self.num_envs, device=dev))
         self._obs = self._observations()
 
     # -- task hooks ---------------------------------------------------------------------------
@@ -259,6 +290,12 @@ class TaskEnv(VecEnv, abc.ABC):
             return TrueDynamics(self.backend, check=False)
         from oscar.dynamics.conditioned import ConditionedDynamics
 
+        model_device = next(dynamics.parameters()).device
+        if model_device != self.device:
+            raise ValueError(
+                f"the dynamics model is on {model_device}, the env on {self.device}: move the "
+                "model there (model.to(env_device(cfg))) before building its learner"
+            )
         return ConditionedDynamics(dynamics, history_length=self.cfg.history_length)
 
     # -- the policy step ----------------------------------------------------------------------
@@ -306,6 +343,7 @@ class TaskEnv(VecEnv, abc.ABC):
             q=be.q.float(), qd=be.qd.float(), qdd=qdd.float(), tau=tau.float(),
             valid=~be.diverged,  # a diverged step's sample is garbage
             history=window.float(),
+            joint_limit=be.arm_limit_hit.clone(), arm_world_contact=be.arm_world_contact.clone(),
         )  # fmt: skip
         self.episode_length_buf += 1
         self._advance()
@@ -317,6 +355,7 @@ class TaskEnv(VecEnv, abc.ABC):
         dones = time_outs | diverged
         log: dict[str, Any] = {f"Reward/{k}": v.mean() for k, v in terms.items()}
         log["Env/diverged"] = diverged.sum().float()
+        log.update(masked_fractions(self.dynamics_sample))
         done_ids = dones.nonzero().squeeze(-1)
         if done_ids.numel():
             for key, value in self._episode_metrics(done_ids).items():
@@ -334,12 +373,12 @@ class TaskEnv(VecEnv, abc.ABC):
         noise = self.cfg.reset_noise * (
             2 * torch.rand(n, 7, generator=self.generator, dtype=torch.float64) - 1
         )
-        q = torch.clamp(
-            self.default_qpos + noise, torch.from_numpy(JOINT_LOWER), torch.from_numpy(JOINT_UPPER)
-        )
+        noise = noise.to(self.device)
+        lower, upper = (torch.from_numpy(x).to(self.device) for x in (JOINT_LOWER, JOINT_UPPER))
+        q = torch.clamp(self.default_qpos + noise, lower, upper)
         sampled = apply_joint_randomization(self.backend, env_ids, self.task.joints, self.generator)
         for key, value in sampled.items():
-            self.joint_params[key][env_ids] = value
+            self.joint_params[key][env_ids] = value.to(self.device)
         self.backend.commit_model(env_ids)
         self.backend.reset(env_ids, q)
         self._reset_task(env_ids)
@@ -354,7 +393,9 @@ class TaskEnv(VecEnv, abc.ABC):
     # -- observations -------------------------------------------------------------------------
     def _stack(self, frame: torch.Tensor) -> torch.Tensor:
         if self._frames is None:
-            self._frames = torch.zeros(self.num_envs, self.cfg.frame_stack, frame.shape[1])
+            self._frames = torch.zeros(
+                self.num_envs, self.cfg.frame_stack, frame.shape[1], device=self.device
+            )
         self._frames = torch.roll(self._frames, -1, dims=1)
         self._frames[:, -1] = frame
         return self._frames.flatten(1)
@@ -409,14 +450,34 @@ class TaskEnv(VecEnv, abc.ABC):
         params = state["env"].get("joint_params", {})
         if "min_inertia" in params:  # checkpoints before the field's rename
             params["inertia_offset"] = params.pop("min_inertia")
+        obs = state["env"].get("_obs")
+        if obs is not None and "dynamics" in obs.keys():  # older checkpoints: an earlier layout
+            obs = obs.clone(recurse=False)  # the caller's state stays as it is
+            obs["dynamics"] = DynamicsSample.pad_flat(obs["dynamics"], self.cfg.history_length, 7)
+            state = {**state, "env": {**state["env"], "_obs": obs}}
         for obj, key in ((self, "env"), (self.controller, "controller"), (self.history, "history"),
                          (self.accel, "accel")):  # fmt: skip
-            _load_tensors(obj, state[key])
-        self.generator.set_state(state["generator"])
+            _load_tensors(obj, state[key], self.device)
+        self.generator.set_state(state["generator"].cpu())
         self.num_diverged = state["num_diverged"]
 
     def close(self) -> None:
         """Nothing to release on the CPU backend; kept for API symmetry."""
+
+
+def masked_fractions(sample: DynamicsSample) -> dict[str, torch.Tensor]:
+    """The fractions of a step's samples that the learner's mask drops, per reason (a sample
+    may have several), as the step's `extras["log"]` entries: `dynamics/masked_diverged` (not
+    valid), `dynamics/masked_joint_limit`, `dynamics/masked_arm_world_contact`, and
+    `dynamics/masked` (any of them; the learner's velocity limit comes on top)."""
+    reasons = {
+        "diverged": ~sample.valid,
+        "joint_limit": sample.joint_limit,
+        "arm_world_contact": sample.arm_world_contact,
+    }
+    out = {f"dynamics/masked_{k}": v.float().mean() for k, v in reasons.items()}
+    out["dynamics/masked"] = (~sample.clean).float().mean()
+    return out
 
 
 def _tensors_of(obj: Any) -> dict[str, Any]:
@@ -439,11 +500,12 @@ def _tensors_of(obj: Any) -> dict[str, Any]:
     return out
 
 
-def _load_tensors(obj: Any, state: dict[str, Any]) -> None:
+def _load_tensors(obj: Any, state: dict[str, Any], device: torch.device) -> None:
+    """Set the attributes `_tensors_of` saved, their tensors (copies) on `device`."""
     for name, value in state.items():
         if isinstance(value, torch.Tensor | TensorDict):
-            setattr(obj, name, value.clone())
+            setattr(obj, name, value.to(device).clone())
         elif isinstance(value, dict):
-            setattr(obj, name, {k: v.clone() for k, v in value.items()})
+            setattr(obj, name, {k: v.to(device).clone() for k, v in value.items()})
         else:
             setattr(obj, name, value)

@@ -62,8 +62,8 @@ def run_episodes(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
-    finished = torch.zeros(env.num_envs, dtype=torch.long)
-    returns = torch.zeros(env.num_envs)
+    finished = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+    returns = torch.zeros(env.num_envs, device=env.device)
     kept_returns: list[torch.Tensor] = []
     metrics: dict[str, list[torch.Tensor]] = {}
     step = 0

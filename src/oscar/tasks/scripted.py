@@ -32,12 +32,14 @@ def osc_command(
     physical = [delta_pos, delta_rot]
     if ctrl.config.impedance == "variable":
         physical += [
-            torch.full((n, 6), kp, dtype=torch.float64),
-            torch.full((n, 6), damping_ratio, dtype=torch.float64),
+            torch.full((n, 6), kp, dtype=torch.float64, device=env.device),
+            torch.full((n, 6), damping_ratio, dtype=torch.float64, device=env.device),
         ]
     return ctrl.normalize_command(torch.cat(physical, dim=-1)).float()
 
 
 def random_policy(env: Any) -> torch.Tensor:
-    """Uniform random normalized commands, drawn from the env's generator."""
-    return 2 * torch.rand(env.num_envs, env.num_actions, generator=env.generator) - 1
+    """Uniform random normalized commands, drawn from the env's generator (on the CPU) and moved
+    to the env's device."""
+    u = torch.rand(env.num_envs, env.num_actions, generator=env.generator)
+    return (2 * u - 1).to(env.device)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import mujoco
 
 from oscar.robot.panda import DEFAULT_QPOS
+from oscar.robot.payloads import ORIGINAL_SLICES
 from oscar.sim.randomization import Range, fixed, joint_randomization
 from oscar.tasks.base import TaskConfig
 
@@ -33,6 +35,12 @@ class PourTaskConfig(TaskConfig):
     """m wall and base thickness of the pitcher."""
     pitcher_mass: float = 0.5
     """kg pitcher mass."""
+    pitcher_slices: int = 12
+    """Wall boxes of the open pitcher's collision shape, a 12-gon (the original's 32:
+    `legacy_scene`), with the original's 32-box mass distribution whatever the count
+    (`attach_pitcher`'s `mass_slices`); a ball's centre reaches 3.5 % further into the corners
+    than toward a wall. tests/tasks/test_scene_physics.py checks the scripted pour's fill against
+    the legacy scene's; docs/results/notes.md ("Cheaper scenes") has the speed."""
     num_balls: int = 10
     """Balls in the pitcher."""
     ball_radius: float = 0.011
@@ -108,3 +116,9 @@ def pour_config(distribution: str = "train") -> PourTaskConfig:
     raise ValueError(
         f"unknown pour distribution {distribution!r}; valid: ['train', 'zero_shot', 'finetune']"
     )
+
+
+def legacy_scene(task: PourTaskConfig) -> PourTaskConfig:
+    """A copy of `task` whose scene is built as before the cheaper pieces: the original's 32 wall
+    boxes of the pitcher (bit for bit the earlier scene)."""
+    return dataclasses.replace(task, pitcher_slices=ORIGINAL_SLICES)

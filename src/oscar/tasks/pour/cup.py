@@ -250,16 +250,22 @@ def write_cup_fields(
     backend: SimBackend, env_ids: torch.Tensor, fields: dict[str, np.ndarray], index: CupIndex
 ) -> None:
     """Write `cup_fields` output into the backend's per-env model of `env_ids` (n,); the caller
-    commits them (`commit_model`)."""
-    ids = torch.as_tensor(env_ids, dtype=torch.long)
-    geoms = torch.from_numpy(index.geoms)
+    commits them (`commit_model`). The fields are computed on the host and copied to the
+    backend's device."""
+    dev = backend.device
+    ids = torch.as_tensor(env_ids, dtype=torch.long).to(dev)
+    geoms = torch.from_numpy(index.geoms).to(dev)
+
+    def value(key: str) -> torch.Tensor:
+        return torch.from_numpy(fields[key]).to(dev)
+
     for key in ("geom_size", "geom_pos", "geom_rbound", "geom_aabb"):
-        backend.model_field(key)[ids[:, None], geoms[None, :]] = torch.from_numpy(fields[key])
+        backend.model_field(key)[ids[:, None], geoms[None, :]] = value(key)
     for key in ("body_ipos", "body_iquat", "body_inertia"):
-        backend.model_field(key)[ids, index.body] = torch.from_numpy(fields[key])
+        backend.model_field(key)[ids, index.body] = value(key)
     num = index.bvh_child.shape[0]
     bvh = backend.model_field("bvh_aabb")
-    bvh[ids, index.bvh_adr : index.bvh_adr + num] = torch.from_numpy(fields["bvh_aabb"])
+    bvh[ids, index.bvh_adr : index.bvh_adr + num] = value("bvh_aabb")
 
 
 def pack_balls(

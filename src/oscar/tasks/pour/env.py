@@ -65,7 +65,7 @@ import torch
 
 from oscar.controllers.rotations import quat_to_matrix
 from oscar.robot.panda import PandaConfig
-from oscar.tasks.base import EnvConfig, Scene, TaskEnv
+from oscar.tasks.base import EnvConfig, Scene, TaskEnv, env_device
 from oscar.tasks.pour.config import SOLVERS, PourTaskConfig, pour_config
 from oscar.tasks.pour.cup import CupIndex, cup_fields, pack_balls, write_cup_fields
 from oscar.tasks.pour.scene import ROBOT_BASE, TABLE_TOP, build_pour_scene
@@ -116,25 +116,26 @@ class PourEnv(TaskEnv):
             raise ValueError(f"unknown solver {task.solver!r}; valid: {sorted(SOLVERS)}")
         if task.num_balls < 1:
             raise ValueError(f"num_balls must be at least 1, got {task.num_balls}")
+        dev = env_device(cfg)
         self.ball_local = torch.from_numpy(
             pack_balls(task.num_balls, task.ball_radius, task.pitcher_radius, task.pitcher_height)
-        )
+        ).to(dev)
         """(B, 3) m where the balls are placed at reset, pitcher frame (base at the origin)."""
-        n = cfg.num_envs
-        self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64)
-        self.cup_radius = torch.zeros(n, dtype=torch.float64)
+        n, f64 = cfg.num_envs, {"dtype": torch.float64, "device": dev}
+        self.base_pos = torch.tensor(ROBOT_BASE, **f64)
+        self.cup_radius = torch.zeros(n, **f64)
         """(N,) m this episode's inner cup radius."""
-        self.cup_height = torch.zeros(n, dtype=torch.float64)
+        self.cup_height = torch.zeros(n, **f64)
         """(N,) m this episode's cup rim height."""
-        self.ball_density = torch.ones(n, dtype=torch.float64)
+        self.ball_density = torch.ones(n, **f64)
         """(N,) kg/m^3 this episode's ball density."""
-        self.fill = torch.zeros(n, dtype=torch.float64)
+        self.fill = torch.zeros(n, **f64)
         """(N,) fraction of balls inside the cup, after the last step."""
-        self.miss = torch.zeros(n, dtype=torch.float64)
+        self.miss = torch.zeros(n, **f64)
         """(N,) fraction of balls missed (beside the cup, below its rim), after the last step."""
-        self.pitcher_start_pos = torch.zeros(n, 3, dtype=torch.float64)
+        self.pitcher_start_pos = torch.zeros(n, 3, **f64)
         """(N, 3) m the pitcher site at the episode's start (for scripted policies)."""
-        self.pitcher_start_quat = torch.zeros(n, 4, dtype=torch.float64)
+        self.pitcher_start_quat = torch.zeros(n, 4, **f64)
         """(N, 4) the pitcher's orientation at the episode's start (for scripted policies)."""
         self.reward_terms = pour_reward_terms(task)
         """The reward's named terms."""
@@ -148,26 +149,26 @@ class PourEnv(TaskEnv):
 
     def _layout(self) -> None:
         """Model indices, once the backend exists."""
-        be, t = self.backend, self.task
+        be, t, dev = self.backend, self.task, self.device
         m = be.model
         self._cup = CupIndex.from_model(m, t.cup_slices)
         cup_joint = m.joint("cup_joint").id
         self._cup_qpos = int(m.jnt_qposadr[cup_joint])
         self._cup_dof = int(m.jnt_dofadr[cup_joint])
         joints = [m.joint(f"{b}_joint").id for b in self.ball_names]
-        self._ball_qpos = torch.tensor([int(m.jnt_qposadr[j]) for j in joints])
-        self._ball_dof = torch.tensor([int(m.jnt_dofadr[j]) for j in joints])
-        self._ball_bodies = torch.tensor([m.body(b).id for b in self.ball_names])
+        self._ball_qpos = torch.tensor([int(m.jnt_qposadr[j]) for j in joints], device=dev)
+        self._ball_dof = torch.tensor([int(m.jnt_dofadr[j]) for j in joints], device=dev)
+        self._ball_bodies = torch.tensor([m.body(b).id for b in self.ball_names], device=dev)
         # the pitcher's orientation at the noiseless default pose: the expert's reference
         data = mujoco.MjData(m)
         data.qpos[:7] = t.default_qpos
         mujoco.mj_kinematics(m, data)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, data.site("pitcher_site").xmat)
-        self.pitcher_home_quat = torch.from_numpy(quat)
+        self.pitcher_home_quat = torch.from_numpy(quat).to(dev)
         """(4,) the pitcher's orientation at the task's default pose."""
         # position columns of every ball's free joint in qpos, (B, 3)
-        self._ball_pos_cols = self._ball_qpos[:, None] + torch.arange(3)
+        self._ball_pos_cols = self._ball_qpos[:, None] + torch.arange(3, device=dev)
 
     # -- resets -------------------------------------------------------------------------------
     def _reset_task(self, env_ids: torch.Tensor) -> None:
@@ -176,14 +177,16 @@ class PourEnv(TaskEnv):
         n = env_ids.numel()
         if n == 0:
             return
-        be, t, g = self.backend, self.task, self.generator
+        be, t, g, dev = self.backend, self.task, self.generator, self.device
         self._upright_start(env_ids)
+        # every draw on the CPU, from the env's generator; the cup's geometry is computed there
         radius = t.cup_radius.sample((n,), g)
         height = t.cup_height.sample((n,), g)
         xy = torch.tensor(t.cup_center, dtype=torch.float64) + t.cup_xy_range * (
             2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1
         )
-        density = t.ball_density.sample((n,), g)
+        xy = xy.to(dev)
+        density = t.ball_density.sample((n,), g).to(dev)
         self.ball_density[env_ids] = density
 
         self._write_cup(env_ids, radius, height)
@@ -198,8 +201,8 @@ class PourEnv(TaskEnv):
         cup = torch.cat(
             (
                 xy,
-                torch.full((n, 1), TABLE_TOP + t.cup_wall / 2, dtype=torch.float64),
-                torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=torch.float64).expand(n, 4),
+                torch.full((n, 1), TABLE_TOP + t.cup_wall / 2, dtype=torch.float64, device=dev),
+                torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=torch.float64, device=dev).expand(n, 4),
             ),
             dim=-1,
         )
@@ -210,9 +213,11 @@ class PourEnv(TaskEnv):
         balls = p_pos[:, None, :] + torch.einsum("nij,bj->nbi", p_rot, self.ball_local)
         rows = env_ids[:, None, None]
         qpos[rows, self._ball_pos_cols[None]] = balls
-        quat_cols = self._ball_qpos[:, None] + torch.arange(3, 7)
-        qpos[rows, quat_cols[None]] = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=torch.float64)
-        dof_cols = self._ball_dof[:, None] + torch.arange(6)
+        quat_cols = self._ball_qpos[:, None] + torch.arange(3, 7, device=dev)
+        qpos[rows, quat_cols[None]] = torch.tensor(
+            [1.0, 0.0, 0.0, 0.0], dtype=torch.float64, device=dev
+        )
+        dof_cols = self._ball_dof[:, None] + torch.arange(6, device=dev)
         qvel[rows, dof_cols[None]] = 0.0
         be.forward(env_ids)
         self.pitcher_start_pos[env_ids] = be.ee_pos[env_ids]
@@ -220,20 +225,23 @@ class PourEnv(TaskEnv):
         self._advance()  # fill, miss and tilt of the new episodes (the others are unchanged)
 
     def _write_cup(self, env_ids: torch.Tensor, radius: torch.Tensor, height: torch.Tensor) -> None:
-        """Resize the cups of `env_ids` (n,) to `radius`, `height` (n,) m, uncommitted."""
+        """Resize the cups of `env_ids` (n,) to `radius`, `height` (n,) m, uncommitted. The
+        cups' geometry is computed on the CPU (numpy)."""
         t = self.task
+        radius, height = radius.cpu(), height.cpu()
         fields = cup_fields(
             radius.numpy(), height.numpy(), t.cup_wall, t.cup_mass, t.cup_slices, self._cup
         )
         write_cup_fields(self.backend, env_ids, fields, self._cup)
-        self.cup_radius[env_ids], self.cup_height[env_ids] = radius, height
+        self.cup_radius[env_ids] = radius.to(self.device)
+        self.cup_height[env_ids] = height.to(self.device)
 
     def set_cup_size(
         self, env_ids: torch.Tensor, radius: torch.Tensor, height: torch.Tensor
     ) -> None:
         """Resize the cups of some envs now (n,) m (resets draw them from the task's ranges);
         the cups keep their poses."""
-        ids = torch.as_tensor(env_ids, dtype=torch.long).cpu()
+        ids = torch.as_tensor(env_ids, dtype=torch.long).to(self.device)
         self._write_cup(ids, torch.as_tensor(radius, dtype=torch.float64).expand(ids.numel()),
                         torch.as_tensor(height, dtype=torch.float64).expand(ids.numel()))  # fmt: skip
         self.backend.commit_model(ids)

@@ -46,9 +46,9 @@ def pour_reference(
     n = env.num_envs
     cup_pos, _ = env.cup_pose()
     target = cup_pos.clone()
-    target[:, :2] += torch.as_tensor(offset, dtype=torch.float64)
+    target[:, :2] += torch.as_tensor(offset, dtype=torch.float64).to(env.device)
     target[:, 2] += env.cup_height + clearance
-    half = torch.tensor([0.0, 0.0, t.pitcher_height / 2], dtype=torch.float64)
+    half = torch.tensor([0.0, 0.0, t.pitcher_height / 2], dtype=torch.float64, device=env.device)
     start_mouth = env.pitcher_start_pos + quat_to_matrix(env.pitcher_start_quat) @ half
     s_move = _smoothstep(step.double() / move_steps)[:, None]
     s_tilt = _smoothstep((step.double() - move_steps) / tilt_steps)[:, None]
@@ -56,7 +56,7 @@ def pour_reference(
     to_home = orientation_error(home, env.pitcher_start_quat)
     base = quat_mul(quat_from_rotvec(s_move * to_home), env.pitcher_start_quat)
     angle = pre_tilt * s_move + (tilt - pre_tilt) * s_tilt
-    y_axis = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    y_axis = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64, device=env.device)
     quat = quat_mul(quat_from_rotvec(angle * y_axis), base)
     mouth = start_mouth + s_move * (target - start_mouth)
     return mouth - quat_to_matrix(quat) @ half, quat

@@ -21,7 +21,7 @@ from oscar.robot.panda import (
     add_lookat_camera,
     build_panda,
 )
-from oscar.robot.payloads import attach_pitcher
+from oscar.robot.payloads import ORIGINAL_SLICES, attach_pitcher
 from oscar.tasks.base import Scene
 from oscar.tasks.pour.config import SOLVERS, PourTaskConfig
 from oscar.tasks.pour.cup import add_balls, add_cup
@@ -72,6 +72,8 @@ def build_pour_scene(task: PourTaskConfig, panda: PandaConfig) -> tuple[Scene, l
         wall=t.pitcher_wall,
         mass=t.pitcher_mass,
         lid=False,
+        slices=t.pitcher_slices,
+        mass_slices=ORIGINAL_SLICES,
     )
     mid = lambda r: 0.5 * (r.low + r.high)  # noqa: E731 - compiled size; resets resize it
     add_cup(
@@ -87,4 +89,4 @@ def build_pour_scene(task: PourTaskConfig, panda: PandaConfig) -> tuple[Scene, l
     # the default camera, aimed at the table
     spec.delete(spec.camera("front"))
     add_lookat_camera(spec, "front", np.array([0.85, -1.2, 1.85]), np.array([-0.05, 0.0, 1.3]))
-    return Scene(spec, ee_site="pitcher_site"), ball_names
+    return Scene(spec, ee_site="pitcher_site", payload_bodies=("pitcher",)), ball_names

@@ -42,7 +42,7 @@ import torch
 
 from oscar.controllers.rotations import quat_to_matrix
 from oscar.robot.panda import PandaConfig
-from oscar.tasks.base import EnvConfig, Scene, TaskEnv
+from oscar.tasks.base import EnvConfig, Scene, TaskEnv, env_device
 from oscar.tasks.push.config import PushTaskConfig, push_config
 from oscar.tasks.push.geometry import (
     ARM_BODIES,
@@ -120,25 +120,28 @@ class PushEnv(TaskEnv):
         task = task or push_config("train")
         if task.num_tiles < 1 or task.path_width <= 0:
             raise ValueError("a push path needs a positive tile width and at least one tile")
-        self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64)
+        dev = env_device(cfg)
+        self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64, device=dev)
         n, tiles = cfg.num_envs, task.num_tiles
-        gen = torch.Generator().manual_seed(cfg.seed + 7919)  # the per-env puck sizes
+        f64, i64 = {"dtype": torch.float64, "device": dev}, {"dtype": torch.long, "device": dev}
+        gen = torch.Generator().manual_seed(cfg.seed + 7919)  # the per-env puck sizes (CPU)
         sizes = torch.linspace(task.puck_size.low, task.puck_size.high, n, dtype=torch.float64)
-        self.puck_size = sizes[torch.randperm(n, generator=gen)] if n > 1 else sizes.clone()
+        sizes = sizes[torch.randperm(n, generator=gen)] if n > 1 else sizes.clone()
+        self.puck_size = sizes.to(dev)
         """(N,) m puck size s per env (radius s/2, height 0.4 s), fixed for the env's life."""
         self.puck_radius = 0.5 * self.puck_size
         self.puck_half_height = 0.2 * self.puck_size
-        self.cells = torch.zeros(n, tiles, 2, dtype=torch.long)
+        self.cells = torch.zeros(n, tiles, 2, **i64)
         """(N, L, 2) (row, col) cells of each env's path."""
-        self.tile_pos = torch.zeros(n, tiles, 3, dtype=torch.float64)
+        self.tile_pos = torch.zeros(n, tiles, 3, **f64)
         """(N, L, 3) m world centres of each env's path tiles, in path order."""
-        self.tile_index = torch.zeros(n, dtype=torch.long)
+        self.tile_index = torch.zeros(n, **i64)
         """(N,) tiles reached so far (the current target tile's index)."""
-        self.puck_mass = torch.ones(n, dtype=torch.float64)
-        self.puck_mu = torch.ones(n, dtype=torch.float64)
-        self.path_mu = torch.ones(n, dtype=torch.float64)
-        self.weight_mass = torch.ones(n, dtype=torch.float64)
-        self.path_dir = path_direction(task)
+        self.puck_mass = torch.ones(n, **f64)
+        self.puck_mu = torch.ones(n, **f64)
+        self.path_mu = torch.ones(n, **f64)
+        self.weight_mass = torch.ones(n, **f64)
+        self.path_dir = path_direction(task).to(dev)
         """(3,) the path frame's x axis in the world (along the incline)."""
         self.reward_terms = push_reward_terms(task)
         """The reward's named terms."""
@@ -153,17 +156,19 @@ class PushEnv(TaskEnv):
         t, be, n, gen = self.task, self.backend, env_ids.numel(), self.generator
         if n == 0:
             return
-        m = be.model
-        # path
+        m, dev = be.model, self.device
+        # path (every draw on the CPU, from the env's generator, then moved to the device)
         cells = sample_bend_paths(t.rows, t.cols, t.bend_size, n, gen)
         pos = tile_centers(t, cells)
+        cells, pos = cells.to(dev), pos.to(dev)
         self.cells[env_ids], self.tile_pos[env_ids] = cells, pos
-        tile_bodies = torch.tensor([m.body(f"tile{i}").id for i in range(t.num_tiles)])
+        tile_ids = [m.body(f"tile{i}").id for i in range(t.num_tiles)]
+        tile_bodies = torch.tensor(tile_ids, device=dev)
         be.model_field("body_pos")[env_ids[:, None], tile_bodies[None, :]] = pos
         self.tile_index[env_ids] = 0
         # frictions: the puck-tile contact takes the mean of the two (see the scene's docstring)
-        self.puck_mu[env_ids] = puck_mu = t.puck_friction.sample((n,), gen)
-        self.path_mu[env_ids] = path_mu = t.path_friction.sample((n,), gen)
+        self.puck_mu[env_ids] = puck_mu = t.puck_friction.sample((n,), gen).to(dev)
+        self.path_mu[env_ids] = path_mu = t.path_friction.sample((n,), gen).to(dev)
         be.set_geom_friction(env_ids, "puck_geom", puck_mu)
         for i in range(t.num_tiles):
             be.set_geom_friction(env_ids, f"tile{i}_geom", 0.5 * (puck_mu + path_mu))
@@ -175,7 +180,7 @@ class PushEnv(TaskEnv):
         be.model_field("geom_rbound")[env_ids, gid] = torch.sqrt(radius**2 + half_h**2)
         aabb = be.model_field("geom_aabb")
         aabb[env_ids, gid, 3:] = torch.stack((radius, radius, half_h), dim=-1)
-        density = t.puck_density.sample((n,), gen)
+        density = t.puck_density.sample((n,), gen).to(dev)
         mass = density * math.pi * radius**2 * 2 * half_h
         self.puck_mass[env_ids] = mass
         side = mass * (3 * radius**2 + (2 * half_h) ** 2) / 12  # solid cylinder about its centre
@@ -183,11 +188,11 @@ class PushEnv(TaskEnv):
         be.model_field("body_inertia")[env_ids, bid] = torch.stack(
             (side, side, 0.5 * mass * radius**2), dim=-1
         )
-        self.weight_mass[env_ids] = weight = t.weight_mass.sample((n,), gen)
+        self.weight_mass[env_ids] = weight = t.weight_mass.sample((n,), gen).to(dev)
         be.set_body_mass(env_ids, "weight", weight)
         be.commit_model(env_ids)  # the constants of the new masses, before placing the puck
         # puck placement on the start platform
-        u = 2 * torch.rand(n, 3, generator=gen, dtype=torch.float64) - 1
+        u = (2 * torch.rand(n, 3, generator=gen, dtype=torch.float64) - 1).to(dev)
         top = START_PLATFORM_POS[2] + PLATFORM_HALF[2]
         xyz = torch.stack(
             (
@@ -206,7 +211,7 @@ class PushEnv(TaskEnv):
     def current_target(self) -> torch.Tensor:
         """(N, 3) m the current target: the centre of the next tile to reach, or one tile past the
         last once all are reached."""
-        rows = torch.arange(self.num_envs)
+        rows = torch.arange(self.num_envs, device=self.device)
         last = self.task.num_tiles - 1
         tile = self.tile_pos[rows, self.tile_index.clamp(max=last)]
         beyond = self.tile_pos[:, last] + self.task.path_width * self.path_dir

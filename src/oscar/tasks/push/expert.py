@@ -100,31 +100,31 @@ class PushExpert:
 
     def __init__(self, env: PushEnv, config: PushExpertConfig | None = None):
         self.config = config or PushExpertConfig()
-        n = env.num_envs
-        self.leg = torch.zeros(n, dtype=torch.long)
+        n, dev = env.num_envs, env.device
+        self.leg = torch.zeros(n, dtype=torch.long, device=dev)
         """(N,) the leg each env pushes along (0 to 3)."""
-        self.mode = torch.full((n,), MOVE, dtype=torch.long)
+        self.mode = torch.full((n,), MOVE, dtype=torch.long, device=dev)
         """(N,) MOVE, DESCEND or PUSH."""
-        self.side = torch.zeros(n, dtype=torch.float64)
+        self.side = torch.zeros(n, dtype=torch.float64, device=dev)
         """(N,) +-1 the first leg's direction in y."""
-        self.boost = torch.zeros(n, dtype=torch.float64)
+        self.boost = torch.zeros(n, dtype=torch.float64, device=dev)
         """(N,) m extra push depth of a stuck puck."""
         self._prev = env.backend.body_pos("puck").clone()
         # tool pointing straight down, faces along x and y: 180 deg about y (the default pose's
         # orientation is this, tilted by 18 deg about y)
-        self.quat = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=torch.float64)
+        self.quat = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=torch.float64, device=dev)
 
     def legs(self, env: PushEnv) -> tuple[torch.Tensor, torch.Tensor]:
         """Each env's legs: end points (N, 4, 3) and unit directions (N, 4, 3), world frame."""
         t, c = env.task, self.config
-        n, rows = env.num_envs, torch.arange(env.num_envs)
+        n, rows = env.num_envs, torch.arange(env.num_envs, device=env.device)
         first, last = env.tile_pos[:, 0], env.tile_pos[:, -1]
         # the bend row's first cell ends the first column run, its last one the bend
         corner_index = (env.cells[:, :, 1] == env.cells[:, :1, 1]).sum(dim=1) - 1
         corner = env.tile_pos[rows, corner_index]
         turn = env.tile_pos[rows, corner_index + t.bend_size]
         x_dir = env.path_dir.expand(n, 3)
-        y_dir = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+        y_dir = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64, device=env.device)
         # on the start platform, behind its edge, in line with the start column
         line = first - (0.5 * t.path_width + c.line_setback) * x_dir
         line_dir = self.side[:, None] * y_dir
@@ -137,7 +137,7 @@ class PushExpert:
     def __call__(self, env: PushEnv) -> torch.Tensor:
         """(N, A) the normalized OSC command of this step."""
         be, c = env.backend, self.config
-        n, rows = env.num_envs, torch.arange(env.num_envs)
+        n, rows = env.num_envs, torch.arange(env.num_envs, device=env.device)
         fresh = env.episode_length_buf == 0
         self.leg[fresh], self.mode[fresh], self.boost[fresh] = 0, MOVE, 0.0
         line_y = env.tile_pos[:, 0, 1]
@@ -210,7 +210,7 @@ class PushExpert:
         # turn the weight so that its face pushes along u: the face's normal is the contact's
         yaw = torch.atan2(e[:, 0] * u[:, 1] - e[:, 1] * u[:, 0], (e[:, :2] * u[:, :2]).sum(-1))
         yaw = yaw.clamp(-c.max_yaw, c.max_yaw)
-        turn = torch.zeros(n, 3, dtype=torch.float64)
+        turn = torch.zeros(n, 3, dtype=torch.float64, device=env.device)
         turn[:, 2] = yaw
         goal_quat = quat_mul(quat_from_rotvec(turn), self.quat.expand(n, 4))
         delta_rot = orientation_error(goal_quat, be.ee_quat)

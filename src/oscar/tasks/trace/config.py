@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from typing import Literal
 
+from oscar.robot.payloads import ORIGINAL_SLICES
 from oscar.sim.randomization import Range, fixed, joint_randomization
 from oscar.tasks.base import TaskConfig
 from oscar.tasks.trace.paths import CircleConfig, CursiveConfig, PathConfig, SquareConfig, Workspace
@@ -27,6 +30,18 @@ class TraceTaskConfig(TaskConfig):
     """m wall, base and lid thickness."""
     pitcher_mass: float = 0.5
     """kg pitcher mass."""
+    pitcher_slices: int = 16
+    """Wall boxes of the pitcher's collision shape, a 16-gon (the original's 32: `legacy_scene`);
+    its mass distribution is the original's 32-box one whatever the count (`attach_pitcher`'s
+    `mass_slices`). The ball's centre reaches 2 % further into the corners than toward a wall
+    (1 / cos(pi / 16)). Fewer boxes are cheaper to test and touch, and change the ball's motion
+    more (tests/tasks/test_scene_physics.py bounds the torques that hold a trajectory against
+    the legacy scene's; docs/results/notes.md, "Cheaper scenes", has the speed and the torque
+    differences of 8, 12 and 16 boxes)."""
+    ball_contacts: Literal["pitcher", "all"] = "pitcher"
+    """What the ball is tested against: "pitcher", the parts of the closed pitcher only (the one
+    thing it can touch: `CARGO_BIT`); "all", every geom of the world and the arm (the legacy
+    scene, where every such test finds nothing)."""
     ball_radius: float = 0.04
     """m radius of the free ball inside."""
     ball_density: Range = field(default_factory=lambda: Range(500.0, 5000.0))
@@ -56,3 +71,9 @@ def trace_config(distribution: str = "train") -> TraceTaskConfig:
     raise ValueError(
         f"unknown trace distribution {distribution!r}; valid: ['train', 'zero_shot', 'finetune']"
     )
+
+
+def legacy_scene(task: TraceTaskConfig) -> TraceTaskConfig:
+    """A copy of `task` whose scene is built as before the cheaper pieces: the original's 32 wall
+    boxes, the ball tested against every geom (bit for bit the earlier scene)."""
+    return dataclasses.replace(task, pitcher_slices=ORIGINAL_SLICES, ball_contacts="all")

@@ -26,7 +26,7 @@ import torch
 
 from oscar.controllers.rotations import quat_to_matrix
 from oscar.robot.panda import PandaConfig
-from oscar.tasks.base import EnvConfig, Scene, TaskEnv
+from oscar.tasks.base import EnvConfig, Scene, TaskEnv, env_device
 from oscar.tasks.rewards import RewardTerm, axis_alignment, reward_terms, tanh_kernel
 from oscar.tasks.trace.config import TraceTaskConfig, trace_config
 from oscar.tasks.trace.paths import sample_paths
@@ -73,19 +73,20 @@ class TraceEnv(TaskEnv):
 
     def __init__(self, cfg: EnvConfig, task: TraceTaskConfig | None = None, dynamics=None):
         task = task or trace_config("train")
-        self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64)
-        n = cfg.num_envs
-        self.path_pos = torch.zeros(n, task.episode_length, 3, dtype=torch.float64)
+        dev = env_device(cfg)
+        self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64, device=dev)
+        n, f64 = cfg.num_envs, {"dtype": torch.float64, "device": dev}
+        self.path_pos = torch.zeros(n, task.episode_length, 3, **f64)
         """(N, L, 3) m each env's goal positions over the episode, world frame."""
-        self.path_quat = torch.zeros(n, task.episode_length, 4, dtype=torch.float64)
+        self.path_quat = torch.zeros(n, task.episode_length, 4, **f64)
         """(N, L, 4) each env's goal orientations over the episode."""
-        self.path_scale = torch.ones(n, task.episode_length, dtype=torch.float64)
+        self.path_scale = torch.ones(n, task.episode_length, **f64)
         """(N, L) each env's reward scale over the episode."""
-        self.ball_mass = torch.zeros(n, dtype=torch.float64)
+        self.ball_mass = torch.zeros(n, **f64)
         """(N,) kg this episode's ball mass (0 without payload)."""
-        self._err_sum = torch.zeros(n, dtype=torch.float64)
-        self._err_sq = torch.zeros(n, dtype=torch.float64)
-        self._err_steps = torch.zeros(n, dtype=torch.float64)
+        self._err_sum = torch.zeros(n, **f64)
+        self._err_sq = torch.zeros(n, **f64)
+        self._err_steps = torch.zeros(n, **f64)
         self.reward_terms = trace_reward_terms(task)
         """The reward's named terms."""
         super().__init__(cfg, task, dynamics)
@@ -98,21 +99,21 @@ class TraceEnv(TaskEnv):
     def _reset_task(self, env_ids: torch.Tensor) -> None:
         t = self.task
         path = sample_paths(t.path, env_ids.numel(), t.episode_length, self.generator, t.workspace)
-        self.path_pos[env_ids] = path.pos
-        self.path_quat[env_ids] = path.quat
-        self.path_scale[env_ids] = path.reward_scale
+        self.path_pos[env_ids] = path.pos.to(self.device)  # drawn on the CPU
+        self.path_quat[env_ids] = path.quat.to(self.device)
+        self.path_scale[env_ids] = path.reward_scale.to(self.device)
         for buf in (self._err_sum, self._err_sq, self._err_steps):
             buf[env_ids] = 0.0
         if t.payload:
-            density = t.ball_density.sample((env_ids.numel(),), self.generator)
+            density = t.ball_density.sample((env_ids.numel(),), self.generator).to(self.device)
             mass = density * (4.0 / 3.0) * math.pi * t.ball_radius**3
             self.ball_mass[env_ids] = mass
             self.backend.set_body_mass(env_ids, "ball", mass)
             self.backend.commit_model(env_ids)
             center = self.backend.site_pos("pitcher_site")[env_ids].clone()
-            quat = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=torch.float64).expand(
-                env_ids.numel(), 4
-            )
+            quat = torch.tensor(
+                [1.0, 0.0, 0.0, 0.0], dtype=torch.float64, device=self.device
+            ).expand(env_ids.numel(), 4)
             self.backend.set_free_body(env_ids, "ball", center, quat)
 
     # -- per step -----------------------------------------------------------------------------
@@ -120,7 +121,7 @@ class TraceEnv(TaskEnv):
         """Goal position (N, 3) m, orientation (N, 4) and reward scale (N,) at the episode step
         plus `offset` (clamped to the path), world frame."""
         index = (self.episode_length_buf + offset).clamp(0, self.task.episode_length - 1)
-        rows = torch.arange(self.num_envs)
+        rows = torch.arange(self.num_envs, device=self.device)
         return self.path_pos[rows, index], self.path_quat[rows, index], self.path_scale[rows, index]
 
     show_goal: bool = False

@@ -20,7 +20,7 @@ def trace_expert(env: TraceEnv, kp: float = 300.0) -> torch.Tensor:
     """
     be = env.backend
     index = env.episode_length_buf.clamp(max=env.task.episode_length - 2)
-    rows = torch.arange(env.num_envs)
+    rows = torch.arange(env.num_envs, device=env.device)
     now, nxt = env.path_pos[rows, index], env.path_pos[rows, index + 1]
     lead = 2.0 / math.sqrt(kp) * (nxt - now) / env.policy_dt
     delta_pos = nxt + lead - be.ee_pos

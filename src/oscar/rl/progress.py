@@ -1,0 +1,123 @@
+"""One line per training iteration on the terminal, built from the iteration's record.
+
+    trace_oscar_1  it 12/60  73,728 steps  1,930 steps/s  return -12.34  tracking 45.2 mm
+    H err 0.712  ETA 4m12s
+
+(one line): the run's name (its directory), iteration / total, env steps so far, steps per
+second of the iteration, the mean episode return, the task's metric (trace: the tracking error;
+push: completion; pour: the fill fraction), for OSCAR the learned mass matrix's relative error,
+and the time left at this session's mean iteration time. Fields a record lacks (no episode
+ended yet, no learned model) are left out. rsl_rl's own 30-line block per iteration is printed
+instead under `--verbose` (`set_verbose`); TensorBoard and `metrics.json` get everything
+either way (`oscar.rl.runner.RecordingLogger`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import sys
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+TASK_METRICS: dict[str, tuple[str, str]] = {
+    "Metric/tracking_error_mm": ("tracking", "{:.1f} mm"),
+    "Metric/completed": ("completed", "{:.2f}"),
+    "Metric/fill_fraction": ("fill", "{:.2f}"),
+}
+"""Record key -> (label, format) of each task's headline metric (trace, push, pour)."""
+
+_verbose = False
+
+
+def set_verbose(verbose: bool) -> None:
+    """Print rsl_rl's full block per iteration (True) or the one line (False, the default),
+    for the training runs of this process."""
+    global _verbose
+    _verbose = bool(verbose)
+
+
+def is_verbose() -> bool:
+    """Whether rsl_rl's block is printed instead of the line (`set_verbose`)."""
+    return _verbose
+
+
+def format_duration(seconds: float) -> str:
+    """`1h02m`, `4m12s` or `37s`."""
+    s = max(int(round(seconds)), 0)
+    hours, rest = divmod(s, 3600)
+    minutes, secs = divmod(rest, 60)
+    if hours:
+        return f"{hours}h{minutes:02d}m"
+    return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
+
+
+def eta_seconds(records: Sequence[dict[str, Any]], start: int, total: int) -> float | None:
+    """Seconds left for the iterations after the last record, up to `total`, at the mean time
+    (collect + learn) of the records of iterations >= `start` (this session's); None without
+    such a record."""
+    session = [r for r in records if r["iteration"] >= start]
+    if not session:
+        return None
+    mean = sum(r["collect_s"] + r["learn_s"] for r in session) / len(session)
+    return mean * max(total - (session[-1]["iteration"] + 1), 0)
+
+
+def progress_line(
+    record: dict[str, Any], total: int, eta_s: float | None = None, name: str | None = None
+) -> str:
+    """The line of one iteration's record (`RecordingLogger`'s: "iteration" from 0,
+    "env_steps", "steps_per_s", optional "mean_return", task metrics and "model/H_rel_err")."""
+    fields = [name] if name else []
+    width = len(str(total))
+    fields += [
+        f"it {record['iteration'] + 1:>{width}}/{total}",
+        f"{record['env_steps']:,} steps",
+        f"{record['steps_per_s']:,.0f} steps/s",
+    ]
+    if "mean_return" in record:
+        fields.append(f"return {record['mean_return']:.2f}")
+    for key, (label, fmt) in TASK_METRICS.items():
+        if key in record:
+            fields.append(f"{label} {fmt.format(record[key])}")
+    if "model/H_rel_err" in record:
+        fields.append(f"H err {record['model/H_rel_err']:.3f}")
+    if eta_s is not None:
+        fields.append(f"ETA {format_duration(eta_s)}")
+    return "  ".join(fields)
+
+
+@contextlib.contextmanager
+def rsl_rl_block() -> Iterator[None]:
+    """Around rsl_rl's `Logger.log`: what it prints goes to the terminal only under
+    `--verbose` (its TensorBoard writes happen either way)."""
+    if _verbose:
+        yield
+        return
+    with contextlib.redirect_stdout(io.StringIO()):
+        yield
+
+
+def print_progress(
+    record: dict[str, Any],
+    records: Sequence[dict[str, Any]],
+    start: int,
+    total: int,
+    name: str | None = None,
+) -> None:
+    """Print an iteration's line (not under `--verbose`, where rsl_rl's block says it)."""
+    if not _verbose:
+        print(progress_line(record, total, eta_seconds(records, start, total), name),
+              file=sys.stdout, flush=True)  # fmt: skip
+
+
+__all__ = [
+    "TASK_METRICS",
+    "eta_seconds",
+    "format_duration",
+    "is_verbose",
+    "print_progress",
+    "progress_line",
+    "rsl_rl_block",
+    "set_verbose",
+]
