@@ -4,6 +4,7 @@ dynamics step runs once per minibatch, on exactly that minibatch's samples; what
 the runner is built."""
 
 import copy
+import dataclasses
 
 import pytest
 import torch
@@ -105,3 +106,24 @@ def test_a_window_length_mismatch_is_an_error_at_construction():
     learner = DynamicsLearner(DynamicsModel(short))  # ... and a learner reading 10
     with pytest.raises(ValueError, match=f"windows of {T} steps, but .* reads 10"):
         OscarRunner(setup.env, to_rsl_rl_dict(cfg), None, dynamics_learner=learner)
+
+
+def test_the_update_runs_on_its_own_thread_count_and_restores_the_callers():
+    cfg = dataclasses.replace(config("osc"), update_threads=1)
+    assert to_rsl_rl_dict(cfg)["algorithm"]["update_threads"] == 1
+    assert "update_threads" not in to_rsl_rl_dict(config("osc"))["algorithm"]  # rsl_rl's PPO too
+    _, runner = filled_runner("osc")
+    runner.alg.update_threads = 1
+    seen = []
+    step = runner.alg.ppo_step
+    runner.alg.ppo_step = lambda batch: seen.append(torch.get_num_threads()) or step(batch)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        runner.alg.update()
+        assert set(seen) == {1} and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(previous)
+    with pytest.raises(ValueError, match="update_threads"):
+        OscarRunner(runner.env, {**to_rsl_rl_dict(cfg), "algorithm": {
+            **to_rsl_rl_dict(cfg)["algorithm"], "update_threads": -1}}, None)  # fmt: skip

@@ -143,10 +143,10 @@ class TrainConfig:
     update_threads: int | None = None
     """Torch threads of the update phase alone (PPO's and the dynamics steps, while the
     simulator is idle: `OscarPPO.update_threads`); 0: every CPU this process may run on; None:
-    `torch_threads`. Every CPU pays on a machine nothing else uses and costs twice the time
-    when another process competes for the cores (docs/results/notes.md, "Torch threads on a
-    shared CPU"). A run is bit-reproducible for a given thread count. Configs saved before this
-    field load with None."""
+    `torch_threads`. Every CPU pays only on a machine nothing else uses: a process competing
+    for the cores makes torch's OpenMP workers wait on each other (docs/results/notes.md, "Torch
+    threads on a shared CPU"). A run is bit-reproducible for a given thread count. Configs saved
+    before this field load with None."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
 

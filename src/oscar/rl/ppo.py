@@ -17,7 +17,7 @@ tests/rl/test_ppo.py checks that without a learner `OscarPPO.update` is rsl_rl's
 The minibatches are rsl_rl's (`RolloutStorage.mini_batch_generator`: the same shuffle, drawn
 from torch's generator at the start), gathered from the storage with only the observation
 groups the update reads: the actor's and the critic's, and the dynamics group only with a
-learner (its 731 columns per sample are most of what a minibatch would copy).
+learner (its history windows are most of what a minibatch would copy).
 
 Threads: the update runs while the simulator is idle, on `update_threads` torch threads (0:
 every CPU this process may run on), and restores the caller's count after; the env steps run

@@ -3,10 +3,12 @@
 World frame, m (the original's numbers): a table 0.6 x 0.6 x 0.05 centred at (0, 0, 1.0), top at
 z = 1.025; the robot on a stand 0.2 x 0.2 x 0.25 centred at (-0.5, 0, 1.15)
 (`oscar.tasks.scene.add_stand`), base at (-0.45, 0, 1.275). The open pitcher hangs off the
-flange by its side (`oscar.robot.payloads.attach_pitcher`); the cup (`oscar.tasks.pour.cup`) is
-compiled at the middle of its size ranges on the table (resets resize and place it); the balls
-lie apart on the floor until a reset packs them into the pitcher. The task's constraint solver
-and its settings are the scene's options; the default camera `front` looks at the table.
+flange by its side (`oscar.robot.payloads.attach_pitcher`), its wall of `pitcher_slices` boxes
+(12; the original's 32 in `legacy_scene`) with the original's mass distribution; the cup
+(`oscar.tasks.pour.cup`) is compiled at the middle of its size ranges on the table (resets
+resize and place it); the balls lie apart on the floor until a reset packs them into the
+pitcher. The task's constraint solver and its settings are the scene's options; the default
+camera `front` looks at the table.
 """
 
 from __future__ import annotations
