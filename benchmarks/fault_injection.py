@@ -49,6 +49,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from oscar.rl.runs import event_scalars
+
 ENVS, ITERATIONS, SAVE_INTERVAL = 16, 4, 2
 """Each run: 16 envs, 4 iterations, checkpoints at iterations 0 and 2 and the last (3)."""
 STEPS, UPDATES = 32, 16
@@ -133,19 +135,6 @@ def records(run: Path) -> list[dict]:
             for r in json.loads((run / "metrics.json").read_text())]  # fmt: skip
 
 
-def scalars(run: Path) -> list[tuple[str, int, float]]:
-    """The TensorBoard scalars on the iteration axis but timings, duplicates kept."""
-    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
-
-    out = []
-    for path in sorted(run.glob("events.out.tfevents.*")):
-        for event in EventFileLoader(str(path)).Load():
-            for v in event.summary.value:
-                if not v.tag.startswith("Perf/") and not v.tag.endswith("/time"):
-                    out.append((v.tag, event.step, v.simple_value))
-    return sorted(out)
-
-
 def leftovers(run: Path, ref: Path) -> list[str]:
     """Files in `run` that the uninterrupted `ref` does not have (event files aside)."""
     names = {p.name for p in ref.iterdir()}
@@ -198,7 +187,7 @@ def faulted(kind: str, controller: str, ref: Path, work: Path, rng: random.Rando
         return row
     last = f"model_{ITERATIONS - 1}.pt"
     row["bit"] = equal(checkpoint(run / last), checkpoint(ref / last))
-    row["metrics"] = records(run) == records(ref) and scalars(run) == scalars(ref)
+    row["metrics"] = records(run) == records(ref) and event_scalars(run) == event_scalars(ref)
     row["left"] = leftovers(run, ref)
     return row
 

@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from oscar.cli import main
+from oscar.rl.runs import event_scalars
 
 TIMEOUT = 240.0
 """Seconds any one subprocess or wait may take before the test fails."""
@@ -86,20 +87,6 @@ def records(run: Path) -> list[dict]:
             for r in json.loads((run / "metrics.json").read_text())]  # fmt: skip
 
 
-def scalars(run: Path) -> list[tuple[str, int, float]]:
-    """Every TensorBoard scalar of the run on the iteration axis but timings, as (tag, step,
-    value), in the order of the files (duplicates kept)."""
-    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
-
-    out = []
-    for path in sorted(run.glob("events.out.tfevents.*")):
-        for event in EventFileLoader(str(path)).Load():
-            for v in event.summary.value:
-                if not v.tag.startswith("Perf/") and not v.tag.endswith("/time"):
-                    out.append((v.tag, event.step, v.simple_value))
-    return sorted(out)
-
-
 def same(a, b, where: str = "") -> None:
     """Assert two checkpoint contents are equal, bit for bit."""
     if isinstance(a, dict):
@@ -133,9 +120,9 @@ def assert_resumed_exactly(run: Path, ref: Path, extra: tuple[str, ...] = ()) ->
     assert records(run) == records(ref)
     assert [r["env_steps"] for r in records(run)] == [512, 1024, 1536]
     assert "mean_return" in records(ref)[2]
-    tb = scalars(run)
+    tb = event_scalars(run)
     assert len({(t, s) for t, s, _ in tb}) == len(tb), "a step logged twice"
-    assert tb == scalars(ref)
+    assert tb == event_scalars(ref)
     left = sorted(p.name for p in run.iterdir() if p.name.startswith("."))
     assert left == [], left
     assert {p.name for p in run.glob("model_*.pt")} == {p.name for p in ref.glob("model_*.pt")

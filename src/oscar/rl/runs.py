@@ -181,6 +181,21 @@ def truncate_events(run_dir: str | os.PathLike, iterations: int) -> None:
             atomic_write(path, lambda tmp, blob=blob: Path(tmp).write_bytes(blob))
 
 
+def event_scalars(run_dir: str | os.PathLike) -> list[tuple[str, int, float]]:
+    """The run's TensorBoard scalars on the iteration axis as sorted (tag, step, value), without
+    the timings ("Perf/…", "…/time"); duplicates are kept, so a resume that logged an
+    iteration twice shows."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+
+    out = []
+    for path in sorted(Path(run_dir).glob(EVENTS_GLOB)):
+        for event in EventFileLoader(str(path)).Load():
+            for v in event.summary.value:
+                if not v.tag.startswith("Perf/") and not v.tag.endswith("/time"):
+                    out.append((v.tag, event.step, v.simple_value))
+    return sorted(out)
+
+
 def remove_temporaries(run_dir: str | os.PathLike) -> list[Path]:
     """Remove the temporary files of saves that were killed (`oscar.files.remove_temporaries`),
     also those of the `mkstemp` names of earlier versions (`.model_3.pt.k2j4_x9a`) of the
