@@ -4,6 +4,7 @@ oscar pretrain [--preset quick]                         task-agnostic DeLaN pret
 oscar train --task trace --controller oscar --pretrained RUN
 oscar finetune RUN --distribution finetune --num-envs 4
 oscar eval RUN --distribution zero_shot --episodes 40 [--video out.mp4]
+oscar release RUN --out models/NAME [--command "..."]   weights, config and versions of a run
 oscar demo                                              simulator and tracing demos
 oscar experiment list|run|status|report                 grids of the above (oscar.experiments)
 
@@ -138,10 +139,10 @@ class FinetuneArgs:
 
 @dataclass
 class EvalArgs:
-    """Evaluate a run's deterministic policy; writes <run>/eval.json."""
+    """Evaluate a run's deterministic policy; writes <run>/eval.json (or --eval-file)."""
 
     run: tyro.conf.Positional[str]
-    """The run directory."""
+    """The run directory, or a released model directory (`oscar release`, models/)."""
     distribution: str = "train"
     """Distribution to evaluate on (train, zero_shot, finetune)."""
     episodes: int = 40
@@ -154,6 +155,24 @@ class EvalArgs:
     """Simulator backend: cpu or warp (the run's if not given)."""
     device: str | None = None
     """Device: cpu, cuda or cuda:<index> (the run's if not given)."""
+    eval_file: str | None = None
+    """Add the results to this JSON file instead of <run>/eval.json (e.g. to leave a committed
+    released directory unchanged)."""
+
+
+@dataclass
+class ReleaseArgs:
+    """Release a trained run: its latest checkpoint without optimizer or env state (model.pt),
+    its config, versions, evaluations and the command that made it, in a new directory that
+    `oscar eval` and `oscar finetune` take as they take a run (`oscar.rl.release`)."""
+
+    run: tyro.conf.Positional[str]
+    """The run directory."""
+    out: str
+    """The released directory (new or empty), e.g. models/trace_oscar."""
+    command: str | None = None
+    """The command that made the run, for COMMAND and README.md ("not recorded" if not
+    given)."""
 
 
 def pretrain(args: PretrainArgs) -> None:
@@ -241,14 +260,28 @@ def evaluate_cmd(args: EvalArgs) -> None:
 
     _at_least(("--episodes", args.episodes, 1), ("--num-envs", args.num_envs, 1))
     load_config(args.run)  # a run directory with a config that loads
-    if os.path.exists(os.path.join(args.run, EVAL_FILE)):
-        read_json(os.path.join(args.run, EVAL_FILE))  # parses, so the results can be added
+    results = args.eval_file or os.path.join(args.run, EVAL_FILE)
+    if os.path.exists(results):
+        read_json(results)  # parses, so the results can be added
+    elif args.eval_file is not None:
+        check_file_path(args.eval_file, "--eval-file")
     if args.video is not None:
         check_file_path(args.video, "--video")
 
     summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video,
-                       backend=args.backend, device=args.device)  # fmt: skip
+                       backend=args.backend, device=args.device, eval_file=args.eval_file)  # fmt: skip
     print(json.dumps(summary, indent=2))
+
+
+def release(args: ReleaseArgs) -> None:
+    from oscar.rl.release import release_run
+    from oscar.rl.runs import RELEASED_MODEL
+
+    out = release_run(args.run, args.out, args.command)
+    sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
+    listed = ", ".join(f"{name} ({size / 1e6:.2f} MB)" if name == RELEASED_MODEL else name
+                       for name, size in sizes.items())  # fmt: skip
+    print(f"released {args.run} to {out}: {listed}; {sum(sizes.values()) / 1e6:.2f} MB in all")
 
 
 def quick(cfg) -> None:
@@ -392,6 +425,7 @@ COMMANDS = {  # name: (options, job)
     "train": (TrainArgs, train_cmd),
     "finetune": (FinetuneArgs, finetune),
     "eval": (EvalArgs, evaluate_cmd),
+    "release": (ReleaseArgs, release),
     "demo": (HoldPoseDemoConfig, demo),
     "quick": (QuickConfig, quick),
     "experiment": (ExperimentArgs, experiment),

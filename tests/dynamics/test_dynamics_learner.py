@@ -1,6 +1,7 @@
 """The learner: loss decreases, checkpoints restore exactly, freezing, masking, normalization."""
 
 import copy
+import math
 
 import pytest
 import torch
@@ -159,3 +160,58 @@ def test_compiled_loss_matches_eager(make_model, random_states):
         assert a["loss"] == pytest.approx(b["loss"], rel=1e-5)
     for p, r in zip(eager.model.parameters(), comp.model.parameters(), strict=True):
         torch.testing.assert_close(p, r, rtol=1e-4, atol=1e-6)
+
+
+def test_steps_per_batch_is_that_many_updates_with_statistics_counted_once(
+    make_model, random_states
+):
+    """K steps per batch are K updates on it, each drawing its own subset; the normalization
+    statistics count the batch once."""
+    cfg = dict(lr=1e-3, normalize_joints=True, max_samples=48)
+    batch = batch_of(random_states)
+    multi = DynamicsLearner(make_model("base", dtype=torch.float32),
+                            LearnerConfig(**cfg, steps_per_batch=3))  # fmt: skip
+    single = DynamicsLearner(make_model("base", dtype=torch.float32), LearnerConfig(**cfg))
+    first = multi.update(batch)
+    outs = [single.update(batch) for _ in range(3)]
+    assert first == outs[0]  # the first step's losses
+    assert multi.updates == single.updates == 3
+    assert multi.stats["tau"].count == 48 and single.stats["tau"].count == 3 * 48  # subsets
+    # normalization aside (no statistics), the same three steps bit for bit
+    a = DynamicsLearner(make_model("base", dtype=torch.float32),
+                        LearnerConfig(lr=1e-3, max_samples=48, steps_per_batch=3))  # fmt: skip
+    b = DynamicsLearner(make_model("base", dtype=torch.float32),
+                        LearnerConfig(lr=1e-3, max_samples=48))  # fmt: skip
+    a.update(batch)
+    for _ in range(3):
+        b.update(batch)
+    for pa, pb in zip(a.model.parameters(), b.model.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    with pytest.raises(ValueError, match="steps_per_batch"):
+        LearnerConfig(steps_per_batch=0).validate()
+
+
+def test_cosine_decay_follows_its_closed_form_and_resumes(make_model, random_states):
+    """lr_k = lr0 (r + (1 - r) (1 + cos(pi k / K)) / 2), then r lr0; the step uses it; the
+    count is saved."""
+    lr0, r, K = 2e-3, 0.05, 8
+    cfg = LearnerConfig(lr=lr0, decay_updates=K, final_lr_fraction=r)
+    learner = DynamicsLearner(make_model("base", dtype=torch.float32), cfg)
+    batch = batch_of(random_states)
+    used = []
+    for k in range(K + 3):
+        expected = lr0 * (r + (1 - r) * 0.5 * (1 + math.cos(math.pi * min(k, K) / K)))
+        assert learner.learning_rate() == pytest.approx(expected, rel=1e-12)
+        learner.update(batch)
+        used.append(learner.optimizer.param_groups[0]["lr"])
+    assert used[0] == pytest.approx(lr0) and used[K // 2] == pytest.approx(lr0 * (1 + r) / 2)
+    assert used[-1] == pytest.approx(r * lr0)
+    twin = DynamicsLearner(make_model("base", dtype=torch.float32), cfg)
+    twin.load_state_dict(learner.state_dict())
+    assert twin.learning_rate() == learner.learning_rate() == pytest.approx(r * lr0)
+    constant = DynamicsLearner(make_model("base", dtype=torch.float32), LearnerConfig(lr=lr0))
+    for _ in range(3):
+        constant.update(batch)
+    assert constant.learning_rate() == constant.optimizer.param_groups[0]["lr"] == lr0
+    with pytest.raises(ValueError, match="final_lr_fraction"):
+        LearnerConfig(final_lr_fraction=1.5).validate()

@@ -20,7 +20,6 @@ CONSTRAINT_KEYS`), indexed per key.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from typing import Protocol
 
 import torch
 
-from oscar.dynamics.learner import Batch, DynamicsLearner, LearnerConfig
+from oscar.dynamics.learner import Batch, DynamicsLearner, LearnerConfig, cosine_lr
 from oscar.dynamics.model import DynamicsModel
 
 
@@ -80,12 +79,6 @@ class FitResult:
     """Wall-clock time of the fit, s."""
     losses: dict[str, float]
     """The last step's losses (`DynamicsLearner.update`)."""
-
-
-def cosine_lr(lr0: float, fraction: float, final_fraction: float) -> float:
-    """lr_0 (r + (1 - r) (1 + cos(pi f)) / 2) at f = `fraction` in [0, 1], r = `final_fraction`."""
-    f = min(max(fraction, 0.0), 1.0)
-    return lr0 * (final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * f)))
 
 
 def fit(

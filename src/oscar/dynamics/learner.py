@@ -18,7 +18,9 @@ original: unnormalized, so the 87 N m joints dominate) or, with `normalize_joint
 standard deviations of each target over all valid samples seen (saved with the learner).
 
 `DynamicsLearner.update(batch)` takes one Adam step (lr 1e-4, weight decay 1e-5, gradient
-norm clipped to 2: the original's) on the trainable parameters and returns the losses. A
+norm clipped to 2: the original's), or `steps_per_batch` of them, on the trainable parameters
+and returns the losses; the learning rate is constant (the original's) or decays on a cosine
+over `decay_updates` steps. A
 batch is a `DynamicsSample` (what the env records) or a mapping of the same tensors ("q", "qd",
 "qdd", "tau", optional "history" and "mask"). `OscarPPO` calls `update` once per PPO minibatch;
 `oscar.dynamics.fit` calls it in a loop over a dataset, with a decaying learning rate.
@@ -29,6 +31,7 @@ its own module (the Panda's: `oscar.robot.panda.VELOCITY_LIMIT`, passed by the r
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -75,6 +78,16 @@ class LearnerConfig:
     the static world (the batch's `CONSTRAINT_KEYS`): the limit's or the contact's force is
     not in the applied torque the model is fitted to (how many there are: docs/results/notes.md,
     "Dynamics samples under a constraint"). False trains on them, as the original does."""
+    steps_per_batch: int = 1
+    """Optimizer steps `update` takes on each batch it is given (the original: 1). Each step
+    draws its own `max_samples` subset."""
+    decay_updates: int | None = None
+    """Optimizer steps over which the learning rate decays on a cosine from `lr` to
+    `final_lr_fraction` times it, staying there after (`cosine_lr`); None: a constant `lr`
+    (the original)."""
+    final_lr_fraction: float = 0.01
+    """Learning rate at the end of the decay, as a fraction of `lr` (`oscar.dynamics.fit`'s
+    default)."""
     compile: bool = False
     """Run the loss (model forward and derivatives) through `torch.compile`: faster per step on
     the CPU, after a compile per new batch shape (docs/results/notes.md, "Learned-dynamics
@@ -87,6 +100,12 @@ class LearnerConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.max_samples is not None and self.max_samples < 1:
             raise ValueError(f"max_samples must be >= 1 or None, got {self.max_samples}")
+        if self.steps_per_batch < 1:
+            raise ValueError(f"steps_per_batch must be >= 1, got {self.steps_per_batch}")
+        if not 0.0 <= self.final_lr_fraction <= 1.0:
+            raise ValueError(f"final_lr_fraction must be in [0, 1], got {self.final_lr_fraction}")
+        if self.decay_updates is not None and self.decay_updates < 1:
+            raise ValueError(f"decay_updates must be >= 1 or None, got {self.decay_updates}")
 
 
 def pretrain_learner_config(**overrides) -> LearnerConfig:
@@ -97,6 +116,13 @@ def pretrain_learner_config(**overrides) -> LearnerConfig:
     oscar.experiments.studies.delan_panda)."""
     kw = {"lr": 1e-2, "normalize_joints": True, "forward_weight": 0.1}
     return LearnerConfig(**{**kw, **overrides})
+
+
+def cosine_lr(lr0: float, fraction: float, final_fraction: float) -> float:
+    """lr_0 (r + (1 - r) (1 + cos(pi f)) / 2) at f = `fraction` clipped to [0, 1], r =
+    `final_fraction`: torch's CosineAnnealingLR in closed form, eta_min = r lr_0."""
+    f = min(max(fraction, 0.0), 1.0)
+    return lr0 * (final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * f)))
 
 
 class RunningMoments:
@@ -256,12 +282,30 @@ class DynamicsLearner:
         power = (p_err**2 / s_p).sum() / count
         return inv, fwd, power, w.mean()
 
+    def learning_rate(self) -> float:
+        """The learning rate of the next step: `lr`, or with a decay `cosine_lr` at
+        f = k / `decay_updates` for update k (`updates`, saved with the learner)."""
+        cfg = self.config
+        if cfg.decay_updates is None:
+            return cfg.lr
+        return cosine_lr(cfg.lr, self.updates / cfg.decay_updates, cfg.final_lr_fraction)
+
     def update(self, batch: Batch) -> dict[str, float]:
-        """One optimizer step on a batch; returns the losses (before the step) as floats."""
+        """`steps_per_batch` optimizer steps on a batch; returns the losses of the first (before
+        its step) as floats."""
         if self.optimizer is None:
             raise RuntimeError("every parameter of the model is frozen: nothing to update")
+        out: dict[str, float] = {}
+        for step in range(self.config.steps_per_batch):
+            losses = self._step(batch, update_stats=step == 0)  # each sample counted once
+            if step == 0:
+                out = losses
+        return out
+
+    def _step(self, batch: Batch, update_stats: bool) -> dict[str, float]:
+        assert self.optimizer is not None
         self.model.train()
-        terms = self.losses(batch, update_stats=True)
+        terms = self.losses(batch, update_stats=update_stats)
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
         if self.config.max_grad_norm > 0:
@@ -270,6 +314,10 @@ class DynamicsLearner:
             norm = torch.linalg.vector_norm(
                 torch.stack([p.grad.norm() for p in self.params if p.grad is not None])
             )
+        if self.config.decay_updates is not None:
+            lr = self.learning_rate()
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
         self.optimizer.step()
         self.updates += 1
         out = {k: float(v.detach()) for k, v in terms.items()}
@@ -330,6 +378,7 @@ __all__ = [
     "DynamicsLearner",
     "LearnerConfig",
     "RunningMoments",
+    "cosine_lr",
     "normalized_mse",
     "pretrain_learner_config",
     "relative_frobenius",

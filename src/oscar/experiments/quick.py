@@ -22,6 +22,7 @@ import torch
 
 from oscar.experiments.plots import learning_curves
 from oscar.files import write_json
+from oscar.rl.config import TrainConfig
 from oscar.rl.evaluate import evaluate
 from oscar.rl.phases import PRETRAIN_TASK, run_config
 from oscar.rl.runner import train as train_run
@@ -47,6 +48,12 @@ class QuickConfig:
     """Seed of every run."""
 
 
+def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
+    """The pipeline's pretraining run: the quick preset's pretraining at the pipeline's size."""
+    return run_config("quick", PRETRAIN_TASK, iterations=cfg.pretrain_iterations,
+                      num_envs=cfg.num_envs, seed=cfg.seed, run_dir=str(run_dir))  # fmt: skip
+
+
 def run_quick(cfg: QuickConfig) -> dict:
     """Run the pipeline; returns the comparison table."""
     start = time.time()
@@ -54,8 +61,7 @@ def run_quick(cfg: QuickConfig) -> dict:
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} exists and is not empty: remove it or pass another --out")
     base = dict(num_envs=cfg.num_envs, seed=cfg.seed)
-    pre = train_run(run_config("quick", PRETRAIN_TASK, iterations=cfg.pretrain_iterations,
-                               run_dir=str(out / "pretrain"), **base))  # fmt: skip
+    pre = train_run(pretrain_run_config(cfg, out / "pretrain"))
     runs = {
         "oscar": train_run(
             run_config(

@@ -89,6 +89,15 @@ class DynamicsTrainConfig:
     both tracked alike (`oscar.experiments.studies.residual_effect`)."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
+    steps_per_minibatch: int = 1
+    """Dynamics-learner steps on each PPO minibatch (the original: 1). Each step draws its own
+    `max_samples` subset. Configs saved before this field load with 1."""
+    lr_decay: bool = False
+    """Decay the dynamics learning rate on a cosine from `lr` to `final_lr_fraction` times it
+    over the run's dynamics steps (iterations x epochs x minibatches x steps_per_minibatch);
+    False: constant (the original). Configs saved before this field load with False."""
+    final_lr_fraction: float = 0.01
+    """The decayed learning rate's end, as a fraction of `lr` (with `lr_decay`)."""
     velocity_mask_scale: float = 10.0
     """Samples with a joint faster than this times the Panda's velocity limit are masked. The
     original masks at the limit itself (1.0) because PhysX clamps joint velocities there, so

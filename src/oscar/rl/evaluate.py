@@ -1,22 +1,42 @@
 """Evaluation of a trained run: the deterministic policy (the clipped action mean) for N
 episodes on a named distribution; metric mean and std over episodes and the return, written to
-the run's `eval.json` (one entry per distribution), optionally with a video of env 0.
+the run's `eval.json` (one entry per distribution; or another file, `eval_file`), optionally
+with a video of env 0. A released model directory (`oscar.rl.release`) evaluates as its run
+does: the same numbers for the same seed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDict
 
 from oscar.files import check_file_path, read_json, write_json
-from oscar.rl.runner import build_run
+from oscar.rl.config import TrainConfig
+from oscar.rl.runner import RunSetup, build_run
 from oscar.rl.runs import RunError, latest_checkpoint, load_config
 from oscar.tasks import distributions, run_episodes
 
 EVAL_FILE = "eval.json"
+
+
+def inference_policy(
+    setup: RunSetup, cfg: TrainConfig, checkpoint: str | Path
+) -> Callable[[TensorDict], torch.Tensor]:
+    """The deterministic policy of a checkpoint on a run's setup: the checkpoint's actor,
+    critic, observation normalizers and dynamics model loaded into `setup` (read on the CPU,
+    copied onto the env's device); returns `policy(obs) -> (N, A)`, the action mean clipped to
+    [-1, 1]."""
+    runner = setup.runner(cfg, log_dir=None)
+    runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
+                                           "iteration": False, "dynamics": True},
+                map_location="cpu")  # fmt: skip
+    actor = runner.get_inference_policy()
+    return lambda obs: actor(obs).clamp(-1.0, 1.0)
 
 
 def evaluate(
@@ -28,11 +48,13 @@ def evaluate(
     checkpoint: str | Path | None = None,
     backend: str | None = None,
     device: str | None = None,
+    eval_file: str | Path | None = None,
 ) -> dict[str, Any]:
     """Evaluate a run's latest (or a given) checkpoint; returns and records the results.
 
     Args:
-      run: the run directory.
+      run: the run directory, or a released model directory (`oscar.rl.release`: its
+        model.pt).
       distribution: the task distribution to evaluate on.
       episodes: episodes in total (spread over the envs, each env finishing whole episodes).
       num_envs: parallel envs (the original evaluates with 4).
@@ -40,8 +62,11 @@ def evaluate(
       checkpoint: a checkpoint file instead of the run's latest.
       backend, device: the simulator backend and device to evaluate on (the run's if None); a
         run trained on one device evaluates on any other.
+      eval_file: the JSON file the results are added to (None: the run's eval.json); e.g. to
+        leave a committed released directory as it is.
     """
     run_dir = Path(run)
+    file = Path(eval_file) if eval_file is not None else run_dir / EVAL_FILE
     cfg = load_config(run_dir)
     cfg = dataclasses.replace(cfg, **{k: v for k, v in (("backend", backend), ("device", device))
                                       if v is not None})  # fmt: skip
@@ -50,19 +75,17 @@ def evaluate(
                        f"{list(distributions(cfg.task))}")  # fmt: skip
     if episodes < 1 or num_envs < 1:
         raise RunError(f"episodes and num_envs must be at least 1, got {episodes}, {num_envs}")
-    if (run_dir / EVAL_FILE).is_file():
-        read_json(run_dir / EVAL_FILE)  # fails before the evaluation, not after it
+    if file.is_file():
+        read_json(file)  # fails before the evaluation, not after it
+    elif eval_file is not None:
+        check_file_path(file, "eval_file")
     if video is not None:
         check_file_path(video, "video")
     path = Path(checkpoint) if checkpoint else latest_checkpoint(run_dir)
     torch.manual_seed(cfg.seed)
     setup = build_run(cfg, num_envs=num_envs, distribution=distribution)
     env = setup.env
-    runner = setup.runner(cfg, log_dir=None)
-    runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                     "iteration": False, "dynamics": True},
-                map_location="cpu")  # fmt: skip
-    policy = runner.get_inference_policy()
+    policy = inference_policy(setup, cfg, path)
     recorder = None
     if video is not None:
         from oscar.sim.render import VideoRecorder
@@ -74,9 +97,7 @@ def evaluate(
         if recorder is not None and finished[0] == 0:  # env 0's first episode
             recorder.capture()
 
-    ran = run_episodes(
-        env, lambda e: policy(e.get_observations()).clamp(-1.0, 1.0), per_env, capture
-    )
+    ran = run_episodes(env, lambda e: policy(e.get_observations()), per_env, capture)
     results = {"return": ran.returns, **ran.metrics}
     summary: dict[str, Any] = {
         "checkpoint": str(path),
@@ -89,7 +110,6 @@ def evaluate(
     if recorder is not None:
         summary["video"] = str(recorder.save(video))
         recorder.close()
-    file = run_dir / EVAL_FILE
     table = read_json(file) if file.is_file() else {}  # read again: another eval may have added
     table[distribution] = summary
     write_json(file, table)

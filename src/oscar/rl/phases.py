@@ -146,12 +146,17 @@ def get_phase(name: str) -> Phase:
 
 # -- what a run builds and loads ------------------------------------------------------------------
 def learner_config(cfg: TrainConfig) -> LearnerConfig:
-    """The online learner of a run: the run's learning rate, loss normalization and subsampling;
-    samples faster than `velocity_mask_scale` times the Panda's velocity limit masked."""
+    """The online learner of a run: the run's learning rate (constant, or decaying over the
+    run's dynamics steps), steps per minibatch, loss normalization and subsampling; samples
+    faster than `velocity_mask_scale` times the Panda's velocity limit masked."""
     d = cfg.dynamics
     limit = tuple(d.velocity_mask_scale * v for v in VELOCITY_LIMIT.tolist())
+    steps = cfg.iterations * cfg.ppo.num_learning_epochs * cfg.ppo.num_mini_batches
     return LearnerConfig(lr=d.lr, normalize_joints=d.normalize_joints,
-                         max_samples=d.max_samples, velocity_limit=limit)  # fmt: skip
+                         max_samples=d.max_samples, velocity_limit=limit,
+                         steps_per_batch=d.steps_per_minibatch,
+                         decay_updates=steps * d.steps_per_minibatch if d.lr_decay else None,
+                         final_lr_fraction=d.final_lr_fraction)  # fmt: skip
 
 
 def build_dynamics(

@@ -6,6 +6,11 @@ scalars and rsl_rl's `git/` diff, checkpoints `model_<i>.pt` and `metrics.json` 
 iteration), all but the event files written atomically (`oscar.files`). An evaluation adds
 `eval.json`. While a process trains in it, the directory holds `.run.lock`.
 
+A released model directory (`oscar.rl.release`) is a run directory reduced to what evaluating
+and finetuning read: `config.json`, `versions.json` and one checkpoint without training state,
+`model.pt` (`RELEASED_MODEL`), in place of the `model_<i>.pt`. `load_checkpoint` reads it where
+a directory has no `model_<i>.pt`; no run trains in it (`RunLock` refuses it).
+
 Ownership: one process at a time trains in a run directory (`RunLock`). The lock is an
 exclusive `flock` on `.run.lock`, which holds the owner's pid and host; the system drops the
 lock when its owner exits, also when it is killed, so a dead owner's lock is taken over by the
@@ -44,6 +49,8 @@ LOCK_FILE = ".run.lock"
 """The lock file of a run directory (`RunLock`)."""
 EVENTS_GLOB = "events.out.tfevents.*"
 """TensorBoard's event files."""
+RELEASED_MODEL = "model.pt"
+"""The checkpoint of a released model directory (module docstring)."""
 
 
 class RunError(UserError):
@@ -91,14 +98,23 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return state
 
 
+def is_released(run_dir: str | os.PathLike) -> bool:
+    """Whether `run_dir` is a released model directory: its checkpoint is `model.pt`
+    (`RELEASED_MODEL`), and it has no `model_<i>.pt`."""
+    return (Path(run_dir) / RELEASED_MODEL).is_file() and not checkpoints(run_dir)
+
+
 def load_checkpoint(
     run_dir: str | os.PathLike, required: bool = True
 ) -> tuple[Path, dict[str, Any]] | None:
-    """The run's newest intact checkpoint and its contents. Unreadable newer ones are skipped
-    with a warning that names them. None if there is none and not `required`; else a
-    RunError."""
+    """The run's newest intact checkpoint and its contents (a released model directory's
+    `model.pt`). Unreadable newer ones are skipped with a warning that names them. None if
+    there is none and not `required`; else a RunError."""
     bad = []
-    for path in reversed(checkpoints(run_dir)):
+    found = checkpoints(run_dir)
+    if not found and (Path(run_dir) / RELEASED_MODEL).is_file():
+        found = [Path(run_dir) / RELEASED_MODEL]
+    for path in reversed(found):
         try:
             state = read_checkpoint(path)
         except RunError as err:
@@ -113,7 +129,7 @@ def load_checkpoint(
         return None
     if bad:
         raise RunError(f"no intact checkpoint in {run_dir}: {'; '.join(bad)}")
-    raise RunError(f"no checkpoint (model_*.pt) in {run_dir}")
+    raise RunError(f"no checkpoint (model_*.pt, or a released {RELEASED_MODEL}) in {run_dir}")
 
 
 def latest_checkpoint(run_dir: str | os.PathLike) -> Path:
@@ -220,7 +236,8 @@ class RunLock:
 
     `with RunLock(run_dir):` creates the directory if missing, takes `.run.lock` (a RunError
     naming the owner if another live process holds it; a dead owner's is taken over, with a
-    warning) and removes it on leaving."""
+    warning) and removes it on leaving. A released model directory is refused: its checkpoint
+    has no training state to continue."""
 
     def __init__(self, run_dir: str | os.PathLike):
         """Args: run_dir: the run directory."""
@@ -237,6 +254,11 @@ class RunLock:
 
     def acquire(self) -> None:
         """Take the lock (see the class docstring)."""
+        if is_released(self.run_dir):
+            raise RunError(f"{self.run_dir} is a released model directory ({RELEASED_MODEL}: "
+                           "weights without optimizer or env state), which no run trains in: "
+                           f"evaluate it (`oscar eval {self.run_dir}`) or finetune it into a "
+                           f"new run (`oscar finetune {self.run_dir} --run-dir NEW`)")  # fmt: skip
         self.run_dir.mkdir(parents=True, exist_ok=True)
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -337,12 +359,14 @@ __all__ = [
     "CONFIG_FILE",
     "LOCK_FILE",
     "METRICS_FILE",
+    "RELEASED_MODEL",
     "VERSIONS_FILE",
     "RunError",
     "RunLock",
     "checkpoints",
     "default_run_dir",
     "is_fresh",
+    "is_released",
     "latest_checkpoint",
     "load_checkpoint",
     "load_config",
