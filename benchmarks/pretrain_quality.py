@@ -92,7 +92,7 @@ def base_error_on_trace_states(base_run: Path, trace_run: Path, steps: int = 300
     for i, qi in enumerate(q.numpy()):
         d.qpos[:7], d.qvel[:] = qi, 0.0
         mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, full, d.qM)
+        mujoco.mj_fullM(m, d, full)
         mass[i], grav[i] = full[:7, :7], d.qfrc_bias[:7]
     with torch.no_grad():
         h_hat = model.mass_matrix(q.to(model.dtype))

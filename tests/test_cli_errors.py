@@ -45,6 +45,8 @@ CASES = {  # name: (argv, what the line says)
     "interval": (["train", "--save-interval", "0", "--run-dir", "{new}"],
                  "--save-interval must be at least 1, got 0"),
     "seed": (["pretrain", "--seed", "-1", "--run-dir", "{new}"], "--seed must be at least 0"),
+    "pretrain distribution": (["pretrain", "--distribution", "wide", "--run-dir", "{new}"],
+                              "valid: ['train', 'workspace']"),
     "run dir a file": (["train", "--run-dir", "{file}"], "--run-dir {file} is a file, not a directory"),
     "run dir under a file": (["train", "--run-dir", "{file}/run"],
                              "--run-dir {file}/run cannot be created: {file} is a file"),

@@ -81,6 +81,11 @@ class PretrainArgs(RunArgs):
     """Task-agnostic pretraining: the DeLaN base trained from scratch beside a policy that
     follows random straight segments (the bare arm, fixed dynamics)."""
 
+    distribution: str | None = None
+    """The pretraining motion (`oscar.tasks.pretrain`): train (the original's segments) or
+    workspace (segments reaching all three tasks' states); the preset's if not given (quick:
+    workspace, paper: train)."""
+
 
 @dataclass
 class TrainArgs(RunArgs):
@@ -183,8 +188,15 @@ def pretrain(args: PretrainArgs) -> None:
     if args.resume:
         _resume(args, ("pretrain",), {})
         return
+    from oscar.tasks import distributions
+
+    valid = distributions(PRETRAIN_TASK)
+    if args.distribution is not None and args.distribution not in valid:
+        raise UserError(f"--distribution {args.distribution!r} is not a pretraining "
+                        f"distribution; valid: {list(valid)}")  # fmt: skip
+    given = {} if args.distribution is None else {"distribution": args.distribution}
     cfg = run_config(args.preset, PRETRAIN_TASK, seed=_or(args.seed, 1),
-                     torch_threads=_or(args.torch_threads, 1))  # fmt: skip
+                     torch_threads=_or(args.torch_threads, 1), **given)  # fmt: skip
     cfg = _sized(cfg, args)
     cfg = _placed(cfg, args.backend, args.device)
     train(cfg)

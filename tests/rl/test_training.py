@@ -142,9 +142,17 @@ def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(t
 
     quick = preset("quick", phase="train").dynamics
     assert (quick.max_samples, quick.normalize_joints) == (512, True)
-    assert preset("quick", phase="pretrain").dynamics.max_samples is None
+    pre = preset("quick", phase="pretrain")
+    assert (pre.distribution, pre.iterations) == ("workspace", 100)
+    d = pre.dynamics
+    assert (d.max_samples, d.steps_per_minibatch, d.lr, d.lr_decay) == (512, 4, 3e-3, True)
     paper = preset("paper").dynamics
     assert (paper.max_samples, paper.normalize_joints) == (None, False)
+    # the paper preset keeps the original's online learner and pretraining motion
+    paper_pre = preset("paper", phase="pretrain")
+    assert paper_pre.distribution == "train"
+    assert (paper_pre.dynamics.lr, paper_pre.dynamics.steps_per_minibatch) == (1e-4, 1)
+    assert not paper_pre.dynamics.lr_decay
     for flags, expected in (([], (512, True, "multiplicative")),
                             (["--dynamics-samples", "0", "--residual", "additive",
                               "--normalize-dynamics", "False"], (None, False, "additive"))):  # fmt: skip

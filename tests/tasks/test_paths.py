@@ -127,3 +127,33 @@ def test_slerp_endpoints_and_unit_norm():
     )
     with pytest.raises(TypeError, match="valid"):
         sample_paths(object(), 1, 10, gen())  # type: ignore[arg-type]
+
+
+def test_pretraining_workspace_reaches_the_tasks_heights_tilts_and_speeds():
+    """The `workspace` pretraining paths reach what `train`'s do not: push's flange heights at
+    the table (about 1.05-1.16 m, recorded from its scripted expert), tilts past 1.2 rad
+    (pour tips its pitcher over) and faster segments; `train` stays the original's."""
+    from oscar.tasks.pretrain import pretrain_config
+
+    def stats(distribution: str) -> tuple[float, float, float, float]:
+        cfg = pretrain_config(distribution)
+        p = sample_paths(cfg.path, 256, cfg.episode_length, gen(4))
+        z = p.pos[..., 2]
+        # tilt of the goal's z axis from the path's first (centre) pose's, rad
+        rot = quat_to_matrix(p.quat)
+        cos = (rot[..., :, 2] * rot[:, :1, :, 2]).sum(-1).clamp(-1, 1)
+        return (
+            float(z.min()),
+            float(z.max()),
+            float(cos.acos().max()),
+            float(step_lengths(p.pos).max()),
+        )
+
+    train_lo, train_hi, train_tilt, train_speed = stats("train")
+    lo, hi, tilt, speed = stats("workspace")
+    assert train_lo > 1.1 and train_tilt < 1.6  # the original's box and tilts
+    assert lo < 1.1 and hi > 1.8 and lo > 1.0  # table height (push), not through the table
+    assert tilt > 1.2 > train_tilt - 0.3
+    assert speed > 1.5 * train_speed
+    with pytest.raises(ValueError, match="valid: \\['train', 'workspace'\\]"):
+        pretrain_config("wide")

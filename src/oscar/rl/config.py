@@ -165,24 +165,41 @@ QUICK_DYNAMICS_SAMPLES = 512
 
 
 def quick_preset(**overrides: Any) -> TrainConfig:
-    """A small run for a CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps).
+    """A small run for a CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps); a
+    pretraining run 100 iterations.
 
-    The pretraining phase learns its dynamics model with a 10x learning rate (1e-3) and
-    per-joint normalized losses: the original's 1e-4 on raw losses needs its 4000 iterations.
     The task phase trains OSCAR's residual and encoder with per-joint normalized losses (see
     `DynamicsTrainConfig.normalize_joints`: unnormalized, the residual made the torques the
     OSC acts on worse for the first ~100 iterations), on a random 512 of each 2048-sample PPO
     minibatch: on the CPU a step on all of them costs several of PPO's own steps
     (docs/results/notes.md, "Learned-dynamics speed"), and at equal steps the subset learned as
-    well (`oscar.experiments.studies.dynamics_subsampling`)."""
-    if "dynamics" not in overrides:
-        dynamics = (
-            DynamicsTrainConfig(lr=1e-3, normalize_joints=True)
-            if overrides.get("phase") == "pretrain"
-            else DynamicsTrainConfig(normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES)
-        )
-        overrides = {**overrides, "dynamics": dynamics}
-    return _override(TrainConfig(num_envs=256, iterations=60), overrides)
+    well (`oscar.experiments.studies.dynamics_subsampling`).
+
+    The pretraining phase, where the model is the product and the policy only provides motion,
+    departs from the original's one step at 1e-4 per minibatch (`quick_pretrain_dynamics`, each
+    departure measured at the demo's pretraining size in docs/results/notes.md, "Pretraining the
+    base"): per-joint normalized losses, 4 learner steps on a random 512 of each minibatch, the
+    learning rate decaying from 3e-3 over the run; and the `workspace` distribution of the
+    pretraining task, whose motion reaches the states of all three tasks
+    (`oscar.tasks.pretrain`)."""
+    if overrides.get("phase") == "pretrain":
+        defaults = {"dynamics": quick_pretrain_dynamics(), "distribution": "workspace",
+                    "iterations": QUICK_PRETRAIN_ITERATIONS}  # fmt: skip
+    else:
+        defaults = {"dynamics": DynamicsTrainConfig(normalize_joints=True,
+                                                    max_samples=QUICK_DYNAMICS_SAMPLES)}  # fmt: skip
+    return _override(TrainConfig(num_envs=256, iterations=60), {**defaults, **overrides})
+
+
+QUICK_PRETRAIN_ITERATIONS = 100
+"""Iterations of the quick preset's pretraining run (`oscar pretrain --preset quick`)."""
+
+
+def quick_pretrain_dynamics() -> DynamicsTrainConfig:
+    """The quick preset's pretraining learner: normalized losses, 4 steps per minibatch on 512
+    samples each, lr 3e-3 decaying on a cosine to 3e-5 (`quick_preset`)."""
+    return DynamicsTrainConfig(lr=3e-3, normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES,
+                               steps_per_minibatch=4, lr_decay=True)  # fmt: skip
 
 
 def paper_preset(**overrides: Any) -> TrainConfig:
