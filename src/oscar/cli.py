@@ -305,7 +305,11 @@ def quick(cfg) -> None:
         raise UserError(f"--out {cfg.out} exists and is not empty: remove it or pass another --out")
     _at_least(("--num-envs", cfg.num_envs, 1), ("--pretrain-iterations", cfg.pretrain_iterations, 1),
               ("--train-iterations", cfg.train_iterations, 1),
-              ("--eval-episodes", cfg.eval_episodes, 1), ("--seed", cfg.seed, 0))  # fmt: skip
+              ("--eval-episodes", cfg.eval_episodes, 1), ("--seed", cfg.seed, 0),
+              ("--released-episodes", cfg.released_episodes, 1),
+              ("--video-frame-every", cfg.video_frame_every, 1))  # fmt: skip
+    if cfg.models.exists() and not cfg.models.is_dir():
+        raise UserError(f"--models {cfg.models} is not a folder")
     run_quick(cfg)
 
 

@@ -84,6 +84,36 @@ def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
     assert twin.updates == steps
 
 
+def test_the_dynamics_thread_gives_the_sequential_update_bit_for_bit():
+    """The dynamics steps on their own thread beside PPO's: the same policy, critic, model,
+    learner state and losses as one after the other, and PPO's own result unchanged."""
+    setup, runner = filled_runner("oscar")
+    threaded = copy.deepcopy(runner.alg)
+    threaded.dynamics_thread = True
+    rng = torch.get_rng_state()
+    ours = runner.alg.update()
+    torch.set_rng_state(rng)
+    theirs = threaded.update()
+    assert ours == theirs and "dynamics_loss" in ours
+    assert states_equal(runner.alg.actor.state_dict(), threaded.actor.state_dict())
+    assert states_equal(runner.alg.critic.state_dict(), threaded.critic.state_dict())
+    a, b = runner.alg.dynamics_learner, threaded.dynamics_learner
+    assert a is not b and a.updates == b.updates == 4
+    assert states_equal(a.model.state_dict(), b.model.state_dict())
+
+
+def test_an_error_in_the_threaded_dynamics_step_reaches_the_caller():
+    _, runner = filled_runner("oscar")
+    runner.alg.dynamics_thread = True
+
+    def broken(batch):
+        raise RuntimeError("dynamics step failed")
+
+    runner.alg.dynamics_step = broken
+    with pytest.raises(RuntimeError, match="dynamics step failed"):
+        runner.alg.update()
+
+
 def test_a_recurrent_policy_with_a_learner_is_refused():
     cfg = config("oscar")
     setup = build_run(cfg)

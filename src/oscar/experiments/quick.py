@@ -5,10 +5,17 @@
    with MuJoCo's true model, same PPO settings and seed.
 3. `eval` both, deterministic, on the train and zero-shot distributions.
 4. A comparison table (printed and `comparison.json`), learning curves (`learning_curves.png`)
-   and a video of OSCAR on the zero-shot squares (`oscar_zero_shot.mp4`).
+   and the pretraining's model-error curve (`pretrain_model_error.png`).
+5. The released policies (`models/trace_osc`, `models/trace_oscar`: trained by this project
+   to convergence with the same budget, `models/README.md`), evaluated on the train and
+   zero-shot distributions beside the paper's Table I trace numbers (printed and
+   `released.json`), and one zero-shot square with the heavy ball side by side on video, OSC on
+   the left and OSCAR on the right (`osc_vs_oscar_zero_shot.mp4`). Without a `models/` folder
+   (an installed package, not a clone) this step is left out, and the video shows the runs of
+   step 2 instead.
 
-At the default size this is a smoke-scale run (minutes, far from converged): it shows the
-machinery end to end, not the paper's numbers; those need `--preset paper` on a GPU.
+At the default size steps 1-4 are a smoke-scale run (minutes, far from converged): they show the
+machinery end to end; step 5 shows the comparison the paper is about.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from pathlib import Path
 import torch
 
 from oscar.experiments.plots import learning_curves
+from oscar.experiments.showcase import evaluate_models, paper_comparison_table, side_by_side_video
 from oscar.files import write_json
 from oscar.rl.config import TrainConfig
 from oscar.rl.evaluate import evaluate
@@ -37,15 +45,20 @@ class QuickConfig:
     num_envs: int = 128
     """Parallel envs of every training run."""
     pretrain_iterations: int = 80
-    """PPO iterations of the pretraining run. The base's mass-matrix error is still large after
-    this many, so at the quick size OSCAR starts from a poor model and trails OSC (the error
-    against iterations: docs/results/notes.md, "Quick pretraining length")."""
+    """PPO iterations of the pretraining run (the quick preset's pretraining learner and motion:
+    its error over these iterations, `benchmarks/pretrain_quality.py`)."""
     train_iterations: int = 40
     """PPO iterations of each task training run."""
     eval_episodes: int = 4
     """Evaluation episodes per distribution."""
     seed: int = 1
     """Seed of every run."""
+    models: Path = Path("models")
+    """Folder of the released policies (`trace_osc`, `trace_oscar`); left out where missing."""
+    released_episodes: int = 8
+    """Evaluation episodes per distribution of each released policy."""
+    video_frame_every: int = 2
+    """Render every this many policy steps of the side-by-side video (50 / this frames/s)."""
 
 
 def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
@@ -88,16 +101,8 @@ def run_quick(cfg: QuickConfig) -> dict:
     table: dict[str, dict] = {}
     for name, run in runs.items():
         for dist in ("train", "zero_shot"):
-            video = (
-                out / f"{name}_zero_shot.mp4" if (name == "oscar" and dist == "zero_shot") else None
-            )
-            res = evaluate(
-                run,
-                dist,
-                episodes=cfg.eval_episodes,
-                num_envs=min(4, cfg.eval_episodes),
-                video=video,
-            )
+            res = evaluate(run, dist, episodes=cfg.eval_episodes,
+                           num_envs=min(4, cfg.eval_episodes))  # fmt: skip
             table.setdefault(name, {})[dist] = {
                 "tracking_error_mm": res["tracking_error_mm"]["mean"],
                 "tracking_error_mm_std": res["tracking_error_mm"]["std"],
@@ -122,15 +127,38 @@ def run_quick(cfg: QuickConfig) -> dict:
     write_json(out / "comparison.json", table)
     print(
         f"\n{'controller':>10} {'train err mm':>13} {'zero-shot err mm':>17} {'train return':>13}"
+        f"   (trained here: {cfg.num_envs} envs x {cfg.train_iterations} iterations)"
     )
     for name, row in table.items():
         print(f"{name:>10} {row['train']['tracking_error_mm']:>13.1f} {row['zero_shot']['tracking_error_mm']:>17.1f}"
               f" {row['train']['return']:>13.1f}")  # fmt: skip
-    print(
-        f"plots: {plot}, {out / 'pretrain_model_error.png'}; video: {out / 'oscar_zero_shot.mp4'}"
-    )
+    released = released_models(cfg.models)
+    video = out / "osc_vs_oscar_zero_shot.mp4"
+    result = dataclasses.asdict(cfg) | {"table": table}
+    if released:
+        print(f"\nreleased policies ({cfg.models}), {cfg.released_episodes} episodes each:")
+        evaluated = evaluate_models(released, ("train", "zero_shot"),
+                                    episodes=cfg.released_episodes,
+                                    num_envs=min(4, cfg.released_episodes),
+                                    eval_dir=out / "released")  # fmt: skip
+        write_json(out / "released.json", evaluated)
+        print(paper_comparison_table(evaluated))
+        result["released"] = evaluated
+        left, right = released["osc"], released["oscar"]
+    else:
+        print(f"\nno released policies under {cfg.models}/: the video shows this run's policies")
+        left, right = runs["osc"], runs["oscar"]
+    side_by_side_video(left, right, video, distribution="zero_shot", seed=cfg.seed,
+                       frame_every=cfg.video_frame_every)  # fmt: skip
+    print(f"plots: {plot}, {out / 'pretrain_model_error.png'}; video: {video}")
     print(f"quick pipeline done in {(time.time() - start) / 60:.1f} min")
-    return dataclasses.asdict(cfg) | {"table": table}
+    return result
+
+
+def released_models(folder: Path) -> dict[str, Path]:
+    """The released trace policies under `folder` by controller ({} unless both are there)."""
+    models = {name: folder / f"trace_{name}" for name in ("osc", "oscar")}
+    return models if all((m / "config.json").is_file() for m in models.values()) else {}
 
 
 if __name__ == "__main__":

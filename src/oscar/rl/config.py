@@ -156,6 +156,10 @@ class TrainConfig:
     for the cores makes torch's OpenMP workers wait on each other (docs/results/notes.md, "Torch
     threads on a shared CPU"). A run is bit-reproducible for a given thread count. Configs saved
     before this field load with None."""
+    dynamics_thread: bool = False
+    """Run OSCAR's dynamics steps on a thread of their own, beside PPO's steps on the same
+    minibatches (`OscarPPO.dynamics_thread`): the same results bit for bit, on two cores
+    instead of one. Configs saved before this field load with False."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
 
@@ -245,8 +249,10 @@ def to_rsl_rl_dict(cfg: TrainConfig, algorithm: str = "oscar.rl.ppo:OscarPPO") -
         "std_type": "scalar",
     }
     algorithm_cfg: dict[str, Any] = {"class_name": algorithm}
-    if cfg.update_threads is not None:  # OscarPPO's own argument
+    if cfg.update_threads is not None:  # OscarPPO's own arguments
         algorithm_cfg["update_threads"] = cfg.update_threads
+    if cfg.dynamics_thread:
+        algorithm_cfg["dynamics_thread"] = True
     return {
         "num_steps_per_env": p.num_steps_per_env,
         "save_interval": p.save_interval,

@@ -34,6 +34,7 @@ minibatches, not on samples: with a learner it is refused.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import os
 from collections.abc import Iterator
@@ -54,15 +55,20 @@ DYNAMICS_GROUP = "dynamics"
 class OscarPPO(PPO):
     """rsl_rl PPO that also trains a dynamics model on every minibatch (module docstring)."""
 
-    def __init__(self, *args, update_threads: int | None = None, **kwargs):
+    def __init__(self, *args, update_threads: int | None = None,
+                 dynamics_thread: bool = False, **kwargs):  # fmt: skip
         """rsl_rl's `PPO` arguments (rsl_rl's `construct_algorithm` builds it from the runner
         config); without RND, symmetry augmentation or several GPUs. `update_threads`: torch
-        threads of `update` (0: every CPU of this process; None: the caller's setting)."""
+        threads of `update` (0: every CPU of this process; None: the caller's setting).
+        `dynamics_thread`: run the dynamics steps on a thread of their own beside PPO's."""
         super().__init__(*args, **kwargs)
         if update_threads is not None and update_threads < 0:
             raise ValueError(f"update_threads must be >= 0 or None, got {update_threads}")
         self.update_threads = update_threads
         """Torch threads of `update` (0: every CPU; None: the caller's setting)."""
+        self.dynamics_thread = dynamics_thread
+        """Run the dynamics steps on a second Python thread, concurrently with PPO's steps (the
+        module docstring); the same results bit for bit."""
         if self.rnd is not None or self.symmetry is not None or self.is_multi_gpu:
             raise ValueError("OscarPPO's update supports neither RND, symmetry augmentation nor "
                              "several GPUs (rsl_rl's PPO does)")  # fmt: skip
@@ -104,21 +110,28 @@ class OscarPPO(PPO):
 
     def _update(self) -> dict[str, float]:
         totals = {"value": 0.0, "surrogate": 0.0, "entropy": 0.0}
-        dynamics: dict[str, float] = {}
-        dynamics_steps = 0
-        for batch in self._minibatches():
-            for key, value in self.ppo_step(batch).items():
-                totals[key] += value
-            if self.dynamics_learner is not None:
-                for key, value in self.dynamics_step(batch).items():
-                    dynamics[key] = dynamics.get(key, 0.0) + value
-                dynamics_steps += 1
+        learner = self.dynamics_learner is not None
+        with _dynamics_worker(self.dynamics_thread and learner) as worker:
+            dynamics: list[dict[str, float]] = []
+            queued: list[concurrent.futures.Future] = []
+            for batch in self._minibatches():
+                if worker is not None:  # the dynamics step beside PPO's, on the worker
+                    queued.append(worker.submit(self.dynamics_step, batch))
+                for key, value in self.ppo_step(batch).items():
+                    totals[key] += value
+                if learner and worker is None:
+                    dynamics.append(self.dynamics_step(batch))
+            dynamics += [future.result() for future in queued]
         obs = self.storage.observations.flatten(0, 1)
         self.actor.update_normalization(obs)
         self.critic.update_normalization(obs)
         num_updates = self.num_learning_epochs * self.num_mini_batches
         losses = {key: value / num_updates for key, value in totals.items()}
-        losses.update({f"dynamics_{k}": v / max(dynamics_steps, 1) for k, v in dynamics.items()})
+        sums: dict[str, float] = {}
+        for step in dynamics:
+            for key, value in step.items():
+                sums[key] = sums.get(key, 0.0) + value
+        losses.update({f"dynamics_{k}": v / max(len(dynamics), 1) for k, v in sums.items()})
         self.storage.clear()
         return losses
 
@@ -251,6 +264,26 @@ class OscarPPO(PPO):
             if load_cfg is None or load_cfg.get("dynamics", True):
                 self.dynamics_learner.load_state_dict(learner_state)
         return iteration
+
+
+@contextlib.contextmanager
+def _dynamics_worker(threaded: bool) -> Iterator[concurrent.futures.ThreadPoolExecutor | None]:
+    """With `threaded`, one worker thread whose tasks run in the order submitted, on the
+    caller's torch thread count; None without. With one intra-op torch thread, PPO's step on
+    the caller's thread and the dynamics step on the worker run on two cores (torch releases
+    the GIL inside its kernels). On leaving, queued steps are cancelled and the running one
+    finished (an error in PPO's step)."""
+    if not threaded:
+        yield None
+        return
+    threads = torch.get_num_threads()
+    with concurrent.futures.ThreadPoolExecutor(
+        1, thread_name_prefix="dynamics", initializer=torch.set_num_threads, initargs=(threads,)
+    ) as pool:
+        try:
+            yield pool
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 @contextlib.contextmanager

@@ -11,8 +11,9 @@ Two distributions:
     train      the original's: segment ends in a 0.3 m box around (0, 0, 1.5) m, the tool
                tilted up to 0.785 rad, 50-150 steps a segment
     workspace  the states all three tasks visit: ends from table height (push, z ~ 1.05 m) to
-               above the trace paths (1.85 m), the tool tilted up to 1.6 rad (pour tips its
-               pitcher over), 20-100 steps a segment (the faster motions of push and pour)
+               above the trace paths (1.85 m), the tool tilted up to 2.3 rad (pour's expert
+               tips its pitcher 1.9 rad about world y from a pose 0.4 rad from trace's), 20-100
+               steps a segment (the faster motions of push and pour)
 
 The base is meant to be task-agnostic, yet it is accurate only where its pretraining motion took
 the arm: a base pretrained on `train` is several times less accurate on the states of the pour
@@ -43,7 +44,7 @@ def pretrain_config(distribution: str = "train") -> TraceTaskConfig:
             center=(0.0, 0.0, 1.45),
             center_pos_noise=0.05,
             extent=(0.3, 0.3, 0.35),
-            rot_magnitude=1.6,
+            rot_magnitude=2.3,
             segment_steps=(60, 40),
         )
     )
