@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from oscar.rl.config import TrainConfig, config_from_dict, config_to_dict
+from oscar.rl.config import TrainConfig, config_from_dict, config_to_dict, quick_pretrain_dynamics
 from oscar.rl.phases import (
     PHASES,
     PRETRAIN_TASK,
@@ -65,7 +65,8 @@ def test_what_each_phase_builds_and_freezes():
 def test_new_run_configs(tmp_path):
     pre = run_config("quick", PRETRAIN_TASK, seed=3)
     assert (pre.phase, pre.task, pre.controller, pre.seed) == ("pretrain", "pretrain", "oscar", 3)
-    assert pre.dynamics.lr == 1e-3  # the quick preset's pretraining dynamics
+    assert pre.dynamics == quick_pretrain_dynamics()  # the quick preset's pretraining learner
+    assert pre.distribution == "workspace"
     train = run_config("quick", "trace", controller="osc")
     assert (train.phase, train.controller) == ("train", "osc")
     (tmp_path / CONFIG_FILE).write_text(json.dumps(config_to_dict(train)))

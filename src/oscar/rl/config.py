@@ -156,10 +156,12 @@ class TrainConfig:
     for the cores makes torch's OpenMP workers wait on each other (docs/results/notes.md, "Torch
     threads on a shared CPU"). A run is bit-reproducible for a given thread count. Configs saved
     before this field load with None."""
-    dynamics_thread: bool = False
+    dynamics_thread: bool = True
     """Run OSCAR's dynamics steps on a thread of their own, beside PPO's steps on the same
     minibatches (`OscarPPO.dynamics_thread`): the same results bit for bit, on two cores
-    instead of one. Configs saved before this field load with False."""
+    instead of one (an OSCAR update 26 % shorter: docs/results/notes.md, "The dynamics step
+    on its own thread"). Only speed depends on it: configs saved before this field load with
+    True."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
 
