@@ -9,7 +9,7 @@ one), the deterministic policy runs `steps` policy steps on a distribution, and 
     torque_nmse    mean_j MSE_j / Var_j(tau)  of  tau_hat = H_hat qdd + c_hat + g_hat  against
                    the applied torque tau, on the env's dynamics samples (q, qd at the step's
                    end, qdd its acceleration estimate, the history before it: what the learner
-                   trains on), valid samples only
+                   trains on), clean samples only (`DynamicsSample.clean`)
 
 with M and g MuJoCo's (armature, randomized offsets and payload included). The paper could not
 report these numbers; they tell whether a controller's failures come from its model.
@@ -74,7 +74,7 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
             g_err.append((grav - be.gravity).abs().mean(-1))
             obs, _, _, _ = env.step(policy(obs).clamp(-1.0, 1.0))
             s = env.dynamics_sample
-            keep = s.valid.bool()
+            keep = s.clean.bool()  # the motion the rigid-body model is meant to explain
             if not keep.any():
                 continue
             sq, sqd = s.q.double(), s.qd.double()

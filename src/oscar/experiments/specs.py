@@ -355,13 +355,14 @@ def spec_diff(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> l
 # -- the registered specs ---------------------------------------------------------------------
 _CPU_SIZING = """
 
-Sizes: estimated, not measured, from the figures in docs/results/notes.md (quick pretraining at
-256 envs: 3.3 s per iteration, its H error 0.3 after ~130 iterations and 0.08 after 400) and an
-estimate of ~2.2 s per task iteration at 128 envs on one core (as the quick preset's 128-256
-envs), for two cells at a time on the 2-core development machine within two hours. They must be
-re-derived from `benchmarks/train_iteration.py` on an idle machine before the committed runs
-(the report's timing table gives the seconds per iteration every cell measured), and `version`
-bumped."""
+Sizes, from iteration times measured on the 2-core development machine (docs/results/notes.md):
+pretraining at the demo's size, 128 envs x 80 iterations of the quick preset's pretraining
+(5-5.5 min, its base's H error 0.03-0.05 on the trace and push experts' states, 0.17 on
+pour's); trace training at 128 envs about 1.4 s per iteration with OSC and 2.2-2.8 s with OSCAR
+(its dynamics steps), so 80 iterations take 2-4 min a cell; pour and push iterations are
+estimated at about twice trace's (their scenes step 2-3x slower). With two cells at a time a
+-cpu grid takes one to two hours. Far from the paper's 4000-8000 iterations at 2048 envs: the
+grid compares the controllers at equal, small budgets."""
 
 
 def _doc(factory: Callable[[], ExperimentSpec]) -> str:
@@ -398,11 +399,11 @@ def trace_cpu() -> ExperimentSpec:
     return ExperimentSpec(
         name="trace-cpu",
         description=_doc(trace_cpu) + _CPU_SIZING,
-        version=1,
+        version=2,
         tasks=("trace",),
         controllers=TABLE_I_CONTROLLERS,
         seeds=(1, 2, 3),
-        pretrain=Size(256, 300),
+        pretrain=Size(128, 80),
         train={"trace": Size(128, 80)},
         eval=EvalSpec(episodes=8, num_envs=4),
         finetune=FinetuneSpec(iterations=8, episodes=8),
@@ -417,11 +418,11 @@ def pour_cpu() -> ExperimentSpec:
     return ExperimentSpec(
         name="pour-cpu",
         description=_doc(pour_cpu) + _CPU_SIZING,
-        version=1,
+        version=2,
         tasks=("pour",),
         controllers=("joint_position", "osc", "osc_nominal", "oscar"),
         seeds=(1, 2, 3),
-        pretrain=Size(256, 300),
+        pretrain=Size(128, 80),
         train={"pour": Size(128, 150)},
         eval=EvalSpec(episodes=8, num_envs=4),
         finetune=FinetuneSpec(iterations=8, episodes=8),
@@ -436,11 +437,11 @@ def push_cpu() -> ExperimentSpec:
     return ExperimentSpec(
         name="push-cpu",
         description=_doc(push_cpu) + _CPU_SIZING,
-        version=1,
+        version=2,
         tasks=("push",),
         controllers=("ik", "osc", "osc_nominal", "oscar"),
         seeds=(1, 2, 3),
-        pretrain=Size(256, 300),
+        pretrain=Size(128, 80),
         train={"push": Size(128, 150)},
         eval=EvalSpec(episodes=8, num_envs=4),
         finetune=FinetuneSpec(iterations=8, episodes=8),
@@ -456,7 +457,7 @@ def ablation_trace_cpu() -> ExperimentSpec:
         base,
         name="ablation-trace-cpu",
         description=_doc(ablation_trace_cpu) + _CPU_SIZING,
-        version=1,
+        version=2,
         controllers=ABLATIONS + ("osc_nominal",),
         finetune=None,
         layout="ablation",

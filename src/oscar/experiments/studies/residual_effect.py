@@ -68,7 +68,7 @@ def main() -> None:
             if t >= 30:
                 rows.append(obs[DYNAMICS_GROUP].clone())
     samples = DynamicsSample.from_flat(torch.cat(rows), env.cfg.history_length, model.n)
-    keep = samples.valid
+    keep = samples.clean  # no joint limit or arm-world contact in the step
     kept = samples[keep]
     q, qd, qdd, tau = (t.to(model.dtype) for t in (kept.q, kept.qd, kept.qdd, kept.tau))
     with torch.no_grad():

@@ -1,0 +1,43 @@
+"""The policies committed under models/: intact (their checksum), loadable without the runs they
+came from, and trained: each tracks trace's training circles well within what an untrained
+policy does, with the deterministic policy of one full episode."""
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from oscar.rl.evaluate import evaluate
+from oscar.rl.runs import RELEASED_MODEL, load_config
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
+RELEASED = ("trace_osc", "trace_oscar")
+TRAINED_MM = 40.0
+"""mm: a bound on a trained policy's mean tracking error on one train circle; an untrained
+policy's is several hundred mm (the demo's first iterations)."""
+
+pytestmark = pytest.mark.skipif(not (MODELS / "trace_osc").is_dir(),
+                                reason="no models/ folder (an installed package)")  # fmt: skip
+
+
+@pytest.mark.parametrize("name", RELEASED)
+def test_released_model_is_intact_and_self_contained(name):
+    folder = MODELS / name
+    release = json.loads((folder / "release.json").read_text())
+    model = (folder / RELEASED_MODEL).read_bytes()
+    assert hashlib.sha256(model).hexdigest() == release["model_sha256"]
+    assert len(model) < 4e6  # a few MB at most
+    cfg = load_config(folder)
+    assert cfg.pretrained is None and cfg.task == "trace"  # needs no other run
+    assert (folder / "versions.json").is_file() and (folder / "COMMAND").is_file()
+
+
+@pytest.mark.parametrize("name", RELEASED)
+def test_released_model_evaluates_as_a_trained_policy(name, tmp_path):
+    before = sorted(p.name for p in (MODELS / name).iterdir())
+    result = evaluate(MODELS / name, "train", episodes=1, num_envs=1,
+                      eval_file=tmp_path / "eval.json")  # fmt: skip
+    assert result["tracking_error_mm"]["mean"] < TRAINED_MM
+    assert (tmp_path / "eval.json").is_file()
+    assert sorted(p.name for p in (MODELS / name).iterdir()) == before  # the folder untouched
