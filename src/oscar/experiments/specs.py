@@ -357,7 +357,7 @@ _CPU_SIZING = """
 
 Sizes, from iteration times measured on the 2-core development machine (docs/results/notes.md):
 pretraining at the demo's size, 128 envs x 80 iterations of the quick preset's pretraining
-(5-5.5 min, its base's H error 0.03-0.05 on the trace and push experts' states, 0.17 on
+(4-5.5 min, its base's H error 0.03-0.05 on the trace and push experts' states, 0.17 on
 pour's); trace training at 128 envs about 1.4 s per iteration with OSC and 2.2-2.8 s with OSCAR
 (its dynamics steps), so 80 iterations take 2-4 min a cell; pour and push iterations are
 estimated at about twice trace's (their scenes step 2-3x slower). With two cells at a time a
