@@ -19,6 +19,12 @@ from torch's generator at the start), gathered from the storage with only the ob
 groups the update reads: the actor's and the critic's, and the dynamics group only with a
 learner (its history windows are most of what a minibatch would copy).
 
+With `dynamics_thread` the dynamics steps run on a worker thread, in minibatch order, while the
+caller's thread takes PPO's steps: the two touch disjoint parameters, optimizers and random
+generators (PPO's minibatch order is drawn before the first step; the learner's subsets come from
+its own generator), so the result is the same bit for bit, and with one intra-op thread each the
+two run on two cores.
+
 Threads: the update runs while the simulator is idle, on `update_threads` torch threads (0:
 every CPU this process may run on), and restores the caller's count after; the env steps run
 torch on one thread (`TaskEnv.step`). The update's result depends on the thread count (the
