@@ -175,3 +175,27 @@ def test_whole_smoke_grid_killed_twice_and_on_ray_equals_one_straight_run(tmp_pa
     on_ray = tmp_path / "ray"
     assert not run_grid(SMOKE, on_ray, RunOptions(executor="ray", workers=2))["failed"]
     assert results(on_ray, ids) == results(straight, ids)
+
+
+def test_backend_and_device_reach_the_run_cells_and_bad_ones_stop_before_writing(tmp_path):
+    """--backend / --device go to the pretrain and train cells' commands (finetunes and evals
+    follow the run's config); an unknown backend is one line naming the valid ones, and no
+    grid directory is made."""
+    from oscar.experiments.grid import command, placement_args
+
+    spec = get_spec("smoke")
+    grid = GridDir(tmp_path / "g")
+    placement = placement_args(RunOptions(backend="cpu", device="cpu"))
+    assert placement == ("--backend", "cpu", "--device", "cpu")
+    for cell in expand(spec):
+        argv = command(cell, spec, grid, threads=1, resume=False, placement=placement).argv
+        has = "--backend" in argv
+        assert has == (cell.kind in ("pretrain", "train")), (cell.id, argv)
+        if has:
+            assert argv[argv.index("--backend") + 1] == "cpu"
+            assert argv[argv.index("--device") + 1] == "cpu"
+    assert placement_args(RunOptions()) == ()
+    out = tmp_path / "bad"
+    with pytest.raises(ValueError, match=r"unknown backend 'gpu'; valid: \['cpu', 'warp'\]"):
+        run_grid(spec, out, RunOptions(backend="gpu"))
+    assert not out.exists()

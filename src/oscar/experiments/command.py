@@ -4,6 +4,7 @@ command line.
     oscar experiment list                                      the registered specs
     oscar experiment run SPEC [--out DIR] [--executor local|ray] [--workers K] [--address ADDR]
                               [--only 'trace/oscar/*' ...] [--launcher fork|exec]
+                              [--backend cpu|warp] [--device cpu|cuda|cuda:<index>]
     oscar experiment status DIR [--watch]                      a running or stopped grid
     oscar experiment report DIR                                DIR/report.md, headlines last
 
@@ -44,6 +45,12 @@ class ExperimentArgs:
     launcher: Literal["fork", "exec"] = "fork"
     """run: fork cells from a server that imported the package once, or exec a fresh
     interpreter per cell."""
+    backend: str | None = None
+    """run: the simulator backend of the pretrain and train cells (cpu, warp); the preset's if
+    not given. Their finetunes and evaluations run where the run's config says."""
+    device: str | None = None
+    """run: the device of those cells (cpu, cuda, cuda:<index>); the backend's default if not
+    given."""
     watch: bool = False
     """status: refresh the screen until interrupted."""
 
@@ -67,7 +74,8 @@ def experiment(args: ExperimentArgs) -> None:
         spec = specs.load_spec(args.target)
         out = args.out or f"outputs/experiments/{spec.name}"
         opts = RunOptions(executor=args.executor, workers=args.workers, address=args.address,
-                          only=tuple(args.only), launcher=args.launcher)  # fmt: skip
+                          only=tuple(args.only), launcher=args.launcher, backend=args.backend,
+                          device=args.device)  # fmt: skip
         outcome = run_grid(spec, out, opts, display=LiveDisplay(spec))
         print(f"grid {out}: {len(outcome['done'])} cells done now, {len(outcome['skipped'])} "
               f"done before, {len(outcome['failed'])} failed, {len(outcome['blocked'])} blocked; "

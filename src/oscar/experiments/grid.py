@@ -311,11 +311,14 @@ class Command:
         return " ".join([head, *self.argv])
 
 
-def command(cell: Cell, spec: ExperimentSpec, grid: GridDir, threads: int, resume: bool) -> Command:
-    """The command of a cell (`resume`: continue its run from the last checkpoint)."""
+def command(cell: Cell, spec: ExperimentSpec, grid: GridDir, threads: int, resume: bool,
+            placement: tuple[str, ...] = ()) -> Command:  # fmt: skip
+    """The command of a cell (`resume`: continue its run from the last checkpoint; `placement`:
+    the `--backend` / `--device` options of the pretrain and train runs, `placement_args`; the
+    other cells run where their run's config says)."""
     run = str(grid.run_dir(cell))
     common = ["--preset", spec.preset, "--seed", str(cell.seed), "--run-dir", run,
-              "--torch-threads", str(threads)]  # fmt: skip
+              "--torch-threads", str(threads), *placement]  # fmt: skip
     if cell.kind == "pretrain":
         assert spec.pretrain is not None
         size = [
@@ -518,7 +521,7 @@ def stop_running() -> None:
 
 # -- running one cell -------------------------------------------------------------------------
 def execute(cell: Cell, spec: ExperimentSpec, grid: GridDir, cpus: int,
-            launcher: str = "fork") -> dict[str, Any]:  # fmt: skip
+            launcher: str = "fork", placement: tuple[str, ...] = ()) -> dict[str, Any]:  # fmt: skip
     """Run one cell to its end (resuming a killed run) and record the outcome; returns
     {"id", "status": "done" | "failed", ...}. Never raises for a failing cell."""
     cell_dir = grid.cell_dir(cell)
@@ -534,7 +537,7 @@ def execute(cell: Cell, spec: ExperimentSpec, grid: GridDir, cpus: int,
         elif run_dir.exists():  # killed before its first checkpoint: start it again
             shutil.rmtree(run_dir)
     with lease_cores(cpus) as cores:
-        cmd = command(cell, spec, grid, threads=len(cores), resume=resume)
+        cmd = command(cell, spec, grid, threads=len(cores), resume=resume, placement=placement)
         started = time.time()
         with open(log, "a") as f:
             f.write(f"\n=== attempt {attempt} on {socket.gethostname()} at {_now()}, cores "
@@ -666,10 +669,34 @@ class RunOptions:
     launcher: Literal["fork", "exec"] = "fork"
     """fork: cells forked from a server that imported the package once; exec: a fresh
     interpreter per cell."""
+    backend: str | None = None
+    """Simulator backend of the pretrain and train cells (`oscar.sim.backend_names()`; their
+    finetunes and evaluations follow the run's config); None: the spec preset's default."""
+    device: str | None = None
+    """Device of those cells ("cpu", "cuda", "cuda:<index>"); None: the backend's default."""
     refresh_s: float = 2.0
     """Seconds between status updates."""
     report: bool = True
     """Write the report when the run ends."""
+
+
+def placement_args(opts: RunOptions) -> tuple[str, ...]:
+    """The `--backend` / `--device` options of `opts` (checked: a GridError names the valid
+    backends, or the device a backend cannot use)."""
+    from oscar.sim.registry import backend_device, backend_names
+
+    args: tuple[str, ...] = ()
+    if opts.backend is not None:
+        if opts.backend not in backend_names():
+            raise GridError(f"unknown backend {opts.backend!r}; valid: {backend_names()}")
+        args += ("--backend", opts.backend)
+    if opts.device is not None:
+        try:
+            backend_device(opts.backend or "cpu", opts.device)
+        except (ValueError, RuntimeError) as err:
+            raise GridError(f"--device {opts.device!r}: {err}") from None
+        args += ("--device", opts.device)
+    return args
 
 
 def cores_per_cell(spec: ExperimentSpec, workers: int | None) -> tuple[int, int]:
@@ -707,6 +734,7 @@ def run_grid(
         raise GridError(f"unknown executor {opts.executor!r}; valid: ['local', 'ray']")
     if opts.launcher not in ("fork", "exec"):
         raise GridError(f"unknown launcher {opts.launcher!r}; valid: ['fork', 'exec']")
+    placement_args(opts)  # a bad backend or device before anything is written
     all_cells = expand(spec)
     cells = select(all_cells, opts.only)
     grid = prepare(spec, out)
@@ -825,7 +853,8 @@ def _run_local(todo: list[Cell], spec: ExperimentSpec, grid: GridDir, workers: i
                         _event(info, {"id": cid, "status": "blocked", "needs": failed_deps})
                     elif all(d in done for d in deps):
                         del pending[cid]
-                        futures[pool.submit(execute, cell, spec, grid, cpus, opts.launcher)] = cid
+                        futures[pool.submit(execute, cell, spec, grid, cpus, opts.launcher,
+                                            placement_args(opts))] = cid  # fmt: skip
                 if not futures:
                     if pending:  # cannot happen for cells in dependency order
                         raise GridError(f"cells wait on each other: {sorted(pending)}")
@@ -856,13 +885,14 @@ def _run_local(todo: list[Cell], spec: ExperimentSpec, grid: GridDir, workers: i
 
 
 def _ray_cell(cell: dict[str, Any], spec: dict[str, Any], out: str, cpus: int, launcher: str,
-              *deps: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+              placement: tuple[str, ...], *deps: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
     """A cell as a Ray task: run it unless a dependency did not finish."""
     needs = [d["id"] for d in deps if d.get("status") != "done"]
     if needs:
         return {"id": cell["id"], "status": "blocked", "needs": needs}
     c = Cell(**{**cell, "deps": tuple(cell["deps"])})
-    return execute(c, spec_from_dict(spec, check=False), GridDir(out), cpus, launcher)
+    return execute(c, spec_from_dict(spec, check=False), GridDir(out), cpus, launcher,
+                   tuple(placement))  # fmt: skip
 
 
 def _run_ray(todo: list[Cell], spec: ExperimentSpec, grid: GridDir, opts: RunOptions,
@@ -889,7 +919,7 @@ def _run_ray(todo: list[Cell], spec: ExperimentSpec, grid: GridDir, opts: RunOpt
     for cell in todo:  # in dependency order
         dep_refs = [refs[d] for d in cell.deps if d in refs]
         refs[cell.id] = remote.remote(dataclasses.asdict(cell), spec_dict, str(grid.root), cpus,
-                                      opts.launcher, *dep_refs)  # fmt: skip
+                                      opts.launcher, placement_args(opts), *dep_refs)  # fmt: skip
     waiting = {ref: cid for cid, ref in refs.items()}
     out: dict[str, list[str]] = {"done": [], "failed": [], "blocked": []}
     try:
