@@ -58,6 +58,7 @@ def base_error_on_trace_states(base_run: Path, trace_run: Path, steps: int = 300
     deterministic policy of `trace_run` visits on trace's train distribution."""
     from oscar.dynamics.learner import relative_frobenius
     from oscar.dynamics.model import DynamicsModel, model_variant
+    from oscar.rl.evaluate import inference_policy
     from oscar.rl.phases import pretrained_base
     from oscar.rl.runner import build_run
     from oscar.rl.runs import latest_checkpoint, load_config
@@ -67,17 +68,13 @@ def base_error_on_trace_states(base_run: Path, trace_run: Path, steps: int = 300
     torch.manual_seed(cfg.seed)
     setup = build_run(dataclasses.replace(cfg, pretrained=None), num_envs=num_envs,
                       distribution="train")  # fmt: skip
-    runner = setup.runner(cfg, log_dir=None)
-    runner.load(str(latest_checkpoint(trace_run)), load_cfg={"actor": True, "critic": True,
-                "optimizer": False, "iteration": False, "dynamics": True},
-                map_location="cpu")  # fmt: skip
-    policy = runner.get_inference_policy()
+    policy = inference_policy(setup, cfg, latest_checkpoint(trace_run))
     env = setup.env
     qs = []
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(steps):
-            obs, _, _, _ = env.step(policy(obs).clamp(-1.0, 1.0))
+            obs, _, _, _ = env.step(policy(obs))
             qs.append(env.backend.q.clone())
     q = torch.cat(qs).double()
     model = DynamicsModel(model_variant("base"))

@@ -35,6 +35,7 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
                    num_envs: int = 4) -> dict[str, Any]:  # fmt: skip
     """The model's errors against MuJoCo on `steps` x `num_envs` states of the run's
     deterministic policy (see the module docstring)."""
+    from oscar.rl.evaluate import inference_policy
     from oscar.rl.runner import build_run
     from oscar.rl.runs import RunError, latest_checkpoint, load_config
     from oscar.tasks import distributions
@@ -53,10 +54,7 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
     model = env.dynamics
     if model is None:
         raise RunError(f"{run_dir} is a {cfg.controller} run: its controller reads no model")
-    runner = setup.runner(cfg, log_dir=None)
-    runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                     "iteration": False, "dynamics": True})  # fmt: skip
-    policy = runner.get_inference_policy()
+    policy = inference_policy(setup, cfg, path)  # the clipped action mean
     conditioned = hasattr(model, "condition")
     h_err, g_err, tau_hat, tau = [], [], [], []
     obs = env.get_observations()
@@ -72,7 +70,7 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
                 torch.linalg.matrix_norm(mass - true_mass) / torch.linalg.matrix_norm(true_mass)
             )
             g_err.append((grav - be.gravity).abs().mean(-1))
-            obs, _, _, _ = env.step(policy(obs).clamp(-1.0, 1.0))
+            obs, _, _, _ = env.step(policy(obs))
             s = env.dynamics_sample
             keep = s.clean.bool()  # the motion the rigid-body model is meant to explain
             if not keep.any():
