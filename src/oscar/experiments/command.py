@@ -5,6 +5,7 @@ command line.
     oscar experiment run SPEC [--out DIR] [--executor local|ray] [--workers K] [--address ADDR]
                               [--only 'trace/oscar/*' ...] [--launcher fork|exec]
                               [--backend cpu|warp] [--device cpu|cuda|cuda:<index>]
+                              [--reuse OTHER_DIR ...]
     oscar experiment status DIR [--watch]                      a running or stopped grid
     oscar experiment report DIR                                DIR/report.md, headlines last
 
@@ -51,6 +52,9 @@ class ExperimentArgs:
     device: str | None = None
     """run: the device of those cells (cpu, cuda, cuda:<index>); the backend's default if not
     given."""
+    reuse: tuple[str, ...] = ()
+    """run: other grid directories whose finished cells with the same command (the shared
+    pretraining, a spec's cells that another spec also has) are copied, not run again."""
     watch: bool = False
     """status: refresh the screen until interrupted."""
 
@@ -75,10 +79,11 @@ def experiment(args: ExperimentArgs) -> None:
         out = args.out or f"outputs/experiments/{spec.name}"
         opts = RunOptions(executor=args.executor, workers=args.workers, address=args.address,
                           only=tuple(args.only), launcher=args.launcher, backend=args.backend,
-                          device=args.device)  # fmt: skip
+                          device=args.device, reuse=tuple(args.reuse))  # fmt: skip
         outcome = run_grid(spec, out, opts, display=LiveDisplay(spec))
+        reused = f" ({len(outcome['reused'])} copied from --reuse)" if args.reuse else ""
         print(f"grid {out}: {len(outcome['done'])} cells done now, {len(outcome['skipped'])} "
-              f"done before, {len(outcome['failed'])} failed, {len(outcome['blocked'])} blocked; "
+              f"done before{reused}, {len(outcome['failed'])} failed, {len(outcome['blocked'])} blocked; "
               f"report: {out}/report.md")  # fmt: skip
         if outcome["failed"]:
             raise SystemExit(1)

@@ -21,7 +21,8 @@ The grid directory (`--out`):
 Cell ids are paths: `pretrain/s1`, `trace/oscar/s1/train`, `trace/oscar/s1/eval-zero_shot`,
 `trace/oscar/s1/accuracy-train`, `trace/oscar/s1/finetune`, `trace/oscar/s1/finetune-eval`.
 
-Running is idempotent. A cell with a result file is skipped. A run cell that was killed is
+Running is idempotent. A cell with a result file is skipped; a cell that another grid
+(`RunOptions.reuse`) finished with the same command is copied (`oscar.experiments.reuse`). A run cell that was killed is
 resumed with `--resume` from its last checkpoint (from scratch if it had none yet); an eval or
 accuracy cell is rerun. A cell that fails (non-zero exit) is recorded with its error and log
 path, the cells that need it are blocked, and the rest of the grid goes on; the next run retries
@@ -678,6 +679,9 @@ class RunOptions:
     """Seconds between status updates."""
     report: bool = True
     """Write the report when the run ends."""
+    reuse: tuple[str, ...] = ()
+    """Other grid directories whose finished cells with the same command are copied instead of
+    run again (`oscar.experiments.reuse`)."""
 
 
 def placement_args(opts: RunOptions) -> tuple[str, ...]:
@@ -720,7 +724,8 @@ def run_grid(
     options: RunOptions | None = None,
     display: Display | None = None,
 ) -> dict[str, Any]:
-    """Run (or continue) a grid; returns {"done", "failed", "blocked", "skipped"} lists of ids.
+    """Run (or continue) a grid; returns {"done", "failed", "blocked", "skipped", "reused"} lists
+    of ids ("skipped": done before this call, "reused" among them: taken from `options.reuse`).
 
     Idempotent (see the module docstring). `display(grid, cells, info)` is called every
     `refresh_s` seconds and at the end (`oscar.experiments.status.LiveDisplay`).
@@ -735,14 +740,25 @@ def run_grid(
     if opts.launcher not in ("fork", "exec"):
         raise GridError(f"unknown launcher {opts.launcher!r}; valid: ['fork', 'exec']")
     placement_args(opts)  # a bad backend or device before anything is written
+    for source in opts.reuse:  # and a --reuse that is not another grid
+        if GridDir(source).root == GridDir(out).root:
+            raise GridError(f"--reuse {source}: that is the grid being run")
+        GridDir(source).read_grid()
     all_cells = expand(spec)
     cells = select(all_cells, opts.only)
     grid = prepare(spec, out)
     with _grid_lock(grid):
+        reused: dict[str, str] = {}
+        if opts.reuse:
+            from oscar.experiments.reuse import reuse_cells
+
+            reused = reuse_cells(cells, spec, grid, opts.reuse, placement_args(opts))
         todo = [c for c in cells if grid.result(c) is None]
         skipped = [c.id for c in cells if c not in todo]
         session = {"started": _now(), "executor": opts.executor, "launcher": opts.launcher,
                    "machine": machine(), "only": list(opts.only)}  # fmt: skip
+        if opts.reuse:
+            session["reuse"] = [str(GridDir(r).root) for r in opts.reuse]
         t0 = time.time()
         workers, cpus = cores_per_cell(spec, opts.workers)
         info = {"spec": spec.name, "executor": opts.executor, "workers": workers,
@@ -767,6 +783,7 @@ def run_grid(
         finally:
             _update_session(grid, index, {"finished": _now(), "wall_s": time.time() - t0})
         outcome["skipped"] = skipped
+        outcome["reused"] = sorted(reused)
         if display is not None:
             display(grid, all_cells, {**info, "final": True})
     if opts.report and any(grid.result(c) is not None for c in all_cells):

@@ -554,6 +554,14 @@ def _header(res: Results) -> list[str]:
         st = "done" if c.id in res.results else res.states.get(c.id, {}).get("status", "not run")
         counts[st] = counts.get(st, 0) + 1
     desc = spec.description.strip().split("\n\n")[0].replace("\n", " ")
+    reused: dict[str, int] = {}
+    for r in res.results.values():
+        if r.get("reused_from"):
+            reused[r["reused_from"]] = reused.get(r["reused_from"], 0) + 1
+    copied = (["- cells copied from other grids that ran the same commands (`--reuse`; their wall "
+               "time is not in this grid's): " + ", ".join(f"{n} from `{src}`" for src, n in
+                                                         sorted(reused.items()))]
+              if reused else [])  # fmt: skip
     return [
         f"# Experiment report: {spec.name} (spec version {spec.version})",
         "",
@@ -567,6 +575,7 @@ def _header(res: Results) -> list[str]:
         f"- machine: {'; '.join(machines.values()) or '–'}",
         f"- wall time: {res.wall_minutes():.1f} min over {len(sessions)} session(s) ({executors or '–'})",
         f"- cells: {len(res.cells)}: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())),
+        *copied,
         "- every number below comes from the cells' `cells/<cell>/result.json`; the run "
         "directories named under each table are relative to the grid directory",
     ]  # fmt: skip

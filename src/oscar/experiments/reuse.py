@@ -1,0 +1,119 @@
+"""Taking finished cells from other grids: one pretraining (or one training run) for many specs.
+
+Grids of different specs share cells: every `-cpu` spec pretrains the same base per seed
+(`pretrain/s1` is the same command in trace-cpu, pour-cpu, push-cpu and ablation-trace-cpu),
+and ablation-trace-cpu's `oscar` and `osc_nominal` cells are trace-cpu's. `oscar experiment run
+SPEC --reuse OTHER_DIR` copies such cells instead of running them again.
+
+A cell of this grid is taken from a source grid when
+
+- the source has a result for the cell with the same id;
+- the source ran the same command: the two command lines are equal once each grid's directory
+  is replaced by a placeholder and the options that do not change what is computed are dropped
+  (`--torch-threads N`, `--resume`);
+- every dependency of the cell is done here and was itself taken from that source (an eval of a
+  train run is only taken with that train run);
+- for a cell that owns a run (pretrain, train, finetune), the source still has the run directory
+  with a checkpoint (the cells after it read the checkpoint): the run directory is copied.
+
+The copied `result.json` records `reused_from` (the source grid, relative to this one), so the
+report can say which numbers were computed elsewhere.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+from oscar.experiments.grid import (
+    LOG_FILE,
+    RESULT_FILE,
+    STATE_FILE,
+    Cell,
+    GridDir,
+    GridError,
+    command,
+    has_checkpoint,
+)
+from oscar.experiments.specs import ExperimentSpec
+from oscar.files import write_json
+
+_IGNORED_FLAGS = {"--torch-threads": 1, "--resume": 0}
+"""Flags that do not change what a cell computes, with the number of values each takes."""
+
+
+def normalized_command(shell: str, root: Path) -> tuple[str, ...]:
+    """A cell's command line with the grid directory `root` replaced by `<grid>` and the flags
+    of `_IGNORED_FLAGS` dropped."""
+    words = shlex.split(shell.replace(str(root), "<grid>"))
+    out: list[str] = []
+    skip = 0
+    for w in words:
+        if skip:
+            skip -= 1
+        elif w in _IGNORED_FLAGS:
+            skip = _IGNORED_FLAGS[w]
+        else:
+            out.append(w)
+    return tuple(out)
+
+
+def reuse_cells(cells: Sequence[Cell], spec: ExperimentSpec, grid: GridDir,
+                sources: Sequence[str | os.PathLike],
+                placement: tuple[str, ...] = ()) -> dict[str, str]:  # fmt: skip
+    """Copy into `grid` every cell of `cells` (in dependency order) that a source grid has done
+    with the same command (module docstring). Returns {cell id: source directory}."""
+    srcs = []
+    for s in sources:
+        src = GridDir(s)
+        if src.root == grid.root:
+            raise GridError(f"--reuse {s}: that is the grid being run")
+        src.read_grid()  # a GridError if it is not a grid directory
+        srcs.append(src)
+    origin: dict[str, str] = {}  # cell id -> source root, for every done cell taken from one
+    for cell in cells:
+        mine = grid.result(cell)
+        if mine is not None:
+            if mine.get("reused_from"):
+                origin[cell.id] = str((grid.root / mine["reused_from"]).resolve())
+            continue
+        wanted = normalized_command(
+            command(cell, spec, grid, threads=1, resume=False, placement=placement).shell(),
+            grid.root,
+        )
+        for src in srcs:
+            theirs = src.result(cell)
+            if theirs is None or any(origin.get(d) != str(src.root) for d in cell.deps):
+                continue
+            if normalized_command(str(theirs.get("command", "")), src.root) != wanted:
+                continue
+            if cell.owns_run and not has_checkpoint(src.run_dir(cell)):
+                continue
+            _copy_cell(cell, src, grid, theirs)
+            origin[cell.id] = str(src.root)
+            break
+    return {cid: src for cid, src in origin.items()
+            if (grid.result(cid) or {}).get("reused_from") is not None}  # fmt: skip
+
+
+def _copy_cell(cell: Cell, src: GridDir, grid: GridDir, result: dict) -> None:
+    """Copy a finished cell (its run directory first, the result file last, so that a crash
+    leaves the cell not done)."""
+    if cell.owns_run:
+        dest = grid.run_dir(cell)
+        if dest.exists():
+            shutil.rmtree(dest)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copytree(src.run_dir(cell), dest)
+    cell_dir = grid.cell_dir(cell)
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    for f in src.cell_dir(cell).iterdir():
+        if f.is_file() and f.name not in (RESULT_FILE, STATE_FILE, LOG_FILE):
+            shutil.copy2(f, cell_dir / f.name)  # e.g. accuracy.json
+    relative = os.path.relpath(src.root, grid.root)
+    state = {**(src.state(cell) or {}), "status": "done", "reused_from": relative}
+    write_json(grid.state_path(cell), state)
+    write_json(grid.result_path(cell), {**result, "reused_from": relative})

@@ -1,0 +1,91 @@
+"""Taking finished cells from another grid (`--reuse`): a cell is copied only when the other
+grid ran the same command on the same dependencies, and the copy gives the results the cell
+would have had."""
+
+import dataclasses
+import json
+import os
+
+import pytest
+
+from oscar.experiments.grid import GridDir, GridError, RunOptions, expand, prepare, run_grid, select
+from oscar.experiments.reuse import normalized_command, reuse_cells
+from oscar.experiments.specs import Size, get_spec
+
+SMOKE = get_spec("smoke")
+ONLY = ("trace/osc_nominal/s1/accuracy-zero_shot",)
+TRAIN, ACCURACY = "trace/osc_nominal/s1/train", "trace/osc_nominal/s1/accuracy-zero_shot"
+OTHER = dataclasses.replace(SMOKE, name="smoke-other", description="another spec")
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    out = tmp_path_factory.mktemp("source") / "grid"
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    assert sorted(outcome["done"]) == sorted([TRAIN, ACCURACY])
+    return out
+
+
+def test_normalized_command_drops_the_grid_directory_threads_and_resume(tmp_path):
+    a = f"oscar train --run-dir {tmp_path}/a/runs/x --torch-threads 2 --seed 1 --resume"
+    b = f"oscar train --run-dir {tmp_path}/b/runs/x --torch-threads 1 --seed 1"
+    assert normalized_command(a, tmp_path / "a") == normalized_command(b, tmp_path / "b")
+    assert normalized_command(a, tmp_path / "a") == (
+        "oscar", "train", "--run-dir", "<grid>/runs/x", "--seed", "1")  # fmt: skip
+    c = f"oscar train --run-dir {tmp_path}/b/runs/x --torch-threads 1 --seed 2"
+    assert normalized_command(c, tmp_path / "b") != normalized_command(b, tmp_path / "b")
+
+
+def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_results(
+    source, tmp_path
+):
+    out = tmp_path / "other"
+    outcome = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, report=True,
+                                              reuse=(str(source),)))  # fmt: skip
+    assert outcome["done"] == [] and sorted(outcome["reused"]) == sorted([TRAIN, ACCURACY])
+    mine, theirs = GridDir(out), GridDir(source)
+    for cid in (TRAIN, ACCURACY):
+        r = mine.result(cid)
+        assert r.pop("reused_from") == os.path.relpath(source, out)
+        assert r == theirs.result(cid)
+        assert mine.state(cid)["status"] == "done"
+    assert (out / "runs" / TRAIN / "model_2.pt").is_file()  # later cells can read the run
+    assert (mine.cell_dir(ACCURACY) / "accuracy.json").is_file()
+    assert "cells copied from other grids" in (out / "report.md").read_text()
+    # a rerun finds them done: nothing runs, nothing is copied again
+    again = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, report=False,
+                                            reuse=(str(source),)))  # fmt: skip
+    assert again["done"] == [] and sorted(again["skipped"]) == sorted([TRAIN, ACCURACY])
+
+
+def test_another_command_or_a_dependency_done_elsewhere_is_not_copied(source, tmp_path):
+    # the train cell at another size is another command, and its accuracy cell follows it
+    longer = dataclasses.replace(OTHER, train={"trace": Size(8, 4)})
+    grid = prepare(longer, tmp_path / "longer")
+    cells = select(expand(longer), ONLY)
+    assert reuse_cells(cells, longer, grid, [source]) == {}
+    assert grid.result(TRAIN) is None and not (tmp_path / "longer/runs").exists()
+    # the same train command, but this grid's own train result: its accuracy is not taken
+    grid = prepare(OTHER, tmp_path / "own")
+    own = GridDir(source).result(TRAIN)
+    grid.cell_dir(TRAIN).mkdir(parents=True)
+    grid.result_path(TRAIN).write_text(json.dumps(own))
+    assert reuse_cells(select(expand(OTHER), ONLY), OTHER, grid, [source]) == {}
+    assert grid.result(ACCURACY) is None
+    # a run cell whose source lost its checkpoints (a clean clone of committed results)
+    bare = tmp_path / "bare"
+    bare_grid = prepare(SMOKE, bare)
+    for cid in (TRAIN, ACCURACY):
+        bare_grid.cell_dir(cid).mkdir(parents=True)
+        bare_grid.result_path(cid).write_text(json.dumps(GridDir(source).result(cid)))
+    grid = prepare(OTHER, tmp_path / "from-bare")
+    assert reuse_cells(select(expand(OTHER), ONLY), OTHER, grid, [bare]) == {}
+
+
+def test_a_reuse_that_is_not_another_grid_stops_before_anything_is_written(source, tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(GridError, match="is not a grid directory"):
+        run_grid(OTHER, out, RunOptions(only=ONLY, reuse=(str(tmp_path / "missing"),)))
+    with pytest.raises(GridError, match="the grid being run"):
+        run_grid(SMOKE, source, RunOptions(only=ONLY, reuse=(str(source),)))
+    assert not out.exists()
