@@ -5,6 +5,8 @@ has a command line, `--quick`, and prints `key = value` headline lines last).
   Panda (base, then residual variants on payload data), and its speed.
 - `dynamics_subsampling`: whether training OSCAR's online dynamics step on a subset of each PPO
   minibatch costs accuracy at equal steps.
+- `impedance`: the gains (stiffness, damping ratio) a variable-impedance policy commands on the
+  train and zero-shot states, per controller and seed of a grid.
 - `residual_effect`: a trained run's frozen base alone against base + residual on the policy's
   own samples.
 
