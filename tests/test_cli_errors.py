@@ -80,6 +80,10 @@ CASES = {  # name: (argv, what the line says)
     "pretrain resumes a train run": (["pretrain", "--resume", "--run-dir", "{run}"],
                                      "{run} is a train run (trace/osc): continue it with `oscar "
                                      "train --resume --run-dir {run}`"),
+    "quick bad backend": (["quick", "--out", "{tmp}/q", "--backend", "nope"],
+                          "unknown backend 'nope'; valid: ['cpu', 'warp']"),
+    "quick bad device": (["quick", "--out", "{tmp}/q", "--device", "tpu"],
+                         "unknown device 'tpu'; valid:"),
     "finetune resumes a train run": (["finetune", "{tmp}", "--resume", "--run-dir", "{run}"],
                                      "{run} is a train run (trace/osc): continue it with"),
 }  # fmt: skip

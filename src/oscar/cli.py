@@ -310,6 +310,10 @@ def quick(cfg) -> None:
               ("--video-frame-every", cfg.video_frame_every, 1))  # fmt: skip
     if cfg.models.exists() and not cfg.models.is_dir():
         raise UserError(f"--models {cfg.models} is not a folder")
+    if cfg.backend is not None or cfg.device is not None:
+        from oscar.sim.registry import backend_device
+
+        backend_device(cfg.backend or "cpu", cfg.device)  # a bad name stops here, one line
     run_quick(cfg)
 
 

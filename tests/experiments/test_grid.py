@@ -199,3 +199,21 @@ def test_backend_and_device_reach_the_run_cells_and_bad_ones_stop_before_writing
     with pytest.raises(ValueError, match=r"unknown backend 'gpu'; valid: \['cpu', 'warp'\]"):
         run_grid(spec, out, RunOptions(backend="gpu"))
     assert not out.exists()
+
+
+def test_ray_cells_ask_for_gpus_the_cluster_must_have(tmp_path):
+    """A cell asks Ray for a GPU with --device cuda (or --gpus-per-cell); a local Ray without
+    GPUs is refused by name before any cell runs."""
+    from oscar.experiments.grid import GridError, gpus_per_cell
+
+    assert gpus_per_cell(RunOptions()) == 0.0
+    assert gpus_per_cell(RunOptions(device="cuda:1")) == 1.0
+    assert gpus_per_cell(RunOptions(device="cuda", gpus_per_cell=0.25)) == 0.25
+    with pytest.raises(GridError, match="--gpus-per-cell must be >= 0"):
+        run_grid(SMOKE, tmp_path / "bad", RunOptions(gpus_per_cell=-1))
+    assert not (tmp_path / "bad").exists()
+    pytest.importorskip("ray")
+    out = tmp_path / "grid"
+    with pytest.raises(GridError, match="asks for 1 GPU but the Ray cluster has 0"):
+        run_grid(SMOKE, out, RunOptions(executor="ray", workers=1, only=ONLY, gpus_per_cell=1))
+    assert not list(out.glob("cells/*"))

@@ -83,3 +83,27 @@ def test_two_iterations_on_warp_through_the_command_then_eval_on_cpu(tmp_path):
     assert state["iterations_done"] == 2 and state["env"]["backend"]["state"].shape[0] == 4
     summary = evaluate(run, "train", episodes=1, num_envs=1, backend="cpu")
     assert summary["episodes"] == 1 and summary["tracking_error_mm"]["mean"] > 0
+
+
+def test_oscar_quick_places_its_pretraining_and_training_runs(monkeypatch, tmp_path):
+    """`oscar quick --backend warp --device cpu`: every run the pipeline trains is built with
+    that placement (recorded before any training)."""
+    import oscar.experiments.quick as quick
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def train(cfg):
+        seen.append((cfg.phase, cfg.backend, cfg.device))
+        if len(seen) == 2:
+            raise Stop
+        return tmp_path / cfg.phase
+
+    monkeypatch.setattr(quick, "train_run", train)
+    cfg = quick.QuickConfig(out=tmp_path / "q", backend="warp", device="cpu")
+    with pytest.raises(Stop):
+        quick.run_quick(cfg)
+    assert seen == [("pretrain", "warp", "cpu"), ("train", "warp", "cpu")]
+    assert quick.placement(quick.QuickConfig()) == {}

@@ -5,7 +5,7 @@ command line.
     oscar experiment run SPEC [--out DIR] [--executor local|ray] [--workers K] [--address ADDR]
                               [--only 'trace/oscar/*' ...] [--launcher fork|exec]
                               [--backend cpu|warp] [--device cpu|cuda|cuda:<index>]
-                              [--reuse OTHER_DIR ...]
+                              [--gpus-per-cell G] [--reuse OTHER_DIR ...]
     oscar experiment status DIR [--watch]                      a running or stopped grid
     oscar experiment report DIR                                DIR/report.md, headlines last
 
@@ -52,6 +52,9 @@ class ExperimentArgs:
     device: str | None = None
     """run: the device of those cells (cpu, cuda, cuda:<index>); the backend's default if not
     given."""
+    gpus_per_cell: float | None = None
+    """run --executor ray: GPUs each cell asks for (a fraction packs cells on one GPU); 1 with
+    --device cuda, else 0."""
     reuse: tuple[str, ...] = ()
     """run: other grid directories whose finished cells with the same command (the shared
     pretraining, a spec's cells that another spec also has) are copied, not run again."""
@@ -79,7 +82,8 @@ def experiment(args: ExperimentArgs) -> None:
         out = args.out or f"outputs/experiments/{spec.name}"
         opts = RunOptions(executor=args.executor, workers=args.workers, address=args.address,
                           only=tuple(args.only), launcher=args.launcher, backend=args.backend,
-                          device=args.device, reuse=tuple(args.reuse))  # fmt: skip
+                          device=args.device, reuse=tuple(args.reuse),
+                          gpus_per_cell=args.gpus_per_cell)  # fmt: skip
         outcome = run_grid(spec, out, opts, display=LiveDisplay(spec))
         reused = f" ({len(outcome['reused'])} copied from --reuse)" if args.reuse else ""
         print(f"grid {out}: {len(outcome['done'])} cells done now, {len(outcome['skipped'])} "

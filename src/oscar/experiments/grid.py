@@ -679,6 +679,10 @@ class RunOptions:
     """Seconds between status updates."""
     report: bool = True
     """Write the report when the run ends."""
+    gpus_per_cell: float | None = None
+    """ray: the GPUs each cell asks Ray for (a fraction packs several cells on one GPU); None:
+    1 where `device` names a CUDA device, else 0. Ray then gives the cell its GPU (its
+    CUDA_VISIBLE_DEVICES), so `--device cuda` is the cell's own."""
     reuse: tuple[str, ...] = ()
     """Other grid directories whose finished cells with the same command are copied instead of
     run again (`oscar.experiments.reuse`)."""
@@ -701,6 +705,15 @@ def placement_args(opts: RunOptions) -> tuple[str, ...]:
             raise GridError(f"--device {opts.device!r}: {err}") from None
         args += ("--device", opts.device)
     return args
+
+
+def gpus_per_cell(opts: RunOptions) -> float:
+    """The GPUs a Ray cell asks for (`RunOptions.gpus_per_cell`), checked."""
+    if opts.gpus_per_cell is not None:
+        if opts.gpus_per_cell < 0:
+            raise GridError(f"--gpus-per-cell must be >= 0, got {opts.gpus_per_cell}")
+        return float(opts.gpus_per_cell)
+    return 1.0 if (opts.device or "").startswith("cuda") else 0.0
 
 
 def cores_per_cell(spec: ExperimentSpec, workers: int | None) -> tuple[int, int]:
@@ -740,6 +753,7 @@ def run_grid(
     if opts.launcher not in ("fork", "exec"):
         raise GridError(f"unknown launcher {opts.launcher!r}; valid: ['fork', 'exec']")
     placement_args(opts)  # a bad backend or device before anything is written
+    gpus_per_cell(opts)
     for source in opts.reuse:  # and a --reuse that is not another grid
         if GridDir(source).root == GridDir(out).root:
             raise GridError(f"--reuse {source}: that is the grid being run")
@@ -928,9 +942,16 @@ def _run_ray(todo: list[Cell], spec: ExperimentSpec, grid: GridDir, opts: RunOpt
             kwargs["num_cpus"] = workers * cpus
         ray.init(**kwargs)
         started_here = True
-    cpus = spec.cpus_per_cell
-    info.update(workers=int(ray.cluster_resources().get("CPU", 0)) // cpus, cpus_per_cell=cpus)
-    remote = ray.remote(_ray_cell).options(num_cpus=cpus, max_retries=0)
+    cpus, gpus = spec.cpus_per_cell, gpus_per_cell(opts)
+    resources = ray.cluster_resources()
+    if gpus > 0 and resources.get("GPU", 0) < gpus:
+        if started_here:
+            ray.shutdown()
+        raise GridError(f"each cell asks for {gpus:g} GPU but the Ray cluster has "
+                        f"{resources.get('GPU', 0):g}; pass --address of a cluster with GPUs, or "
+                        "--gpus-per-cell 0")  # fmt: skip
+    info.update(workers=int(resources.get("CPU", 0)) // cpus, cpus_per_cell=cpus)
+    remote = ray.remote(_ray_cell).options(num_cpus=cpus, num_gpus=gpus, max_retries=0)
     refs: dict[str, Any] = {}
     spec_dict = spec_to_dict(spec)
     for cell in todo:  # in dependency order

@@ -59,12 +59,23 @@ class QuickConfig:
     """Evaluation episodes per distribution of each released policy."""
     video_frame_every: int = 2
     """Render every this many policy steps of the side-by-side video (50 / this frames/s)."""
+    backend: str | None = None
+    """Simulator backend of the pretraining and training runs (cpu, warp); the quick preset's
+    (cpu) if not given. The evaluations follow each run's config."""
+    device: str | None = None
+    """Device of those runs (cpu, cuda, cuda:<index>); the backend's default if not given."""
+
+
+def placement(cfg: QuickConfig) -> dict[str, str]:
+    """The backend and device overrides of the pipeline's runs (only those given)."""
+    return {k: v for k, v in (("backend", cfg.backend), ("device", cfg.device)) if v is not None}
 
 
 def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
     """The pipeline's pretraining run: the quick preset's pretraining at the pipeline's size."""
     return run_config("quick", PRETRAIN_TASK, iterations=cfg.pretrain_iterations,
-                      num_envs=cfg.num_envs, seed=cfg.seed, run_dir=str(run_dir))  # fmt: skip
+                      num_envs=cfg.num_envs, seed=cfg.seed, run_dir=str(run_dir),
+                      **placement(cfg))  # fmt: skip
 
 
 def run_quick(cfg: QuickConfig) -> dict:
@@ -73,7 +84,7 @@ def run_quick(cfg: QuickConfig) -> dict:
     out = cfg.out
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} exists and is not empty: remove it or pass another --out")
-    base = dict(num_envs=cfg.num_envs, seed=cfg.seed)
+    base = dict(num_envs=cfg.num_envs, seed=cfg.seed, **placement(cfg))
     pre = train_run(pretrain_run_config(cfg, out / "pretrain"))
     runs = {
         "oscar": train_run(
