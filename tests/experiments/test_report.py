@@ -155,3 +155,31 @@ def test_report_of_a_grid_directory_that_is_not_one(tmp_path):
     with pytest.raises(ValueError, match="is not a grid directory"):
         build_report(tmp_path)
     assert not (tmp_path / "report.md").exists()
+
+
+def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
+    """Two one-task grids side by side: each column from its grid, a controller one grid did
+    not run shows "–", the best and Δ per column, and the headline ratio per task."""
+    from oscar.experiments.summary import summary
+
+    trace = prepare(_spec(name="t", tasks=("trace",), train={"trace": Size(4, 2)},
+                          controllers=("osc", "oscar", "osc_nominal")), tmp_path / "t")  # fmt: skip
+    pour = prepare(_spec(name="p", tasks=("pour",), train={"pour": Size(4, 2)},
+                         controllers=("joint_position", "osc", "oscar")), tmp_path / "p")  # fmt: skip
+    for seed, (osc, oscar, nominal) in zip(
+        SEEDS, [(30, 20, 40), (32, 21, 42), (34, 22, 44)], strict=True
+    ):
+        for ctrl, v in (("osc", osc), ("oscar", oscar), ("osc_nominal", nominal)):
+            _result(trace, f"trace/{ctrl}/s{seed}/eval-zero_shot", **_eval(KEYS["trace"], v))
+    for seed in SEEDS:
+        for ctrl, v in (("joint_position", 0.05), ("osc", 0.10), ("oscar", 0.04)):
+            _result(pour, f"pour/{ctrl}/s{seed}/eval-zero_shot", **_eval(KEYS["pour"], v))
+    text, heads = summary([tmp_path / "t", tmp_path / "p"])
+    table = text.split("## zero-shot")[1].split("## the train")[0]
+    assert "| OSC | 32.0 ± 2.0 | 26.1 ± 5.3 | **10.0 ± 0.0** | 0.6 ± 0.2 |" in table
+    assert "| Joint Position | – | 24.4 ± 34.2 | 5.0 ± 0.0 | 1.9 ± 2.7 |" in table
+    assert "| OSCAR | **21.0 ± 1.0** | 20.0 ± 2.3 | 4.0 ± 0.0 | 73.8 ± 9.2 |" in table
+    assert "| OSC (nominal model) | 42.0 ± 2.0 | – | – | – |" in table
+    assert "| Δ over the best baseline | +34.4 % | +18.0 % | -60.0 % |" in table
+    assert heads == {"trace_oscar_vs_best_baseline_zero_shot": round(21 / 32, 3),
+                     "pour_oscar_vs_best_baseline_zero_shot": 2.5}  # fmt: skip

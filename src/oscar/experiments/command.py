@@ -8,6 +8,7 @@ command line.
                               [--gpus-per-cell G] [--reuse OTHER_DIR ...]
     oscar experiment status DIR [--watch]                      a running or stopped grid
     oscar experiment report DIR                                DIR/report.md, headlines last
+    oscar experiment summary --grids DIR ... [--out FILE]      Table I across the grids' tasks
 
 SPEC is a registered name or a spec's JSON file. A bad spec, controller or field is one line
 naming the valid choices, and nothing is written.
@@ -27,13 +28,17 @@ class ExperimentArgs:
     """Experiment grids: list the specs, run one (on a local pool or Ray), print a grid's status,
     write its report."""
 
-    action: tyro.conf.Positional[Literal["list", "run", "status", "report"]]
-    """list: the specs; run SPEC: run (or continue) a grid; status DIR; report DIR."""
+    action: tyro.conf.Positional[Literal["list", "run", "status", "report", "summary"]]
+    """list: the specs; run SPEC: run (or continue) a grid; status DIR; report DIR; summary
+    --grids DIR ...: Table I with a column per task of the grids."""
     target: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="SPEC|DIR")] = None
     """run: the spec (a registered name or a JSON file); status, report: the grid directory."""
     out: str | None = None
     """run: the grid directory (default outputs/experiments/<spec>); rerunning skips what is
-    done there, committed result files included."""
+    done there, committed result files included. summary: the markdown file to write (printed
+    only if not given)."""
+    grids: tuple[str, ...] = ()
+    """summary: the grid directories, each task's column read from the first that ran it."""
     executor: Literal["local", "ray"] = "local"
     """run: local, a pool of processes on this machine; ray, a Ray task per cell."""
     workers: int | None = None
@@ -68,6 +73,17 @@ def experiment(args: ExperimentArgs) -> None:
 
     if args.action == "list":
         print(list_specs())
+        return
+    if args.action == "summary":
+        from pathlib import Path
+
+        from oscar.experiments.summary import summary
+        from oscar.files import atomic_write
+
+        text, _ = summary(args.grids)
+        if args.out:
+            atomic_write(Path(args.out), lambda tmp: Path(tmp).write_text(text))
+        print(text)
         return
     if args.target is None:
         what = "a spec" if args.action == "run" else "a grid directory"

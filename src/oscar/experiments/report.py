@@ -118,6 +118,18 @@ def delta_over_best(reference: float, best: float, higher_is_better: bool) -> fl
     return ((reference - best) if higher_is_better else (best - reference)) / abs(best)
 
 
+def reference_ratio(stats: Mapping[str, Stat | None], reference: str,
+                    higher_is_better: bool) -> float:  # fmt: skip
+    """`ratio_to_best` of the reference's mean over the best other variant's (nan if either is
+    missing)."""
+    ref = stats.get(reference)
+    others = {v: s for v, s in stats.items() if v != reference}
+    b = best_variant(others, higher_is_better)
+    if ref is None or b is None:
+        return float("nan")
+    return ratio_to_best(ref.mean, others[b].mean, higher_is_better)  # type: ignore[union-attr]
+
+
 def ratio_to_best(reference: float, best: float, higher_is_better: bool) -> float:
     """The reference's metric over the best baseline's, below 1 when the reference is better."""
     num, den = (best, reference) if higher_is_better else (reference, best)
@@ -217,7 +229,8 @@ def _pct(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{100 * x:+.1f} %"
 
 
-def _best(stats: Mapping[str, Stat | None], higher_is_better: bool) -> str | None:
+def best_variant(stats: Mapping[str, Stat | None], higher_is_better: bool) -> str | None:
+    """The variant with the best mean (None if no stat)."""
     have = {k: s.mean for k, s in stats.items() if s is not None}
     if not have:
         return None
@@ -228,11 +241,19 @@ def _best(stats: Mapping[str, Stat | None], higher_is_better: bool) -> str | Non
 def metric_table(res: Results, phase: str) -> tuple[list[str], dict[str, dict[str, Stat | None]]]:
     """Table I's layout for a phase (markdown lines) and the numbers: task -> variant -> stat."""
     spec = res.spec
-    seeds = len(spec.seeds)
-    stats = {t: {v: res.metric(t, v, phase)[0] for v in spec.controllers} for t in spec.tasks}
+    return table_i({t: res for t in spec.tasks}, spec.controllers, spec.reference, phase)
+
+
+def table_i(columns: Mapping[str, Results], controllers: Sequence[str], reference: str,
+            phase: str) -> tuple[list[str], dict[str, dict[str, Stat | None]]]:  # fmt: skip
+    """Table I's layout for a phase, a column per task read from its grid (`columns`: task ->
+    grid), a row per controller (those a grid did not run show "–"); markdown lines and the
+    numbers: task -> variant -> stat."""
+    tasks = list(columns)
+    stats = {t: {v: columns[t].metric(t, v, phase)[0] for v in controllers} for t in tasks}
     paper = phase == "zero_shot"
     head = ["controller"]
-    for t in spec.tasks:
+    for t in tasks:
         m = TASK_METRICS[t]
         head.append(f"{t}: {m.label} {'↑' if m.higher_is_better else '↓'}")
         if paper:
@@ -240,31 +261,31 @@ def metric_table(res: Results, phase: str) -> tuple[list[str], dict[str, dict[st
         if phase == "finetune":
             head.append("env steps to 90 %")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    best = {t: _best(stats[t], TASK_METRICS[t].higher_is_better) for t in spec.tasks}
-    for v in spec.controllers:
+    best = {t: best_variant(stats[t], TASK_METRICS[t].higher_is_better) for t in tasks}
+    for v in controllers:
         row = [_label(v)]
-        for t in spec.tasks:
+        for t in tasks:
             s = stats[t][v]
-            cell = s.text(1, seeds) if s else "–"
+            cell = s.text(1, len(columns[t].spec.seeds)) if s else "–"
             row.append(f"**{cell}**" if s and best[t] == v else cell)
             if paper:
                 p = PAPER_TABLE_I.get(t, {}).get(v)
                 row.append(f"{p[0]:.1f} ± {p[1]:.1f}" if p else "–")
             if phase == "finetune":
-                steps = finetune_steps_to_90(res, t, v)
+                steps = finetune_steps_to_90(columns[t], t, v)
                 row.append(f"{steps / 1e3:.0f} k" if steps is not None else "–")
         lines.append("| " + " | ".join(row) + " |")
     row = ["Δ over the best baseline"]
-    for t in spec.tasks:
+    for t in tasks:
         m = TASK_METRICS[t]
-        ref = stats[t].get(spec.reference)
-        others = {v: s for v, s in stats[t].items() if v != spec.reference}
-        b = _best(others, m.higher_is_better)
+        ref = stats[t].get(reference)
+        others = {v: s for v, s in stats[t].items() if v != reference}
+        b = best_variant(others, m.higher_is_better)
         row.append(_pct(delta_over_best(ref.mean, others[b].mean, m.higher_is_better))
                    if ref and b else "–")  # fmt: skip
         if paper:
             pp = PAPER_TABLE_I.get(t, {})
-            if "oscar" in pp and spec.reference == "oscar":
+            if "oscar" in pp and reference == "oscar":
                 pb = (max if m.higher_is_better else min)(
                     v[0] for k, v in pp.items() if k != "oscar"
                 )
@@ -318,7 +339,7 @@ def ablation_table(res: Results) -> list[str]:
         lines += [f"**{t}**" + ("" if paper else " (the paper's Table II is on pour: no published "
                                 "numbers to set beside these)"), "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
-        bt, bd = _best(train, True), _best(degr, True)
+        bt, bd = best_variant(train, True), best_variant(degr, True)
         for v in spec.controllers:
             row = [_label(v)]
             for stats, best in ((train, bt), (degr, bd)):
@@ -333,7 +354,7 @@ def ablation_table(res: Results) -> list[str]:
         for stats in (train, degr):
             ref = stats.get(spec.reference)
             others = {v: s for v, s in stats.items() if v != spec.reference}
-            b = _best(others, True)
+            b = best_variant(others, True)
             row.append(_pct(delta_over_best(ref.mean, others[b].mean, True)) if ref and b else "–")
         if paper:
             row += ["-0.1 %", "+34.7 %"]
@@ -496,14 +517,7 @@ def headlines(res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]]) 
         for v in spec.controllers:
             s = zero_shot[t][v]
             out[f"{t}_zero_shot_{v}"] = round(s.mean, 3) if s else float("nan")
-        ref = zero_shot[t].get(spec.reference)
-        others = {v: s for v, s in zero_shot[t].items() if v != spec.reference}
-        b = _best(others, m.higher_is_better)
-        ratio = (
-            ratio_to_best(ref.mean, others[b].mean, m.higher_is_better)
-            if ref and b
-            else float("nan")
-        )
+        ratio = reference_ratio(zero_shot[t], spec.reference, m.higher_is_better)
         out[f"{t}_{spec.reference}_vs_best_baseline_zero_shot"] = round(ratio, 3)
     return out
 
@@ -515,7 +529,7 @@ def _verdicts(res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]]) 
         m = TASK_METRICS[t]
         ref = zero_shot[t].get(spec.reference)
         others = {v: s for v, s in zero_shot[t].items() if v != spec.reference}
-        b = _best(others, m.higher_is_better)
+        b = best_variant(others, m.higher_is_better)
         if not ref or not b:
             out.append(f"- {t}: not enough finished cells to compare.")
             continue
