@@ -10,21 +10,19 @@ figures in docs/results/notes.md, "CPU backend: persistent or per-thread batch")
 zero-copy torch views of the batch's rows; derived fields are zero-copy views of the arrays the
 batch copies out after every call.
 
-How each quantity is obtained (all exact, checked against MuJoCo's own functions in the tests):
+The views are `oscar.sim.views.MujocoViews`' (its docstring has the formulas; all exact,
+checked against MuJoCo's own functions in the tests), on the batch's arrays. Where this backend
+gets their inputs:
 
-- Jacobian of the end-effector site p: every arm joint is a hinge on the chain to p, so column
-  i is J_p,i = a_i x (p - o_i), J_r,i = a_i with MuJoCo's world joint axes a_i (`xaxis`) and
-  anchors o_i (`xanchor`). This equals `mj_jacSite` and avoids `Batch.jac`, which reruns the
-  kinematics per env and breaks the persistent batch's stage continuation.
-- Mass matrix: the arm block of MuJoCo's sparse inertia `M` (crb + armature), gathered through
-  an index map built with `mj_fullM`. The arm is the first kinematic tree, so free bodies in the
-  scene never couple into the block.
-- Gravity torques: for hinge i on body b_i, g_i = -m_i (a_i x (c_i - o_i)) . g_world, with the
-  subtree mass m_i and subtree centre of mass c_i (`subtree_com`) of b_i: the gravity part of
-  `qfrc_bias`, including whatever is welded to the flange.
-- Bias torques: `qfrc_bias` (Coriolis, centrifugal, gravity) of the arm dofs.
-- Contact forces: a MuJoCo `contact` sensor per requested body (net force, world frame),
-  negated so that it is the force acting on the body.
+- Jacobian: from the joint frames (`xaxis`, `xanchor`), which equals `mj_jacSite` and avoids
+  `Batch.jac`, which reruns the kinematics per env and breaks the persistent batch's stage
+  continuation.
+- Mass matrix: the arm block of MuJoCo's sparse inertia `M`, gathered through an index map
+  built with `mj_fullM`. The arm is the first kinematic tree, so free bodies in the scene never
+  couple into the block.
+- Gravity torques: the nominal model's `opt.gravity`, whose cross product with c_i - o_i is one
+  matmul with a constant, and the subtree masses m_i of the arm joints' bodies, an (N, 7) table
+  computed from the per-env body masses (see the last item).
 - Validity flags (`arm_limit_hit`, `arm_world_contact`): the sensors of
   `oscar.sim.backend.add_validity_sensors`, each with a MuJoCo history buffer of
   `VALIDITY_SAMPLES` samples, which MuJoCo fills with the sensor's value of every substep; after
@@ -49,8 +47,8 @@ import numpy as np
 import torch
 from mujoco.batch import Batch, SimulationError
 
-from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
-from oscar.sim.backend import SimBackend, add_validity_sensors
+from oscar.sim.backend import add_validity_sensors
+from oscar.sim.views import MujocoViews, add_contact_sensors
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 _NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
@@ -75,9 +73,6 @@ _BAD_STATE = _as_slice(
         [int(getattr(mujoco.mjtWarning, f"mjWARN_{w}")) for w in ("BADQPOS", "BADQVEL", "BADQACC")]
     )
 )
-# contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
-_CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
-
 _DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
 # the model fields mj_setConst reads, as `Batch.expand` documents them (all, if unlisted)
 _SETCONST_INPUTS = frozenset(getattr(mujoco.MjModel, "_setconst_inputs", ()))
@@ -96,7 +91,7 @@ def _torch_view(array: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(array)
 
 
-class MujocoCpuBackend(SimBackend):
+class MujocoCpuBackend(MujocoViews):
     """N envs of a scene built around the Panda (`oscar.robot.panda.build_panda`)."""
 
     def __init__(
@@ -132,24 +127,7 @@ class MujocoCpuBackend(SimBackend):
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         spec = spec.copy()
         self._contact_bodies = tuple(contact_bodies)
-        body_names = {b.name for b in spec.bodies}
-        for name in self._contact_bodies:
-            if name not in body_names:
-                raise KeyError(
-                    f"contact body {name!r} is not in the scene;"
-                    f" bodies: {sorted(body_names - {''})}"
-                )
-            sensor = spec.add_sensor(
-                name=f"contact_{name}",
-                type=mujoco.mjtSensor.mjSENS_CONTACT,
-                objtype=mujoco.mjtObj.mjOBJ_BODY,
-                objname=name,
-            )
-            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = (
-                _CONTACT_FORCE,
-                _REDUCE_NETFORCE,
-                1,
-            )
+        add_contact_sensors(spec, self._contact_bodies)
         self._validity = add_validity_sensors(spec, payload_bodies, nsample=VALIDITY_SAMPLES)
         self.model = spec.compile()
         self.spec = spec
@@ -159,26 +137,13 @@ class MujocoCpuBackend(SimBackend):
         self.device = torch.device("cpu")
         self.max_joint_speed = max_joint_speed
 
-        self._joint_ids = np.array([m.joint(n).id for n in JOINT_NAMES])
-        if not (np.array_equal(m.jnt_qposadr[self._joint_ids], np.arange(7))
-                and np.array_equal(m.jnt_dofadr[self._joint_ids], np.arange(7))):  # fmt: skip
-            raise ValueError("the arm's joints must be the scene's first 7 qpos and dofs")
-        if m.nu < 7:
-            raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")
-        self._link_ids = np.array([m.body(n).id for n in LINK_NAMES[1:]])  # body of joint i
+        joint_ids, link_ids = self._find_arm(ee_site, home_qpos)
         # plain slices when the ids are consecutive (they are for build_panda): views, no gather
-        self._joint_index, self._link_index = _as_slice(self._joint_ids), _as_slice(self._link_ids)
-        self.ee_site = ee_site
-        self._ee = self._site_id(ee_site)
-        if not self._in_subtree(m.site_bodyid[self._ee], self._link_ids[-1]):
-            raise ValueError(f"ee site {ee_site!r} must be on link7 or a body welded below it")
-        self.home_qpos = np.array(m.qpos0[:7] if home_qpos is None else home_qpos, dtype=np.float64)
-        if self.home_qpos.shape != (7,):
-            raise ValueError(f"home_qpos must have shape (7,), got {self.home_qpos.shape}")
+        self._joint_index, self._link_index = _as_slice(joint_ids), _as_slice(link_ids)
 
         # subtree indicator (7, nbody): S[i, b] = 1 if body b moves with joint i
         self._subtree = np.array(
-            [[self._in_subtree(b, link) for b in range(m.nbody)] for link in self._link_ids],
+            [[self._in_subtree(b, link) for b in range(m.nbody)] for link in link_ids],
             dtype=np.float64,
         )
         self._mass_index = torch.from_numpy(self._arm_mass_index(m)).reshape(-1)  # (49,)
@@ -195,10 +160,11 @@ class MujocoCpuBackend(SimBackend):
         self._batch = Batch(m, num_envs, nthread, persistent=persistent)
         b = self._batch
         self._qpos_np, self._qvel_np, self._ctrl_np = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        names = ("site_xpos", "site_xquat", "xanchor", "xaxis", "M", "qfrc_bias", "subtree_com",
-                 "xpos", "xquat", "actuator_force")  # fmt: skip
+        names = ("qpos", "qvel", "mocap_pos", "time", "site_xpos", "site_xquat", "xanchor",
+                 "xaxis", "M", "qfrc_bias", "subtree_com", "xpos", "xquat", "actuator_force",
+                 *(("sensordata",) if m.nsensordata else ()))  # fmt: skip
+        # zero-copy torch views of the batch's arrays, by MjData name (`_array`)
         self._out = {n: _torch_view(b.bind(n)) for n in names}
-        self._sensordata = _torch_view(b.bind("sensordata")) if m.nsensordata else None
         self._time_np, self._history = b.bind("time"), b.bind("history")
         self._flag_index = {
             key: self._history_index(names)
@@ -208,7 +174,6 @@ class MujocoCpuBackend(SimBackend):
         self._state_keep = self._state_columns()
         self._limit_hit = np.zeros(num_envs, dtype=bool)
         self._world_contact = np.zeros(num_envs, dtype=bool)
-        self._qpos, self._qvel = _torch_view(self._qpos_np), _torch_view(self._qvel_np)
         self._ctrl = _torch_view(self._ctrl_np)
         self._warnings = b.warning[:, _BAD_STATE, 1].copy()
 
@@ -229,28 +194,6 @@ class MujocoCpuBackend(SimBackend):
         self._batch.forward(stage=_VEL)
 
     # -- construction helpers ---------------------------------------------------------------
-    def _site_id(self, name: str) -> int:
-        try:
-            return self.model.site(name).id
-        except KeyError:
-            names = [self.model.site(i).name for i in range(self.model.nsite)]
-            raise KeyError(f"no site named {name!r}; sites: {names}") from None
-
-    def _body_id(self, name: str) -> int:
-        try:
-            return self.model.body(name).id
-        except KeyError:
-            names = [self.model.body(i).name for i in range(self.model.nbody)]
-            raise KeyError(f"no body named {name!r}; bodies: {names}") from None
-
-    def _in_subtree(self, body: int, root: int) -> bool:
-        """Whether `body` is `root` or welded/jointed somewhere below it."""
-        while body > 0:
-            if body == root:
-                return True
-            body = self.model.body_parentid[body]
-        return root == 0
-
     @staticmethod
     def _arm_mass_index(m: mujoco.MjModel) -> np.ndarray:
         """(7, 7) indices of the arm block's entries in MuJoCo's sparse M."""
@@ -431,107 +374,25 @@ class MujocoCpuBackend(SimBackend):
             self._batch.forward(np.sort(ids), stage=_VEL)
         self._cache.clear()
 
-    def _free_joint(self, name: str) -> int:
-        """Id of the free joint of body `name`."""
-        body = self._body_id(name)
-        m = self.model
-        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
-            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-                return j
-        raise ValueError(f"body {name!r} has no free joint")
-
     def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
         self._require_committed("forward")
         ids = None if env_ids is None else np.sort(self._ids(env_ids))
         self._batch.forward(ids, stage=_VEL)
         self._cache.clear()
 
-    # -- state views ------------------------------------------------------------------------
-    @property
-    def q(self) -> torch.Tensor:
-        return self._qpos[:, :7]
+    # -- state views: the shared ones are MujocoViews' -------------------------------------
+    def _array(self, name: str) -> torch.Tensor:
+        return self._out[name]
 
-    @property
-    def qd(self) -> torch.Tensor:
-        return self._qvel[:, :7]
+    def _com_cross_gravity(self, com: torch.Tensor) -> torch.Tensor:
+        return com @ self._gravity_cross  # (N, 7, 3) m^2/s^2, one matmul with a constant
 
-    @property
-    def qpos(self) -> torch.Tensor:
-        return self._qpos
-
-    @property
-    def qvel(self) -> torch.Tensor:
-        return self._qvel
-
-    @property
-    def mocap_pos(self) -> torch.Tensor:
-        return _torch_view(self._batch.bind("mocap_pos"))
-
-    @property
-    def ee_pos(self) -> torch.Tensor:
-        return self._out["site_xpos"][:, self._ee]
+    def _subtree_masses(self) -> torch.Tensor:
+        return self._subtree_mass
 
     @property
     def ee_quat(self) -> torch.Tensor:
         return self._out["site_xquat"][:, self._ee]
-
-    def _joint_frames(self) -> tuple[torch.Tensor, torch.Tensor]:
-        axis = self._out["xaxis"][:, self._joint_index]  # (N, 7, 3)
-        anchor = self._out["xanchor"][:, self._joint_index]  # (N, 7, 3) m
-        return axis, anchor
-
-    def _moment_arms(self) -> None:
-        """Jacobian and gravity torques together, both from the joint frames (a_i, o_i).
-
-        J_p,i = a_i x (p - o_i) and J_r,i = a_i; g_i = -m_i (a_i x (c_i - o_i)) . g_world
-        = -m_i a_i . ((c_i - o_i) x g_world), the last cross product one matmul with a constant.
-        """
-        axis, anchor = self._joint_frames()  # (N, 7, 3) each
-        lever = self.ee_pos[:, None, :] - anchor  # (N, 7, 3) m
-        jac_p = torch.linalg.cross(axis, lever, dim=-1)  # (N, 7, 3) m
-        self._cache["jacobian"] = torch.cat((jac_p, axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
-        com = self._out["subtree_com"][:, self._link_index] - anchor  # (N, 7, 3) m
-        moment = (axis * (com @ self._gravity_cross)).sum(-1)  # (N, 7) m^2/s^2
-        self._cache["gravity"] = -moment * self._subtree_mass  # (N, 7) N m
-
-    @property
-    def jacobian(self) -> torch.Tensor:
-        if "jacobian" not in self._cache:
-            self._moment_arms()
-        return self._cache["jacobian"]
-
-    @property
-    def ee_vel(self) -> torch.Tensor:
-        if "ee_vel" not in self._cache:
-            self._cache["ee_vel"] = torch.bmm(self.jacobian, self.qd.unsqueeze(-1)).squeeze(-1)
-        return self._cache["ee_vel"]
-
-    @property
-    def mass_matrix(self) -> torch.Tensor:
-        if "mass_matrix" not in self._cache:
-            m_sparse = self._out["M"]  # (N, nM)
-            self._cache["mass_matrix"] = m_sparse.index_select(1, self._mass_index).view(-1, 7, 7)
-        return self._cache["mass_matrix"]
-
-    @property
-    def gravity(self) -> torch.Tensor:
-        if "gravity" not in self._cache:
-            self._moment_arms()
-        return self._cache["gravity"]
-
-    @property
-    def bias(self) -> torch.Tensor:
-        return self._out["qfrc_bias"][:, :7]
-
-    @property
-    def applied_torque(self) -> torch.Tensor:
-        """(N, 7) N m joint torques the actuators applied in the last substep (motor torques after
-        clipping to the limits, or the servos' output)."""
-        return self._out["actuator_force"][:, :7]
-
-    @property
-    def diverged(self) -> torch.Tensor:
-        return self._diverged
 
     @property
     def arm_limit_hit(self) -> torch.Tensor:
@@ -540,40 +401,6 @@ class MujocoCpuBackend(SimBackend):
     @property
     def arm_world_contact(self) -> torch.Tensor:
         return torch.from_numpy(self._world_contact)
-
-    @property
-    def time(self) -> torch.Tensor:
-        return _torch_view(self._batch.bind("time"))
-
-    def body_pos(self, name: str) -> torch.Tensor:
-        return self._out["xpos"][:, self._body_id(name)]
-
-    def body_quat(self, name: str) -> torch.Tensor:
-        return self._out["xquat"][:, self._body_id(name)]
-
-    def site_pos(self, name: str) -> torch.Tensor:
-        return self._out["site_xpos"][:, self._site_id(name)]
-
-    def contact_force(self, name: str) -> torch.Tensor:
-        if name not in self._contact_bodies:
-            raise KeyError(
-                f"no contact sensor on {name!r}; pass it in contact_bodies"
-                f" (have: {list(self._contact_bodies)})"
-            )
-        adr = int(self.model.sensor_adr[self.model.sensor(f"contact_{name}").id])
-        return -self._sensordata[:, adr : adr + 3]
-
-    def sensor(self, name: str) -> torch.Tensor:
-        """(N, dim) live values of a sensor the scene's spec defines itself (e.g. a contact
-        sensor between two bodies), as MuJoCo writes them (acceleration-stage sensors: from
-        the last substep)."""
-        try:
-            sid = self.model.sensor(name).id
-        except KeyError:
-            names = [self.model.sensor(i).name for i in range(self.model.nsensor)]
-            raise KeyError(f"no sensor named {name!r}; sensors: {names}") from None
-        adr, dim = int(self.model.sensor_adr[sid]), int(self.model.sensor_dim[sid])
-        return self._sensordata[:, adr : adr + dim]
 
     # -- per-env model parameters (domain randomization) ------------------------------------
     def set_dof_params(

@@ -13,7 +13,9 @@ next call. `model_field` likewise hands out float64 per-env values, which `commi
 before the next step by the ordering rule) hands to Warp's float32 arrays. On a GPU the views
 are CUDA tensors, so torch must be a CUDA build there (`make test` installs the CPU build).
 
-How each quantity is obtained (the CPU backend's formulas, checked against it in the tests):
+The views are `oscar.sim.views.MujocoViews`' (its docstring has the formulas; checked against
+the CPU backend in the tests), on the float64 copies. How this backend gets their inputs and the
+views it computes itself:
 
 - Stages: a physics step is MuJoCo Warp's `step2` (actuation, acceleration, constraint solver,
   integration) followed by `step1` (position and velocity stages, and their sensors) at the new
@@ -21,11 +23,9 @@ How each quantity is obtained (the CPU backend's formulas, checked against it in
   and the next step continues from those stages at no extra cost. `step1` clears the sensor
   data, so the acceleration-stage sensors (contact forces) of the last substep are saved before
   it and put back after: they read as in the CPU backend, from the last substep.
-- Jacobian: column i is [a_i x (p - o_i); a_i] with the world joint axes a_i and anchors o_i.
 - Mass matrix: the arm block of MuJoCo Warp's CSR inertia `M` (crb + armature).
-- Gravity torques: g_i = -m_i (a_i x (c_i - o_i)) . g with the subtree mass m_i
-  (`body_subtreemass`, per env after `commit_model`) and subtree centre of mass c_i.
-- Bias torques: `qfrc_bias`. Contact forces: a `contact` sensor per requested body, negated.
+- Gravity torques: the gravity `opt.gravity` and the subtree masses m_i (`body_subtreemass`) of
+  MuJoCo Warp's model arrays, per env where they were given per-env values (`commit_model`).
 - Validity flags (`arm_limit_hit`, `arm_world_contact`): the sensors of
   `oscar.sim.backend.add_validity_sensors`, read on the device after every substep's physics
   (a kernel sets an env's flag where one of them is non-zero), inside the step's graph.
@@ -72,11 +72,9 @@ except ImportError as err:  # the optional extra
         "the warp backend needs MuJoCo Warp: pip install 'oscar-mujoco[gpu]'"
     ) from err
 
-from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
-from oscar.sim.backend import SimBackend, add_validity_sensors
+from oscar.sim.backend import add_validity_sensors
+from oscar.sim.views import MujocoViews, add_contact_sensors
 
-# contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
-_CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
 _DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
 _STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)  # the CPU batch's state rows, the same layout
 
@@ -187,7 +185,7 @@ def _warp_device(device: str | torch.device | None) -> wp.context.Device:
         raise ValueError(f"no Warp device {name!r}; devices: {devices}") from err
 
 
-class MujocoWarpBackend(SimBackend):
+class MujocoWarpBackend(MujocoViews):
     """N envs of a scene built around the Panda (`oscar.robot.panda.build_panda`), on MuJoCo
     Warp."""
 
@@ -234,24 +232,7 @@ class MujocoWarpBackend(SimBackend):
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         spec = spec.copy()
         self._contact_bodies = tuple(contact_bodies)
-        body_names = {b.name for b in spec.bodies}
-        for name in self._contact_bodies:
-            if name not in body_names:
-                raise KeyError(
-                    f"contact body {name!r} is not in the scene;"
-                    f" bodies: {sorted(body_names - {''})}"
-                )
-            sensor = spec.add_sensor(
-                name=f"contact_{name}",
-                type=mujoco.mjtSensor.mjSENS_CONTACT,
-                objtype=mujoco.mjtObj.mjOBJ_BODY,
-                objname=name,
-            )
-            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = (
-                _CONTACT_FORCE,
-                _REDUCE_NETFORCE,
-                1,
-            )
+        add_contact_sensors(spec, self._contact_bodies)
         self._validity = add_validity_sensors(spec, payload_bodies)
         self.model = spec.compile()
         self.spec = spec
@@ -263,23 +244,10 @@ class MujocoWarpBackend(SimBackend):
         self.device = torch.device(wp.device_to_torch(self._wp_device))
         self._graph = graph
 
-        joint_ids = np.array([m.joint(n).id for n in JOINT_NAMES])
-        if not (np.array_equal(m.jnt_qposadr[joint_ids], np.arange(7))
-                and np.array_equal(m.jnt_dofadr[joint_ids], np.arange(7))):  # fmt: skip
-            raise ValueError("the arm's joints must be the scene's first 7 qpos and dofs")
-        if m.nu < 7:
-            raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")
-        self._joint_ids = torch.from_numpy(joint_ids).to(self.device)
-        link_ids = np.array([m.body(n).id for n in LINK_NAMES[1:]])  # body of joint i
-        self._link_ids = torch.from_numpy(link_ids).to(self.device)
-        self.ee_site = ee_site
-        self._ee = self._site_id(ee_site)
+        joint_ids, link_ids = self._find_arm(ee_site, home_qpos)
+        self._joint_index = torch.from_numpy(joint_ids).to(self.device)
+        self._link_index = torch.from_numpy(link_ids).to(self.device)
         self._ee_body = int(m.site_bodyid[self._ee])
-        if not self._in_subtree(self._ee_body, int(link_ids[-1])):
-            raise ValueError(f"ee site {ee_site!r} must be on link7 or a body welded below it")
-        self.home_qpos = np.array(m.qpos0[:7] if home_qpos is None else home_qpos, dtype=np.float64)
-        if self.home_qpos.shape != (7,):
-            raise ValueError(f"home_qpos must have shape (7,), got {self.home_qpos.shape}")
         self._home = torch.from_numpy(self.home_qpos).to(self.device)
         self._mass_index = torch.from_numpy(self._arm_mass_index(m)).reshape(-1).to(self.device)
         self._rk4 = m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
@@ -340,28 +308,6 @@ class MujocoWarpBackend(SimBackend):
         self._pull()
 
     # -- construction helpers ---------------------------------------------------------------
-    def _site_id(self, name: str) -> int:
-        try:
-            return self.model.site(name).id
-        except KeyError:
-            names = [self.model.site(i).name for i in range(self.model.nsite)]
-            raise KeyError(f"no site named {name!r}; sites: {names}") from None
-
-    def _body_id(self, name: str) -> int:
-        try:
-            return self.model.body(name).id
-        except KeyError:
-            names = [self.model.body(i).name for i in range(self.model.nbody)]
-            raise KeyError(f"no body named {name!r}; bodies: {names}") from None
-
-    def _in_subtree(self, body: int, root: int) -> bool:
-        """Whether `body` is `root` or welded/jointed somewhere below it."""
-        while body > 0:
-            if body == root:
-                return True
-            body = self.model.body_parentid[body]
-        return root == 0
-
     def _sensor_columns(self, names: Sequence[str]) -> np.ndarray:
         """The sensordata columns of the named sensors, int32."""
         m = self.model
@@ -582,15 +528,6 @@ class MujocoWarpBackend(SimBackend):
         qvel[ids, dof : dof + 6] = 0.0
         self.forward()
 
-    def _free_joint(self, name: str) -> int:
-        """Id of the free joint of body `name`."""
-        body = self._body_id(name)
-        m = self.model
-        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
-            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-                return j
-        raise ValueError(f"body {name!r} has no free joint")
-
     def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
         """Recompute the views from the current state. MuJoCo Warp recomputes every env; those
         outside `env_ids` get the values they had (their state did not change)."""
@@ -601,87 +538,20 @@ class MujocoWarpBackend(SimBackend):
         self._run("stages", self._stages)
         self._pull()
 
-    # -- state views ------------------------------------------------------------------------
-    @property
-    def q(self) -> torch.Tensor:
-        return self._f64["qpos"][:, :7]
+    # -- state views: the shared ones are MujocoViews' -------------------------------------
+    def _array(self, name: str) -> torch.Tensor:
+        return self._f64[name]
 
-    @property
-    def qd(self) -> torch.Tensor:
-        return self._f64["qvel"][:, :7]
+    def _com_cross_gravity(self, com: torch.Tensor) -> torch.Tensor:
+        gravity = self._model_array_view("opt.gravity").double()[:, None, :]  # (1 or N, 1, 3)
+        return torch.linalg.cross(com, gravity.expand_as(com), dim=-1)  # (N, 7, 3) m^2/s^2
 
-    @property
-    def qpos(self) -> torch.Tensor:
-        return self._f64["qpos"]
-
-    @property
-    def qvel(self) -> torch.Tensor:
-        return self._f64["qvel"]
-
-    @property
-    def mocap_pos(self) -> torch.Tensor:
-        return self._f64["mocap_pos"]
-
-    @property
-    def ee_pos(self) -> torch.Tensor:
-        return self._f64["site_xpos"][:, self._ee]
+    def _subtree_masses(self) -> torch.Tensor:
+        return self._model_array_view("body_subtreemass")[:, self._link_index].double()
 
     @property
     def ee_quat(self) -> torch.Tensor:
         return self._ee_quat
-
-    def _moment_arms(self) -> None:
-        """Jacobian and gravity torques together, from the joint frames (a_i, o_i):
-        J_p,i = a_i x (p - o_i), J_r,i = a_i; g_i = -m_i a_i . ((c_i - o_i) x g_world)."""
-        axis = self._f64["xaxis"][:, self._joint_ids]  # (N, 7, 3)
-        anchor = self._f64["xanchor"][:, self._joint_ids]  # (N, 7, 3) m
-        lever = self.ee_pos[:, None, :] - anchor
-        jac_p = torch.linalg.cross(axis, lever, dim=-1)  # (N, 7, 3) m
-        self._cache["jacobian"] = torch.cat((jac_p, axis), dim=-1).transpose(1, 2)  # (N, 6, 7)
-        com = self._f64["subtree_com"][:, self._link_ids] - anchor  # (N, 7, 3) m
-        gravity = self._model_array_view("opt.gravity").double()[:, None, :]  # (1 or N, 1, 3)
-        moment = (axis * torch.linalg.cross(com, gravity.expand_as(com), dim=-1)).sum(-1)
-        mass = self._model_array_view("body_subtreemass")[:, self._link_ids].double()
-        self._cache["gravity"] = -moment * mass  # (N, 7) N m
-
-    @property
-    def jacobian(self) -> torch.Tensor:
-        if "jacobian" not in self._cache:
-            self._moment_arms()
-        return self._cache["jacobian"]
-
-    @property
-    def ee_vel(self) -> torch.Tensor:
-        if "ee_vel" not in self._cache:
-            self._cache["ee_vel"] = torch.bmm(self.jacobian, self.qd.unsqueeze(-1)).squeeze(-1)
-        return self._cache["ee_vel"]
-
-    @property
-    def mass_matrix(self) -> torch.Tensor:
-        if "mass_matrix" not in self._cache:
-            dense = self._f64["M"].index_select(1, self._mass_index)
-            self._cache["mass_matrix"] = dense.view(-1, 7, 7)
-        return self._cache["mass_matrix"]
-
-    @property
-    def gravity(self) -> torch.Tensor:
-        if "gravity" not in self._cache:
-            self._moment_arms()
-        return self._cache["gravity"]
-
-    @property
-    def bias(self) -> torch.Tensor:
-        return self._f64["qfrc_bias"][:, :7]
-
-    @property
-    def applied_torque(self) -> torch.Tensor:
-        """(N, 7) N m joint torques the actuators applied in the last substep (motor torques after
-        clipping to the limits, or the servos' output)."""
-        return self._f64["actuator_force"][:, :7]
-
-    @property
-    def diverged(self) -> torch.Tensor:
-        return self._diverged
 
     @property
     def arm_limit_hit(self) -> torch.Tensor:
@@ -690,37 +560,6 @@ class MujocoWarpBackend(SimBackend):
     @property
     def arm_world_contact(self) -> torch.Tensor:
         return self._flag_views["contact"]
-
-    @property
-    def time(self) -> torch.Tensor:
-        return self._f64["time"]
-
-    def body_pos(self, name: str) -> torch.Tensor:
-        return self._f64["xpos"][:, self._body_id(name)]
-
-    def body_quat(self, name: str) -> torch.Tensor:
-        return self._f64["xquat"][:, self._body_id(name)]
-
-    def site_pos(self, name: str) -> torch.Tensor:
-        return self._f64["site_xpos"][:, self._site_id(name)]
-
-    def contact_force(self, name: str) -> torch.Tensor:
-        if name not in self._contact_bodies:
-            raise KeyError(
-                f"no contact sensor on {name!r}; pass it in contact_bodies"
-                f" (have: {list(self._contact_bodies)})"
-            )
-        adr = int(self.model.sensor_adr[self.model.sensor(f"contact_{name}").id])
-        return -self._f64["sensordata"][:, adr : adr + 3]
-
-    def sensor(self, name: str) -> torch.Tensor:
-        try:
-            sid = self.model.sensor(name).id
-        except KeyError:
-            names = [self.model.sensor(i).name for i in range(self.model.nsensor)]
-            raise KeyError(f"no sensor named {name!r}; sensors: {names}") from None
-        adr, dim = int(self.model.sensor_adr[sid]), int(self.model.sensor_dim[sid])
-        return self._f64["sensordata"][:, adr : adr + dim]
 
     # -- per-env model parameters (domain randomization) ------------------------------------
     def _model_array(self, name: str) -> tuple[Any, Any, str]:
