@@ -22,7 +22,8 @@ pending; while any is pending, `step`, `reset`, `forward` and `set_free_body` ra
 so one commit after all of a reset's writes gives the same model as a commit after each.
 
 Backends are chosen by name (`oscar.sim.registry.make_backend`): `MujocoCpuBackend` (threaded C
-MuJoCo through `mujoco.batch.Batch`) and, later, a MuJoCo Warp backend for GPUs.
+MuJoCo through `mujoco.batch.Batch`) and `MujocoWarpBackend` (MuJoCo Warp, for GPUs; the `gpu`
+extra). Both take their state views from `oscar.sim.views.MujocoViews`.
 
 Validity flags: every `step` also says, per env, whether a constraint the arm's rigid-body
 dynamics do not contain acted on the arm in any of its substeps: `arm_limit_hit` (an arm joint
