@@ -183,3 +183,21 @@ def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
     assert "| Δ over the best baseline | +34.4 % | +18.0 % | -60.0 % |" in table
     assert heads == {"trace_oscar_vs_best_baseline_zero_shot": round(21 / 32, 3),
                      "pour_oscar_vs_best_baseline_zero_shot": 2.5}  # fmt: skip
+
+
+def test_return_table_ranks_controllers_where_the_task_metric_is_zero(tmp_path):
+    """Push with nothing completed: the metric ties at 0, the returns (mean ± std over seeds,
+    best in bold) still rank the controllers."""
+    from oscar.experiments.report import Results, return_table
+
+    spec = _spec(name="r", tasks=("push",), train={"push": Size(4, 2)}, finetune=None,
+                 controllers=("osc", "oscar"))  # fmt: skip
+    grid = prepare(spec, tmp_path / "r")
+    for seed, (osc, oscar) in zip(SEEDS, [(20, 30), (22, 34), (24, 38)], strict=True):
+        for ctrl, ret in (("osc", osc), ("oscar", oscar)):
+            for dist in ("train", "zero_shot"):
+                _result(grid, f"push/{ctrl}/s{seed}/eval-{dist}",
+                        **_eval("completed", 0.0, ret - (dist == "zero_shot")))  # fmt: skip
+    rows = return_table(Results(grid.root))
+    assert rows[2] == "| push | OSC | 22.0 ± 2.0 | 21.0 ± 2.0 |"
+    assert rows[3] == "| push | OSCAR | **34.0 ± 4.0** | **33.0 ± 4.0** |"

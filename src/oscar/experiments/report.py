@@ -9,6 +9,8 @@ What it shows, for the cells that are done:
   paper's published numbers beside ours; the same on the train distribution and after
   finetuning, with the env steps each controller's finetuning needed to reach 90 % of its final
   level;
+- the deterministic policy's episode return on each of those distributions, mean +- std over
+  seeds (a ranking where no controller scores on the task metric yet);
 - for an ablation spec, Table II's layout: the train return (the deterministic policy's return
   on the train distribution) and the zero-shot degradation (zero-shot return minus train
   return), mean +- std over seeds;
@@ -362,6 +364,31 @@ def ablation_table(res: Results) -> list[str]:
     return lines
 
 
+def return_table(res: Results) -> list[str]:
+    """The deterministic policy's episode return per phase, mean +- std over seeds: a ranking
+    where the task metric cannot give one (no controller completing a task at a small budget)."""
+    spec = res.spec
+    phases = [p for p in ("train", "zero_shot") if p in spec.eval.distributions]
+    phases += ["finetune"] if spec.finetune else []
+    head = ["task", "controller", *[f"{PHASES[p].removeprefix('the ')} ↑" for p in phases]]
+    rows = []
+    for t in spec.tasks:
+        stats = {p: {v: Stat.of(list(res.returns(t, v, p).values())) for v in spec.controllers}
+                 for p in phases}  # fmt: skip
+        best = {p: best_variant(stats[p], True) for p in phases}
+        for v in spec.controllers:
+            cells = []
+            for p in phases:
+                st = stats[p][v]
+                cell = st.text(1, len(spec.seeds)) if st else "–"
+                cells.append(f"**{cell}**" if st and best[p] == v else cell)
+            if any(c != "–" for c in cells):
+                rows.append("| " + " | ".join([t, _label(v), *cells]) + " |")
+    if not rows:
+        return ["No evaluation is done yet."]
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *rows]
+
+
 def accuracy_table(res: Results) -> list[str]:
     """The model-accuracy numbers, mean +- std over seeds, per task and controller."""
     spec = res.spec
@@ -620,6 +647,8 @@ def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dic
         lines += table + ["", "Sources:", *(_sources(res, phase) or ["- none yet"])]
     if not zero_shot:
         zero_shot = {t: {v: None for v in spec.controllers} for t in spec.tasks}
+    lines += ["", "## Episode return of the deterministic policy (mean ± std over seeds)", "",
+              *return_table(res)]  # fmt: skip
     lines += ["", "## Reading", "", *_verdicts(res, zero_shot)]
     if spec.layout == "ablation":
         lines += [
