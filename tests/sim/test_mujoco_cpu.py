@@ -264,6 +264,8 @@ def test_bad_arguments_raise_clear_errors():
         be.set_dof_params("dof_stiffness", torch.tensor([0]), torch.zeros(1, 7))
     with pytest.raises(ValueError, match="num_envs"):
         MujocoCpuBackend(build_panda(), 0)
+    with pytest.raises(ValueError, match="per-env gravity is not supported"):
+        be.model_field("opt.gravity")  # the gravity view would go stale
 
 
 def test_per_env_and_per_thread_batches_agree_and_checkpoint_into_each_other():

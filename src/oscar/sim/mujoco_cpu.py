@@ -462,7 +462,13 @@ class MujocoCpuBackend(MujocoViews):
 
     def model_field(self, name: str) -> torch.Tensor:
         """(N, ...) live per-env values of an expandable MjModel field (`Batch.expand`: the
-        field becomes per-env on first use), a zero-copy torch view of the batch's array."""
+        field becomes per-env on first use), a zero-copy torch view of the batch's array.
+
+        `opt.gravity` is refused: the `gravity` view is computed with the nominal model's
+        gravity (a constant), so a per-env gravity would make it silently wrong."""
+        if name == "opt.gravity":
+            raise ValueError("the cpu backend's gravity view assumes the model's own opt.gravity:"
+                             " a per-env gravity is not supported (the warp backend's is)")  # fmt: skip
         view = torch.from_numpy(self._batch.expand(name))
         self._written.add(name)
         self._mark_pending(name)
