@@ -201,3 +201,8 @@ def test_return_table_ranks_controllers_where_the_task_metric_is_zero(tmp_path):
     rows = return_table(Results(grid.root))
     assert rows[2] == "| push | OSC | 22.0 ± 2.0 | 21.0 ± 2.0 |"
     assert rows[3] == "| push | OSCAR | **34.0 ± 4.0** | **33.0 ± 4.0** |"
+    # every controller at 0 % completed: Table I sets none in bold
+    text, heads = build_report(grid.root, figures=False)
+    table = text.split("## Table I")[1].split("Sources:")[0]
+    assert "| OSC | 0.0 ± 0.0 | 46.5 ± 5.3 |" in table and "**" not in table
+    assert heads["push_oscar_vs_best_baseline_zero_shot"] == 1.0

@@ -239,6 +239,16 @@ def best_variant(stats: Mapping[str, Stat | None], higher_is_better: bool) -> st
     return (max if higher_is_better else min)(have, key=have.__getitem__)
 
 
+def bold_best(stats: Mapping[str, Stat | None], higher_is_better: bool) -> str | None:
+    """The variant to set in bold: the best mean if no other variant ties it (None if tied,
+    as when no controller scores at all)."""
+    b = best_variant(stats, higher_is_better)
+    if b is None:
+        return None
+    ties = [k for k, st in stats.items() if st is not None and st.mean == stats[b].mean]  # type: ignore[union-attr]
+    return b if len(ties) == 1 else None
+
+
 # -- tables -----------------------------------------------------------------------------------
 def metric_table(res: Results, phase: str) -> tuple[list[str], dict[str, dict[str, Stat | None]]]:
     """Table I's layout for a phase (markdown lines) and the numbers: task -> variant -> stat."""
@@ -263,7 +273,7 @@ def table_i(columns: Mapping[str, Results], controllers: Sequence[str], referenc
         if phase == "finetune":
             head.append("env steps to 90 %")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    best = {t: best_variant(stats[t], TASK_METRICS[t].higher_is_better) for t in tasks}
+    best = {t: bold_best(stats[t], TASK_METRICS[t].higher_is_better) for t in tasks}
     for v in controllers:
         row = [_label(v)]
         for t in tasks:
@@ -341,7 +351,7 @@ def ablation_table(res: Results) -> list[str]:
         lines += [f"**{t}**" + ("" if paper else " (the paper's Table II is on pour: no published "
                                 "numbers to set beside these)"), "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]  # fmt: skip
-        bt, bd = best_variant(train, True), best_variant(degr, True)
+        bt, bd = bold_best(train, True), bold_best(degr, True)
         for v in spec.controllers:
             row = [_label(v)]
             for stats, best in ((train, bt), (degr, bd)):
@@ -375,7 +385,7 @@ def return_table(res: Results) -> list[str]:
     for t in spec.tasks:
         stats = {p: {v: Stat.of(list(res.returns(t, v, p).values())) for v in spec.controllers}
                  for p in phases}  # fmt: skip
-        best = {p: best_variant(stats[p], True) for p in phases}
+        best = {p: bold_best(stats[p], True) for p in phases}
         for v in spec.controllers:
             cells = []
             for p in phases:
