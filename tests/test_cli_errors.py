@@ -80,6 +80,9 @@ CASES = {  # name: (argv, what the line says)
     "pretrain resumes a train run": (["pretrain", "--resume", "--run-dir", "{run}"],
                                      "{run} is a train run (trace/osc): continue it with `oscar "
                                      "train --resume --run-dir {run}`"),
+    "summary of no grid": (["experiment", "summary"], "summary needs at least one grid directory"),
+    "summary of a non-grid": (["experiment", "summary", "--grids", "{tmp}"],
+                              "is not a grid directory: it has no grid.json"),
     "quick bad backend": (["quick", "--out", "{tmp}/q", "--backend", "nope"],
                           "unknown backend 'nope'; valid: ['cpu', 'warp']"),
     "quick bad device": (["quick", "--out", "{tmp}/q", "--device", "tpu"],

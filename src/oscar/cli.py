@@ -335,10 +335,10 @@ def demo(cfg: HoldPoseDemoConfig) -> None:
 def experiment(args: ExperimentArgs) -> None:
     """Experiment grids (`oscar.experiments.command`)."""
     from oscar.experiments.command import experiment as run_experiment
-    from oscar.files import check_dir_path
+    from oscar.files import check_dir_path, check_file_path
 
-    if args.out is not None:
-        check_dir_path(args.out, "--out")
+    if args.out is not None:  # summary writes a markdown file, run a grid directory
+        (check_file_path if args.action == "summary" else check_dir_path)(args.out, "--out")
     run_experiment(args)
 
 

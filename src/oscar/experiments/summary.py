@@ -2,7 +2,7 @@
 
 The `-cpu` specs run one task each (trace-cpu, pour-cpu, push-cpu), so each report has one
 column of the paper's Table I. `oscar experiment summary --grids A B C [--out FILE]` puts them
-side by side: a row per controller of any grid (the paper's order, then the others; "–" where a
+side by side: a row per controller of the grids that give a column (the paper's order, then the others; "–" where a
 grid did not run a controller), the zero-shot and the train distribution, the paper's numbers
 beside ours, the best in bold and the "Δ over the best baseline" row, as `oscar.experiments.report`
 computes them for one grid. A task run by several grids is read from the first comparison grid
@@ -40,7 +40,7 @@ def summary(dirs: Sequence[str | os.PathLike]) -> tuple[str, dict[str, Any]]:
     grids = [Results(d) for d in dirs]
     cols = columns(grids)
     reference = grids[0].spec.reference
-    seen = [v for res in grids for v in res.spec.controllers]
+    seen = [v for res in cols.values() for v in res.spec.controllers]  # grids with a column
     controllers = [v for v in PAPER_CONTROLLERS if v in seen]
     controllers += [v for v in dict.fromkeys(seen) if v not in controllers]
     lines = ["# Table I across grids", "",
