@@ -163,10 +163,11 @@ def test_whole_smoke_grid_killed_twice_and_on_ray_equals_one_straight_run(tmp_pa
         driver.wait()
         assert caught is not None, f"no {kinds} cell was caught mid-run"
         pid = grid.state(caught)["pid"]
-        for _ in range(500):  # the cell dies with its parent, the fork server
+        for _ in range(500):  # the cell dies with the grid (it polls the grid's pid)
             if not _alive(pid):
                 break
             time.sleep(0.02)
+        assert not _alive(pid), f"cell {caught} (pid {pid}) outlived its killed grid"
         status = {st.cell.id: st.status for st in cell_statuses(SMOKE, expand(SMOKE), grid)}
         assert status[caught] == "interrupted"
     assert not run_grid(SMOKE, out, RunOptions(workers=2))["failed"]

@@ -410,8 +410,8 @@ def lease_cores(n: int) -> Iterator[list[int]]:
 
 # -- one cell's process -----------------------------------------------------------------------
 def _die_with_parent() -> None:
-    """Linux: have the kernel send SIGTERM when the parent dies (a killed grid leaves no
-    orphaned cells behind)."""
+    """Linux: have the kernel send SIGTERM when the parent dies (an exec'd cell's parent is the
+    grid process)."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             import ctypes
@@ -419,11 +419,35 @@ def _die_with_parent() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def _die_with_grid(grid_pid: int, every_s: float = 1.0) -> None:
+    """Terminate this cell (SIGTERM to itself) once the grid process `grid_pid` is gone.
+
+    A forked cell's parent is the fork server, not the grid, and the server outlives a killed
+    grid while its children run, so `_die_with_parent` alone would leave the cell running. A
+    daemon thread polls the grid's pid instead."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(every_s)
+            try:
+                os.kill(grid_pid, 0)
+            except ProcessLookupError:
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            except PermissionError:  # alive, another user's: cannot happen for our own grid
+                continue
+
+    threading.Thread(target=watch, name="die-with-grid", daemon=True).start()
+
+
 def cell_main(entry: str, argv: Sequence[str], log: str, cores: Sequence[int], threads: int,
-              locks: Sequence[str] = ()) -> None:  # fmt: skip
+              locks: Sequence[str] = (), grid_pid: int | None = None) -> None:  # fmt: skip
     """The body of a cell's process: pin to `cores`, send all output to `log`, set the thread
-    counts, take the locks, then call `entry(argv)`."""
+    counts, take the locks, then call `entry(argv)`; it ends when the grid process `grid_pid`
+    does (a killed grid leaves no orphaned cells behind)."""
     _die_with_parent()
+    if grid_pid is not None:
+        _die_with_grid(grid_pid)
     if cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, set(cores))
     fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -544,7 +568,7 @@ def execute(cell: Cell, spec: ExperimentSpec, grid: GridDir, cpus: int,
             f.write(f"\n=== attempt {attempt} on {socket.gethostname()} at {_now()}, cores "
                     f"{cores}{', resuming' if resume else ''}:\n=== {cmd.shell()}\n")  # fmt: skip
         kwargs = dict(entry=cmd.entry, argv=list(cmd.argv), log=str(log), cores=cores,
-                      threads=len(cores), locks=list(cmd.locks))  # fmt: skip
+                      threads=len(cores), locks=list(cmd.locks), grid_pid=os.getpid())  # fmt: skip
         proc = _Process(launcher, kwargs)
         with _RUNNING_LOCK:
             _RUNNING[cell.id] = proc
