@@ -8,6 +8,7 @@ cell, which need no pretraining); the slow one runs all of it, killing the grid'
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,7 +17,15 @@ import time
 
 import pytest
 
-from oscar.experiments.grid import GridDir, RunOptions, expand, prepare, run_grid, select
+from oscar.experiments.grid import (
+    GridDir,
+    RunOptions,
+    expand,
+    has_checkpoint,
+    prepare,
+    run_grid,
+    select,
+)
 from oscar.experiments.specs import get_spec
 from oscar.experiments.status import cell_statuses, status_text
 
@@ -103,6 +112,24 @@ def test_a_cell_killed_mid_run_resumes_to_the_same_results(straight, tmp_path):
     assert state["resumed"] is True and state["attempt"] == 2  # continued from model_0.pt
     assert "=== attempt 2" in (out / state["log"]).read_text()
     assert results(out, CELLS) == results(straight, CELLS)
+
+
+def test_committed_results_without_their_runs_make_again_the_run_a_new_cell_reads(
+    straight, tmp_path
+):
+    """A clone of a committed grid has the cells' result files but not `runs/`. A cell still
+    to run (the accuracy cell) reads its train cell's checkpoint, so the grid trains again from
+    the seed, then runs it, and ends with the straight run's results."""
+    out = tmp_path / "grid"
+    shutil.copytree(straight, out, ignore=shutil.ignore_patterns("runs"))
+    train, accuracy = CELLS
+    GridDir(out).result_path(accuracy).unlink()
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    assert outcome["done"] == [train, accuracy] and not outcome["failed"]
+    assert has_checkpoint(out / "runs" / train)
+    assert results(out, CELLS) == results(straight, CELLS)
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    assert outcome["done"] == [] and sorted(outcome["skipped"]) == sorted(CELLS)
 
 
 def test_a_failed_cell_is_reported_and_blocks_only_its_dependents(tmp_path):

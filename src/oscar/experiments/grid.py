@@ -24,7 +24,9 @@ Cell ids are paths: `pretrain/s1`, `trace/oscar/s1/train`, `trace/oscar/s1/eval-
 Running is idempotent. A cell with a result file is skipped; a cell that another grid
 (`RunOptions.reuse`) finished with the same command is copied (`oscar.experiments.reuse`). A run cell that was killed is
 resumed with `--resume` from its last checkpoint (from scratch if it had none yet); an eval or
-accuracy cell is rerun. A cell that fails (non-zero exit) is recorded with its error and log
+accuracy cell is rerun. A finished run cell whose run directory holds no checkpoint (its result
+files committed without the runs, its directory deleted) is run again, from its seed, when a
+cell still to run reads it (`with_lost_runs`). A cell that fails (non-zero exit) is recorded with its error and log
 path, the cells that need it are blocked, and the rest of the grid goes on; the next run retries
 it.
 
@@ -370,6 +372,28 @@ def has_checkpoint(run_dir: Path) -> bool:
     return any(p.stem.split("_")[-1].isdigit() for p in run_dir.glob("model_*.pt"))
 
 
+def with_lost_runs(cells: Sequence[Cell], todo: Sequence[Cell], grid: GridDir) -> list[Cell]:
+    """`todo` and every finished run cell that a cell in it needs, directly or through other
+    such cells, whose run directory holds no checkpoint; in the grid's order.
+
+    A dependency counts as finished by its result file, but the cells after it read its run
+    directory (a train cell reads its pretraining's model, an eval its train run's checkpoint),
+    which a clone of committed results does not have. The run is made again from its command
+    and seed; its new result replaces the old one when it finishes."""
+    by_id = {c.id: c for c in cells}
+    need = {c.id for c in todo}
+    stack = list(todo)
+    while stack:
+        for dep_id in stack.pop().deps:
+            dep = by_id.get(dep_id)
+            if dep is None or dep_id in need:
+                continue
+            if dep.owns_run and not has_checkpoint(grid.run_dir(dep)):
+                need.add(dep_id)
+                stack.append(dep)
+    return [c for c in cells if c.id in need]
+
+
 # -- cores ------------------------------------------------------------------------------------
 def usable_cores() -> list[int]:
     """The CPUs this process may run on."""
@@ -555,6 +579,7 @@ def execute(cell: Cell, spec: ExperimentSpec, grid: GridDir, cpus: int,
     previous = grid.state(cell) or {}
     attempt = int(previous.get("attempt", 0)) + 1
     resume = False
+    grid.result_path(cell).unlink(missing_ok=True)  # a lost run made again is not done until it is
     if cell.owns_run:
         run_dir = grid.run_dir(cell)
         if has_checkpoint(run_dir):
@@ -791,7 +816,7 @@ def run_grid(
             from oscar.experiments.reuse import reuse_cells
 
             reused = reuse_cells(cells, spec, grid, opts.reuse, placement_args(opts))
-        todo = [c for c in cells if grid.result(c) is None]
+        todo = with_lost_runs(cells, [c for c in cells if grid.result(c) is None], grid)
         skipped = [c.id for c in cells if c not in todo]
         session = {"started": _now(), "executor": opts.executor, "launcher": opts.launcher,
                    "machine": machine(), "only": list(opts.only)}  # fmt: skip
