@@ -349,12 +349,16 @@ def test_pressing_down_on_the_puck_is_seen_by_the_pair_sensor_not_by_the_net_for
         env.step(goal_cmd(above))
     assert (env.press_force() == 0).all()
     into = be.body_pos("puck") + torch.tensor([0.0, 0.0, 0.01], dtype=torch.float64)
-    for _ in range(20):
+    press, net = [], []
+    for step in range(20):
         env.step(goal_cmd(into))
-    assert (env.press_force() > 10.0).all()
+        if step >= 10:  # pressed by now; the weight's contact on the light puck chatters, so
+            press.append(env.press_force())  # the checks take medians over 10 steps
+            net.append(be.contact_force("puck")[:, 2])
+    assert (torch.stack(press).median(dim=0).values > 10.0).all()
     # the puck's net contact force is still about its weight: the platform holds up both
     torch.testing.assert_close(
-        be.contact_force("puck")[:, 2], 9.81 * env.puck_mass, rtol=0.1, atol=0.3
+        torch.stack(net).median(dim=0).values, 9.81 * env.puck_mass, rtol=0.1, atol=0.3
     )
 
 
