@@ -6,6 +6,7 @@ The fast tests run part of the smoke spec (`--only`: osc_nominal's training and 
 cell, which need no pretraining); the slow one runs all of it, killing the grid's own process.
 """
 
+import contextlib
 import json
 import os
 import shutil
@@ -14,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -50,6 +52,14 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return True
+
+
+def _running(state: dict) -> bool:
+    """Whether the state names a live process (not a zombie the grid has yet to reap)."""
+    try:
+        return Path(f"/proc/{state['pid']}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except (KeyError, OSError):
+        return False
 
 
 def results(out, cells) -> dict:
@@ -176,20 +186,27 @@ def test_whole_smoke_grid_killed_twice_and_on_ray_equals_one_straight_run(tmp_pa
     grid = GridDir(out)
     for kinds in (("pretrain", "train"), ("finetune",)):
         driver = subprocess.Popen([sys.executable, str(script), str(out)])
-        caught = None
+        caught = pid = None
         while caught is None and driver.poll() is None:
             for c in expand(SMOKE):
                 if (
                     c.kind in kinds
                     and grid.result(c) is None
-                    and (out / c.run / "model_0.pt").exists()
+                    and [p.name for p in (out / c.run).glob("model_*.pt")] == ["model_0.pt"]
+                    and _running(grid.state(c) or {})
                 ):
-                    caught = c.id
+                    pid = grid.state(c)["pid"]
+                    # held still while its grid is killed, so that it cannot finish first
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGSTOP)
+                        caught = c.id
+                    break
             time.sleep(0.02)
         driver.send_signal(signal.SIGKILL)
         driver.wait()
         assert caught is not None, f"no {kinds} cell was caught mid-run"
-        pid = grid.state(caught)["pid"]
+        with contextlib.suppress(ProcessLookupError):  # (it may have died with its grid already)
+            os.kill(pid, signal.SIGCONT)
         for _ in range(500):  # the cell dies with the grid (it polls the grid's pid)
             if not _alive(pid):
                 break
