@@ -26,9 +26,9 @@ Running is idempotent. A cell with a result file is skipped; a cell that another
 resumed with `--resume` from its last checkpoint (from scratch if it had none yet); an eval or
 accuracy cell is rerun. A finished run cell whose run directory holds no checkpoint (its result
 files committed without the runs, its directory deleted) is run again, from its seed, when a
-cell still to run reads it (`with_lost_runs`). A cell that fails (non-zero exit) is recorded with its error and log
-path, the cells that need it are blocked, and the rest of the grid goes on; the next run retries
-it.
+cell still to run reads it (`with_lost_runs`). A cell that fails (non-zero exit) is recorded
+with its error and log path, the cells that need it are blocked, and the rest of the grid goes
+on; the next run retries it.
 
 Executors, both in dependency order and nothing more:
 
@@ -443,6 +443,17 @@ def _die_with_parent() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether process `pid` exists on this machine (another user's counts as alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _die_with_grid(grid_pid: int, every_s: float = 1.0) -> None:
     """Terminate this cell (SIGTERM to itself) once the grid process `grid_pid` is gone.
 
@@ -451,15 +462,9 @@ def _die_with_grid(grid_pid: int, every_s: float = 1.0) -> None:
     daemon thread polls the grid's pid instead."""
 
     def watch() -> None:
-        while True:
+        while pid_alive(grid_pid):
             time.sleep(every_s)
-            try:
-                os.kill(grid_pid, 0)
-            except ProcessLookupError:
-                os.kill(os.getpid(), signal.SIGTERM)
-                return
-            except PermissionError:  # alive, another user's: cannot happen for our own grid
-                continue
+        os.kill(os.getpid(), signal.SIGTERM)
 
     threading.Thread(target=watch, name="die-with-grid", daemon=True).start()
 

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-from oscar.experiments.grid import Cell, GridDir, open_grid
+from oscar.experiments.grid import Cell, GridDir, open_grid, pid_alive
 from oscar.experiments.specs import ExperimentSpec
 
 TASK_METRIC = {"trace": "Metric/tracking_error_mm", "pour": "Metric/fill_fraction",
@@ -60,16 +60,6 @@ class CellStatus:
     """Its log, relative to the grid directory."""
     iteration_s: float | None = None
     """Median seconds per iteration it measured (run cells)."""
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _iterations(spec: ExperimentSpec, cell: Cell) -> int | None:
@@ -119,7 +109,7 @@ def cell_statuses(spec: ExperimentSpec, cells: Sequence[Cell], grid: GridDir) ->
             st.iteration_s = result.get("timing", {}).get("iteration_s")
             st.iteration = result.get("iterations")
         elif state.get("status") == "running":
-            gone = state.get("host") == host and not _alive(int(state.get("pid", 0)))
+            gone = state.get("host") == host and not pid_alive(int(state.get("pid", 0)))
             st.status = "interrupted" if gone else "running"
             st.elapsed_s = now - float(state.get("started", now))
         elif state.get("status") == "failed":
