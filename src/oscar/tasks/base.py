@@ -264,6 +264,16 @@ class TaskEnv(VecEnv, abc.ABC):
     def _episode_metrics(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
         """Metrics of the episodes of `env_ids` that just ended, (n,) each, logged at the end."""
 
+    def episode_parameters(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The parameters drawn for the episodes now under way in `env_ids` (n,), by name,
+        (n, ...) each, copies on `device`: the randomized joint parameters (`joint_params`:
+        friction (n, 7) N m, damping (n, 7) N m s/rad, armature (n, 7) kg m^2, inertia_offset
+        (n,) kg m^2), and what the task draws at its reset (each task extends this).
+
+        A reset inside `step` redraws them, so a caller that records an episode's parameters
+        reads them before the step that ends it (`oscar.tasks.episodes.run_episodes`)."""
+        return {key: value[env_ids] for key, value in self.joint_params.items()}
+
     # -- dynamics source ----------------------------------------------------------------------
     def _dynamics_source(self, dynamics: Any) -> Any:
         if not self.controller.uses_dynamics_model:
