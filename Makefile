@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first, pinned to the CPU wheel, so that no dependency pulls a CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev,gpu,ray]'
+	$(PY) -m pip install --quiet -e '.[dev,gpu,ray,gym,skrl]'
 	touch $(STAMP)
 
 install: $(STAMP)
