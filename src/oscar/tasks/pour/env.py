@@ -52,7 +52,8 @@ No early termination; episodes are 150 steps (3 s).
 
 Metric "% filled": `fill_fraction`, the fraction of balls inside the cup at the episode's last
 step (logged as `Metric/fill_fraction` at the episode end), with `miss_fraction` and
-`cup_upright`.
+`cup_upright`. Drawn per episode (`episode_parameters`): the cup's radius, height and start
+position, and the balls' density, beside the joint parameters.
 """
 
 from __future__ import annotations
@@ -129,6 +130,8 @@ class PourEnv(TaskEnv):
         """(N,) m this episode's cup rim height."""
         self.ball_density = torch.ones(n, **f64)
         """(N,) kg/m^3 this episode's ball density."""
+        self.cup_start_xy = torch.zeros(n, 2, **f64)
+        """(N, 2) m where this episode's cup was placed on the table (x, y), world frame."""
         self.fill = torch.zeros(n, **f64)
         """(N,) fraction of balls inside the cup, after the last step."""
         self.miss = torch.zeros(n, **f64)
@@ -186,6 +189,7 @@ class PourEnv(TaskEnv):
             2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1
         )
         xy = xy.to(dev)
+        self.cup_start_xy[env_ids] = xy
         density = t.ball_density.sample((n,), g).to(dev)
         self.ball_density[env_ids] = density
 
@@ -300,6 +304,15 @@ class PourEnv(TaskEnv):
             "miss_fraction": self.miss[env_ids].clone(),
             "cup_upright": (self.cup_tilt[env_ids] > self.task.upright_cos).double(),
         }
+
+    def episode_parameters(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The joint parameters (`TaskEnv.episode_parameters`) and the pour's: `cup_radius`,
+        `cup_height` (n,) m, `cup_xy` (n, 2) m the cup's start position on the table (world
+        frame), `ball_density` (n,) kg/m^3."""
+        out = super().episode_parameters(env_ids)
+        out.update(cup_radius=self.cup_radius[env_ids], cup_height=self.cup_height[env_ids],
+                   cup_xy=self.cup_start_xy[env_ids], ball_density=self.ball_density[env_ids])  # fmt: skip
+        return out
 
     def _task_observations(self) -> dict[str, torch.Tensor]:
         be = self.backend

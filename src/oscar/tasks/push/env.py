@@ -31,7 +31,9 @@ whatever presses on it), so it fires on every heavy puck and never sees pressing
 the force between the weight and the puck (a body-pair contact sensor).
 
 Metrics at episode end: `completed` (tiles reached / tiles), `goal` (the puck past the last tile
-on the goal platform at the last step), `fell` (the puck below the path).
+on the goal platform at the last step), `fell` (the puck below the path). Drawn per episode
+(`episode_parameters`): the path's bend, the frictions, the puck's mass (its size is the env's)
+and the weight's mass, beside the joint parameters.
 """
 
 from __future__ import annotations
@@ -138,9 +140,13 @@ class PushEnv(TaskEnv):
         self.tile_index = torch.zeros(n, **i64)
         """(N,) tiles reached so far (the current target tile's index)."""
         self.puck_mass = torch.ones(n, **f64)
+        """(N,) kg this episode's puck mass."""
         self.puck_mu = torch.ones(n, **f64)
+        """(N,) this episode's sliding friction of the puck."""
         self.path_mu = torch.ones(n, **f64)
+        """(N,) this episode's sliding friction of the path."""
         self.weight_mass = torch.ones(n, **f64)
+        """(N,) kg this episode's mass of the pushing weight."""
         self.path_dir = path_direction(task).to(dev)
         """(3,) the path frame's x axis in the world (along the incline)."""
         self.reward_terms = push_reward_terms(task)
@@ -271,6 +277,29 @@ class PushEnv(TaskEnv):
             "goal": self.goal_reached()[env_ids].double(),
             "fell": self.fell()[env_ids].double(),
         }
+
+    def episode_parameters(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The joint parameters (`TaskEnv.episode_parameters`) and the push's: `puck_size` (n,)
+        m (the env's, fixed), `puck_mass` (n,) kg, `puck_friction` and `path_friction` (n,),
+        `weight_mass` (n,) kg, and the path's bend as grid cells (`sample_bend_paths`):
+        `path_start_col` (n,) the column of the first tile, `path_bend_row` (n,) the row the
+        path turns along, `path_bend_dir` (n,) +1 toward higher columns, -1 toward lower."""
+        cells = self.cells[env_ids]  # (n, L, 2) (row, col)
+        cols = cells[..., 1]
+        turn = (cols[:, 1:] != cols[:, :-1]).long().argmax(dim=1) + 1  # first tile along the bend
+        rows = torch.arange(len(cells), device=cells.device)
+        out = super().episode_parameters(env_ids)
+        out.update(
+            puck_size=self.puck_size[env_ids],
+            puck_mass=self.puck_mass[env_ids],
+            puck_friction=self.puck_mu[env_ids],
+            path_friction=self.path_mu[env_ids],
+            weight_mass=self.weight_mass[env_ids],
+            path_start_col=cols[:, 0].double(),
+            path_bend_row=cells[rows, turn, 0].double(),
+            path_bend_dir=torch.sign(cols[:, -1] - cols[:, 0]).double(),
+        )
+        return out
 
     def _task_observations(self) -> dict[str, torch.Tensor]:
         be = self.backend

@@ -15,7 +15,9 @@ Reward (every step, in [0, 1]), with the goal the action was chosen for (the pre
   r_ori = 1/2 (1/2 (1 + cos angle(z_goal, z_ee)) + 1/2 (1 + cos angle(y_goal, y_ee))),
   r = r_ori * r_dist * reward_scale (0.1 on the cursive path's lead-in and lead-out).
 
-Metric: the flange's tracking error in mm, mean and RMS over the episode, at its end.
+Metric: the flange's tracking error in mm, mean and RMS over the episode, at its end. Drawn
+per episode (`episode_parameters`): the path's parameters (`path_<name>`,
+`oscar.tasks.trace.paths.Path.params`) and the ball's mass, beside the joint parameters.
 """
 
 from __future__ import annotations
@@ -84,6 +86,9 @@ class TraceEnv(TaskEnv):
         """(N, L) each env's reward scale over the episode."""
         self.ball_mass = torch.zeros(n, **f64)
         """(N,) kg this episode's ball mass (0 without payload)."""
+        self.path_params: dict[str, torch.Tensor] = {}
+        """This episode's path parameters by name, (N, ...) each (`Path.params`; filled at the
+        first reset)."""
         self._err_sum = torch.zeros(n, **f64)
         self._err_sq = torch.zeros(n, **f64)
         self._err_steps = torch.zeros(n, **f64)
@@ -102,6 +107,11 @@ class TraceEnv(TaskEnv):
         self.path_pos[env_ids] = path.pos.to(self.device)  # drawn on the CPU
         self.path_quat[env_ids] = path.quat.to(self.device)
         self.path_scale[env_ids] = path.reward_scale.to(self.device)
+        for name, value in path.params.items():
+            if name not in self.path_params:
+                shape = (self.num_envs, *value.shape[1:])
+                self.path_params[name] = torch.zeros(shape, dtype=value.dtype, device=self.device)
+            self.path_params[name][env_ids] = value.to(self.device)
         for buf in (self._err_sum, self._err_sq, self._err_steps):
             buf[env_ids] = 0.0
         if t.payload:
@@ -148,6 +158,16 @@ class TraceEnv(TaskEnv):
             "tracking_error_mm": 1000 * self._err_sum[env_ids] / steps,
             "tracking_rms_mm": 1000 * torch.sqrt(self._err_sq[env_ids] / steps),
         }
+
+    def episode_parameters(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The joint parameters (`TaskEnv.episode_parameters`), the path's (`path_center` (n, 3)
+        m, `path_radius` m and so on: `Path.params`, world frame) and, with the payload, the
+        ball's mass `ball_mass` (n,) kg."""
+        out = super().episode_parameters(env_ids)
+        out.update({f"path_{k}": v[env_ids] for k, v in self.path_params.items()})
+        if self.task.payload:
+            out["ball_mass"] = self.ball_mass[env_ids]
+        return out
 
     def _task_observations(self) -> dict[str, torch.Tensor]:
         be = self.backend

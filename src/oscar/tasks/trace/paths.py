@@ -4,7 +4,9 @@ long cursive stroke.
 A path is a goal pose for every policy step of an episode, sampled per env at reset:
 positions (n, L, 3) in m (world frame), orientations (n, L, 4) as unit quaternions (w, x, y, z),
 and a per-step reward scale (n, L) (0.1 on the cursive path's lead-in and lead-out, else 1).
-Precomputing the whole episode makes the per-step goal a single gather.
+Precomputing the whole episode makes the per-step goal a single gather. Each path also keeps
+the parameters drawn for it (`Path.params`: centre, size, plane, tilt, orientation noise), so
+that an evaluation can record what each episode traced.
 
 Numbers are the original OSCAR's (`docs/oscar-original.md` sections 2.1 and 2.4). In
 this project's frames a tool pointing straight down is `TOOL_DOWN`, a half turn about world y:
@@ -20,7 +22,7 @@ about a random unit axis (world frame).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -40,6 +42,14 @@ class Path:
     """(n, L, 4) goal orientations (w, x, y, z)."""
     reward_scale: torch.Tensor
     """(n, L) reward multiplier per step."""
+    params: dict[str, torch.Tensor] = field(default_factory=dict)
+    """The parameters drawn for each path, by name, (n, ...) float64 each, world frame:
+    `center` (n, 3) m the displaced centre (the stroke's bounding-box centre; for segments the
+    centre of the box their ends are drawn from, and their first point); `rot_noise` (n,) rad
+    the angle of the goal orientation's noise about tool-down; planar paths also `normal`
+    (n, 3) the unit normal of the tilted drawing plane and `tilt` (n,) rad its tilt; and the
+    size of each family: a circle's `radius` (n,) m, a square's `half_size` (n,) m, the
+    cursive stroke's `width` and `height` (n,) m."""
 
 
 @dataclass
@@ -207,6 +217,8 @@ def sample_paths(
             redraw.quat,
             redraw.reward_scale,
         )
+        for name, value in redraw.params.items():
+            path.params[name][bad] = value
     raise ValueError(
         f"{type(config).__name__} rarely fits the workspace {workspace}: widen it or shrink the paths"
     )
@@ -239,12 +251,14 @@ def _unit_vectors(n: int, gen: torch.Generator) -> torch.Tensor:
 
 
 def _noisy_center(center, pos_noise: float, rot_noise: float, n: int, gen: torch.Generator):
-    """(n, 3) m displaced centres and (n, 4) noisy tool-down orientations."""
+    """(n, 3) m displaced centres, (n, 4) noisy tool-down orientations and the parameters
+    drawn: `center` and `rot_noise` (n,) rad, the noise rotation's angle."""
     c = torch.tensor(center, dtype=torch.float64)
     c = c + _uniform((n, 1), -pos_noise, pos_noise, gen) * _unit_vectors(n, gen)
     rotvec = _uniform((n, 1), -rot_noise, rot_noise, gen) * _unit_vectors(n, gen)
     down = torch.tensor(TOOL_DOWN, dtype=torch.float64).expand(n, 4)
-    return c, quat_mul(quat_from_rotvec(rotvec), down)
+    params = {"center": c.clone(), "rot_noise": rotvec.norm(dim=-1)}
+    return c, quat_mul(quat_from_rotvec(rotvec), down), params
 
 
 def _axis_rotation(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -272,13 +286,23 @@ def _planar(points: torch.Tensor, a1, a2, tilt, center) -> torch.Tensor:
     return torch.einsum("nij,nlj->nli", rot, world) + center[:, None]
 
 
+def _plane_params(
+    a1: torch.Tensor, a2: torch.Tensor, tilt: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """The drawn plane of `_planar`: its unit `normal` (n, 3) after the tilt, and `tilt` (n,)."""
+    normal = torch.einsum("nij,nj->ni", _axis_rotation(a1, tilt), torch.linalg.cross(a1, a2))
+    return {"normal": normal, "tilt": tilt.clone()}
+
+
 def _constant(quat: torch.Tensor, length: int) -> torch.Tensor:
     return quat[:, None].expand(-1, length, 4).contiguous()
 
 
 # -- families ------------------------------------------------------------------------------
 def _circle(cfg: CircleConfig, n: int, length: int, gen: torch.Generator) -> Path:
-    center, quat = _noisy_center(cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen)
+    center, quat, params = _noisy_center(
+        cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen
+    )
     radius = _uniform((n,), cfg.radius - cfg.radius_noise, cfg.radius + cfg.radius_noise, gen)
     a1, a2 = _plane_axes(n, cfg.randomize_axes, gen)
     tilt = _uniform((n,), -cfg.tilt_noise, cfg.tilt_noise, gen)
@@ -287,7 +311,8 @@ def _circle(cfg: CircleConfig, n: int, length: int, gen: torch.Generator) -> Pat
     )
     xy = torch.stack((torch.cos(phase), torch.sin(phase)), dim=-1)  # (L, 2)
     pos = _planar(radius[:, None, None] * xy, a1, a2, tilt, center)
-    return Path(pos, _constant(quat, length), torch.ones(n, length, dtype=torch.float64))
+    params |= {"radius": radius, **_plane_params(a1, a2, tilt)}
+    return Path(pos, _constant(quat, length), torch.ones(n, length, dtype=torch.float64), params)
 
 
 def _square_outline(t: torch.Tensor) -> torch.Tensor:
@@ -312,7 +337,9 @@ def _square_outline(t: torch.Tensor) -> torch.Tensor:
 
 
 def _square(cfg: SquareConfig, n: int, length: int, gen: torch.Generator) -> Path:
-    center, quat = _noisy_center(cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen)
+    center, quat, params = _noisy_center(
+        cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen
+    )
     half = _uniform(
         (n,), cfg.half_size - cfg.half_size_noise, cfg.half_size + cfg.half_size_noise, gen
     )
@@ -320,7 +347,8 @@ def _square(cfg: SquareConfig, n: int, length: int, gen: torch.Generator) -> Pat
     tilt = _uniform((n,), -cfg.tilt_noise, cfg.tilt_noise, gen)
     t = torch.arange(length, dtype=torch.float64) / cfg.steps_per_loop
     pos = _planar(half[:, None, None] * _square_outline(t), a1, a2, tilt, center)
-    return Path(pos, _constant(quat, length), torch.ones(n, length, dtype=torch.float64))
+    params |= {"half_size": half, **_plane_params(a1, a2, tilt)}
+    return Path(pos, _constant(quat, length), torch.ones(n, length, dtype=torch.float64), params)
 
 
 def slerp(q0: torch.Tensor, q1: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -340,7 +368,7 @@ def slerp(q0: torch.Tensor, q1: torch.Tensor, alpha: torch.Tensor) -> torch.Tens
 
 
 def _straight(cfg: StraightConfig, n: int, length: int, gen: torch.Generator) -> Path:
-    center, center_quat = _noisy_center(
+    center, center_quat, params = _noisy_center(
         cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen
     )
     seg_mean, seg_half = cfg.segment_steps
@@ -372,7 +400,7 @@ def _straight(cfg: StraightConfig, n: int, length: int, gen: torch.Generator) ->
 
     pos = pick(starts) + alpha[..., None] * (pick(ends) - pick(starts))
     quat = slerp(pick(start_quat), pick(end_quat), alpha)
-    return Path(pos, quat, torch.ones(n, length, dtype=torch.float64))
+    return Path(pos, quat, torch.ones(n, length, dtype=torch.float64), params)
 
 
 def cursive_stroke(heights: tuple[float, ...], samples: int, aspect: float = 2.0) -> torch.Tensor:
@@ -403,7 +431,9 @@ def cursive_stroke(heights: tuple[float, ...], samples: int, aspect: float = 2.0
 
 
 def _cursive(cfg: CursiveConfig, n: int, length: int, gen: torch.Generator) -> Path:
-    center, quat = _noisy_center(cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen)
+    center, quat, params = _noisy_center(
+        cfg.center, cfg.center_pos_noise, cfg.center_rot_noise, n, gen
+    )
     width = _uniform((n,), cfg.size[0] - cfg.size_noise[0], cfg.size[0] + cfg.size_noise[0], gen)
     height = _uniform((n,), cfg.size[1] - cfg.size_noise[1], cfg.size[1] + cfg.size_noise[1], gen)
     a1, a2 = _plane_axes(n, False, gen)
@@ -423,4 +453,5 @@ def _cursive(cfg: CursiveConfig, n: int, length: int, gen: torch.Generator) -> P
     scale = torch.ones(n, total, dtype=torch.float64)
     scale[:, : cfg.pre_steps] = cfg.lead_reward_scale
     scale[:, cfg.pre_steps + cfg.path_steps :] = cfg.lead_reward_scale
-    return Path(pos[:, :length], quat_path[:, :length].contiguous(), scale[:, :length])
+    params |= {"width": width, "height": height, **_plane_params(a1, a2, tilt)}
+    return Path(pos[:, :length], quat_path[:, :length].contiguous(), scale[:, :length], params)
