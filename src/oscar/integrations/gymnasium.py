@@ -82,7 +82,8 @@ class TaskVectorEnv(VectorEnv):
     anything `torch.as_tensor` takes (a NumPy array from `action_space.sample()`).
 
     Spaces: `single_action_space` is `Box(-1, 1, (A,), float32)`, the controller's normalized
-    command (A = 18 for the OSC family); `single_observation_space` a `Dict` of float32 `Box`es
+    command (A = 18 for the OSC family; the controller clips a command outside it);
+    `single_observation_space` a `Dict` of float32 `Box`es
     in [-obs_clip, obs_clip], one per group of `OBSERVATION_GROUPS` (observations are clipped
     there by the env); `action_space` and `observation_space` are their batches of `num_envs`
     (`gymnasium.vector.utils.batch_space`).
