@@ -41,3 +41,20 @@ def test_released_model_evaluates_as_a_trained_policy(name, tmp_path):
     assert result["tracking_error_mm"]["mean"] < TRAINED_MM
     assert (tmp_path / "eval.json").is_file()
     assert sorted(p.name for p in (MODELS / name).iterdir()) == before  # the folder untouched
+
+
+@pytest.mark.slow
+def test_released_osc_evaluates_to_its_committed_numbers(tmp_path):
+    """The committed train evaluation of the released OSC (docs/results/released/osc_eval.json:
+    40 episodes on 4 envs, the run's seed) comes out again with the default seed, and its
+    per-episode record averages to it. (Its zero-shot episodes, with the heavy ball rolling
+    freely, are chaotic: there the code before the per-episode record gave 30.994 mm on the
+    machine that gives 7.884 mm here, against the committed 30.998.)"""
+    distribution = "train"
+    committed = json.loads((MODELS.parent / "docs/results/released/osc_eval.json").read_text())
+    result = evaluate(MODELS / "trace_osc", distribution, episodes=40, num_envs=4,
+                      eval_file=tmp_path / "eval.json")  # fmt: skip
+    for key in ("tracking_error_mm", "tracking_rms_mm", "return"):
+        assert result[key]["mean"] == pytest.approx(committed[distribution][key]["mean"], rel=1e-6)
+        per_episode = result["per_episode"]["metrics"][key]
+        assert sum(per_episode) / 40 == pytest.approx(result[key]["mean"], rel=1e-6)

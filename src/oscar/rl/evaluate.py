@@ -1,8 +1,22 @@
 """Evaluation of a trained run: the deterministic policy (the clipped action mean) for N
-episodes on a named distribution; metric mean and std over episodes and the return, written to
-the run's `eval.json` (one entry per distribution; or another file, `eval_file`), optionally
-with a video of env 0. A released model directory (`oscar.rl.release`) evaluates as its run
-does: the same numbers for the same seed.
+episodes on a named distribution, written to the run's `eval.json` (one entry per
+distribution; or another file, `eval_file`), optionally with a video of env 0. A released
+model directory (`oscar.rl.release`) evaluates as its run does: the same numbers for the same
+seed.
+
+An entry (`evaluate`'s summary):
+
+    checkpoint, episodes (E), num_envs, seed      the env seed that drew the episodes
+    return, <metric>: {mean, std, median, p10, p90}   over the E episodes
+    per_episode:
+        env: [E]                                  the env that ran each episode
+        metrics: {return: [E], <metric>: [E]}     each episode's values, in the order they ended
+        parameters: {<name>: [E] or [E][d]}       what was drawn for each episode
+                                                  (`TaskEnv.episode_parameters`)
+
+The percentiles interpolate linearly between order statistics (numpy's default); the std is
+the sample std (n - 1). Without `seed` the env is seeded with the run's seed, as before the
+field existed, so committed evaluations reproduce.
 """
 
 from __future__ import annotations
@@ -19,9 +33,31 @@ from oscar.files import check_file_path, read_json, write_json
 from oscar.rl.config import TrainConfig
 from oscar.rl.runner import RunSetup, build_run
 from oscar.rl.runs import RunError, latest_checkpoint, load_config
-from oscar.tasks import distributions, run_episodes
+from oscar.tasks import Episodes, distributions, run_episodes
 
 EVAL_FILE = "eval.json"
+PER_EPISODE = "per_episode"
+"""The key of an entry's per-episode record."""
+
+
+def statistics(values: torch.Tensor) -> dict[str, float]:
+    """Mean, std (n - 1; 0 for one value), median and 10th / 90th percentiles of (E,) values."""
+    t = values.double()
+    q = torch.quantile(t, torch.tensor([0.5, 0.1, 0.9], dtype=torch.float64)).tolist()
+    return {"mean": values.mean().item(), "std": values.std().item() if t.numel() > 1 else 0.0,
+            "median": q[0], "p10": q[1], "p90": q[2]}  # fmt: skip
+
+
+def per_episode_record(ran: Episodes, count: int) -> dict[str, Any]:
+    """The first `count` episodes of `ran` as JSON-able lists (`per_episode` in eval.json)."""
+    return {
+        "env": ran.envs[:count].tolist(),
+        "metrics": {
+            "return": ran.returns[:count].tolist(),
+            **{k: v[:count].tolist() for k, v in ran.metrics.items()},
+        },  # fmt: skip
+        "parameters": {k: v[:count].tolist() for k, v in ran.parameters.items()},
+    }
 
 
 def inference_policy(
@@ -49,6 +85,7 @@ def evaluate(
     backend: str | None = None,
     device: str | None = None,
     eval_file: str | Path | None = None,
+    seed: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate a run's latest (or a given) checkpoint; returns and records the results.
 
@@ -64,17 +101,24 @@ def evaluate(
         run trained on one device evaluates on any other.
       eval_file: the JSON file the results are added to (None: the run's eval.json); e.g. to
         leave a committed released directory as it is.
+      seed: the env seed that draws the episodes (None: the run's seed, which reproduces the
+        evaluations made before this option).
+
+    Returns:
+      The distribution's entry (module docstring), as written.
     """
     run_dir = Path(run)
     file = Path(eval_file) if eval_file is not None else run_dir / EVAL_FILE
     cfg = load_config(run_dir)
-    cfg = dataclasses.replace(cfg, **{k: v for k, v in (("backend", backend), ("device", device))
-                                      if v is not None})  # fmt: skip
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in (("backend", backend), ("device", device),
+                                                        ("seed", seed)) if v is not None})  # fmt: skip
     if distribution not in distributions(cfg.task):
         raise RunError(f"unknown distribution {distribution!r} of task {cfg.task!r}; valid: "
                        f"{list(distributions(cfg.task))}")  # fmt: skip
     if episodes < 1 or num_envs < 1:
         raise RunError(f"episodes and num_envs must be at least 1, got {episodes}, {num_envs}")
+    if cfg.seed < 0:
+        raise RunError(f"seed must be >= 0, got {cfg.seed}")
     if file.is_file():
         read_json(file)  # fails before the evaluation, not after it
     elif eval_file is not None:
@@ -101,12 +145,13 @@ def evaluate(
     results = {"return": ran.returns, **ran.metrics}
     summary: dict[str, Any] = {
         "checkpoint": str(path),
-        "episodes": ran.returns.numel(),
+        "episodes": min(episodes, ran.returns.numel()),
         "num_envs": num_envs,
+        "seed": cfg.seed,
     }
     for key, values in results.items():
-        t = values[:episodes]
-        summary[key] = {"mean": t.mean().item(), "std": t.std().item() if t.numel() > 1 else 0.0}
+        summary[key] = statistics(values[:episodes])
+    summary[PER_EPISODE] = per_episode_record(ran, episodes)
     if recorder is not None:
         summary["video"] = str(recorder.save(video))
         recorder.close()
