@@ -13,6 +13,11 @@ Every training command (pretrain, train, finetune) and eval takes `--backend cpu
 model and PPO all run on the backend's device (`--preset paper` picks warp where CUDA is
 available).
 
+A training command prints one line per iteration and a few lines per phase; `--verbose` prints
+what rsl_rl prints as well (its model dumps, observation sets, git-diff banner and its block per
+iteration, in place of the line). `--logger tensorboard|wandb|none` says where the run's
+scalars go besides metrics.json (`oscar.rl.loggers`; TensorBoard if not given).
+
 `oscar train|pretrain --resume --run-dir RUN` and `oscar finetune SRC --resume` continue a run
 where it stopped, up to its own total unless --iterations gives another. Every option is
 checked before any work starts: a bad value, path or file is a `UserError`, printed as one
@@ -73,7 +78,12 @@ class RunArgs:
     """Device of the run: cpu, cuda or cuda:<index> (the backend's default if not given: cpu
     on the cpu backend; on warp the GPU where there is one, else Warp's CPU device)."""
     verbose: bool = False
-    """Print rsl_rl's full block per iteration instead of one line (`oscar.rl.progress`)."""
+    """Print what rsl_rl prints (model dumps, observation sets, git-diff banner, its block per
+    iteration instead of the one line: `oscar.rl.progress`)."""
+    logger: Literal["tensorboard", "wandb", "none"] | None = None
+    """Where the run's scalars go besides metrics.json: TensorBoard event files, Weights &
+    Biases (the wandb extra; WANDB_MODE=offline keeps it on the disk) or none (`oscar.rl.loggers`).
+    tensorboard if not given; with --resume the run's own unless given."""
 
 
 @dataclass
@@ -140,6 +150,12 @@ class FinetuneArgs:
     """Simulator backend: cpu or warp (the trained run's if not given)."""
     device: str | None = None
     """Device: cpu, cuda or cuda:<index> (the trained run's if not given)."""
+    verbose: bool = False
+    """Print what rsl_rl prints (model dumps, observation sets, git-diff banner, its block per
+    iteration instead of the one line)."""
+    logger: Literal["tensorboard", "wandb", "none"] | None = None
+    """Where the run's scalars go besides metrics.json: tensorboard, wandb or none (the trained
+    run's if not given; with --resume the finetune run's own unless given)."""
 
 
 @dataclass
@@ -163,6 +179,11 @@ class EvalArgs:
     eval_file: str | None = None
     """Add the results to this JSON file instead of <run>/eval.json (e.g. to leave a committed
     released directory unchanged)."""
+    seed: int | None = None
+    """The env seed that draws the episodes (the run's seed if not given: the evaluation the
+    run's committed results were made with)."""
+    verbose: bool = False
+    """Print what rsl_rl prints as it builds the policy (model dumps, observation sets)."""
 
 
 @dataclass
@@ -262,15 +283,18 @@ def finetune(args: FinetuneArgs) -> None:
                           run_dir)  # fmt: skip
     if args.save_interval is not None:
         cfg.ppo.save_interval = args.save_interval
+    if args.logger is not None:
+        cfg.logger = args.logger
     train(_placed(cfg, args.backend, args.device))
 
 
 def evaluate_cmd(args: EvalArgs) -> None:
     from oscar.files import check_file_path, read_json
-    from oscar.rl.evaluate import EVAL_FILE, evaluate
+    from oscar.rl.evaluate import EVAL_FILE, PER_EPISODE, evaluate
     from oscar.rl.runs import load_config
 
-    _at_least(("--episodes", args.episodes, 1), ("--num-envs", args.num_envs, 1))
+    _at_least(("--episodes", args.episodes, 1), ("--num-envs", args.num_envs, 1),
+              ("--seed", args.seed, 0))  # fmt: skip
     load_config(args.run)  # a run directory with a config that loads
     results = args.eval_file or os.path.join(args.run, EVAL_FILE)
     if os.path.exists(results):
@@ -281,8 +305,13 @@ def evaluate_cmd(args: EvalArgs) -> None:
         check_file_path(args.video, "--video")
 
     summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video,
-                       backend=args.backend, device=args.device, eval_file=args.eval_file)  # fmt: skip
-    print(json.dumps(summary, indent=2))
+                       backend=args.backend, device=args.device, eval_file=args.eval_file,
+                       seed=args.seed)  # fmt: skip
+    shown = {k: v for k, v in summary.items() if k != PER_EPISODE}
+    print(json.dumps(shown, indent=2))
+    print(
+        f"each episode's metrics and parameters: {results} ({args.distribution!r}, {PER_EPISODE!r})"
+    )
 
 
 def release(args: ReleaseArgs) -> None:
@@ -307,7 +336,8 @@ def quick(cfg) -> None:
               ("--train-iterations", cfg.train_iterations, 1),
               ("--eval-episodes", cfg.eval_episodes, 1), ("--seed", cfg.seed, 0),
               ("--released-episodes", cfg.released_episodes, 1),
-              ("--video-frame-every", cfg.video_frame_every, 1))  # fmt: skip
+              ("--video-frame-every", cfg.video_frame_every, 1),
+              ("--progress-every", cfg.progress_every, 1))  # fmt: skip
     if cfg.models.exists() and not cfg.models.is_dir():
         raise UserError(f"--models {cfg.models} is not a folder")
     if cfg.backend is not None or cfg.device is not None:
@@ -343,10 +373,10 @@ def experiment(args: ExperimentArgs) -> None:
 
 
 def _sized(cfg, args: RunArgs):
-    """The preset's config with the sizes the command line gives."""
+    """The preset's config with the sizes (and the logger) the command line gives."""
     changes = {
         k: getattr(args, k)
-        for k in ("iterations", "num_envs", "run_dir")
+        for k in ("iterations", "num_envs", "run_dir", "logger")
         if getattr(args, k) is not None
     }
     cfg = dataclasses.replace(cfg, **changes)
@@ -392,7 +422,7 @@ def _overrides(args: RunArgs | FinetuneArgs) -> dict[str, Any]:
     """The settings a resumed run takes from the command line: those that do not define it."""
     given = {"torch_threads": getattr(args, "torch_threads", None),
              "ppo.save_interval": args.save_interval, "backend": args.backend,
-             "device": args.device}  # fmt: skip
+             "device": args.device, "logger": args.logger}  # fmt: skip
     return {k: v for k, v in given.items() if v is not None}
 
 

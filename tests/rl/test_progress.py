@@ -1,5 +1,6 @@
 """The progress line: its fields from an iteration's record, the ETA, and a training run that
-prints one line per iteration, rsl_rl's block only under --verbose, while metrics.json and
+prints one line per iteration and its summary, rsl_rl's output (model dumps, observation sets,
+git-diff banner, its block per iteration) only under --verbose, while metrics.json and
 TensorBoard keep everything."""
 
 from __future__ import annotations
@@ -18,10 +19,12 @@ TINY = PPOConfig(num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=1,
 
 @pytest.fixture(autouse=True)
 def quiet():
-    """Every test starts (and leaves) without --verbose."""
+    """Every test starts (and leaves) without --verbose, a line per iteration."""
     progress.set_verbose(False)
+    progress.set_progress_every(1)
     yield
     progress.set_verbose(False)
+    progress.set_progress_every(1)
 
 
 def record(it: int, **extra) -> dict:
@@ -79,12 +82,30 @@ def test_a_run_prints_one_line_per_iteration_or_rsl_rls_block(tmp_path, capsys, 
     records = json.loads((run / "metrics.json").read_text())
     assert "dynamics/masked_joint_limit" in records[-1] and "model/H_rel_err" in records[-1]
     assert list(run.glob("events.out.tfevents.*"))  # TensorBoard either way
+    dumps = [s for s in ("Resolved observation sets", "Actor Model", "Critic Model") if s in out]
+    banner = "Storing git diff" in out
     if verbose:
-        assert blocks == 2 and not lines
+        assert blocks == 2 and not lines and len(dumps) == 3
+        assert banner == any(run.glob("git/*.diff"))  # where the run is in a git checkout
     else:
-        assert blocks == 0 and len(lines) == 2
+        assert blocks == 0 and len(lines) == 2 and not dumps and not banner
         assert lines[0].startswith("run  it 1/2  16 steps") and "H err" in lines[0]
         assert lines[1].startswith("run  it 2/2  32 steps") and lines[1].endswith("ETA 0s")
+        assert len(out.splitlines()) <= 2 + 8  # the lines and the run's summary
+
+
+def test_progress_every_prints_the_first_last_and_every_kth_line(capsys):
+    records = [record(it) for it in range(7)]
+    progress.set_progress_every(3)
+    for r in records[2:]:  # a session resumed after iteration 2, to a total of 7
+        progress.print_progress(r, records, start=2, total=7)
+    shown = [line.split()[1] for line in capsys.readouterr().out.splitlines()]
+    assert shown == ["3/7", "6/7", "7/7"]  # the session's first, every third, the last
+    with progress.console(verbose=True, progress_every=2):
+        assert progress.is_verbose()
+    assert not progress.is_verbose()
+    with pytest.raises(ValueError, match="integer >= 1"):
+        progress.set_progress_every(0)
 
 
 def test_the_training_commands_take_verbose(tmp_path):

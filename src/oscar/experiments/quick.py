@@ -24,6 +24,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import torch
 
@@ -33,6 +34,7 @@ from oscar.files import write_json
 from oscar.rl.config import TrainConfig
 from oscar.rl.evaluate import evaluate
 from oscar.rl.phases import PRETRAIN_TASK, run_config
+from oscar.rl.progress import console
 from oscar.rl.runner import train as train_run
 
 
@@ -64,11 +66,21 @@ class QuickConfig:
     (cpu) if not given. The evaluations follow each run's config."""
     device: str | None = None
     """Device of those runs (cpu, cuda, cuda:<index>); the backend's default if not given."""
+    logger: Literal["tensorboard", "wandb", "none"] = "tensorboard"
+    """Where the runs' scalars go besides metrics.json (`oscar.rl.loggers`)."""
+    progress_every: int = 10
+    """Print the progress line of every this many iterations of a run (and its first and
+    last), so that the whole pipeline's output fits on two screens."""
+    verbose: bool = False
+    """Print what rsl_rl prints (model dumps, observation sets, git-diff banners, its block per
+    iteration instead of the line)."""
 
 
 def placement(cfg: QuickConfig) -> dict[str, str]:
-    """The backend and device overrides of the pipeline's runs (only those given)."""
-    return {k: v for k, v in (("backend", cfg.backend), ("device", cfg.device)) if v is not None}
+    """The backend and device overrides of the pipeline's runs (only those given), and their
+    logger."""
+    given = {k: v for k, v in (("backend", cfg.backend), ("device", cfg.device)) if v is not None}
+    return {**given, "logger": cfg.logger}
 
 
 def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
@@ -80,6 +92,11 @@ def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
 
 def run_quick(cfg: QuickConfig) -> dict:
     """Run the pipeline; returns the comparison table."""
+    with console(cfg.verbose, cfg.progress_every):
+        return _run_quick(cfg)
+
+
+def _run_quick(cfg: QuickConfig) -> dict:
     start = time.time()
     out = cfg.out
     if out.exists() and any(out.iterdir()):

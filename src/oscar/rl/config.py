@@ -19,6 +19,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from oscar.rl.loggers import rsl_rl_logger
+
 
 @dataclass
 class PPOConfig:
@@ -164,6 +166,11 @@ class TrainConfig:
     True."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
+    logger: Literal["tensorboard", "wandb", "none"] = "tensorboard"
+    """Where the run's scalars go besides metrics.json (`oscar.rl.loggers`): TensorBoard event
+    files in the run directory, Weights & Biases (the `wandb` extra; the event files too), or
+    nowhere else. Only the logging depends on it: configs saved before this field load with
+    "tensorboard"."""
 
 
 QUICK_DYNAMICS_SAMPLES = 512
@@ -261,7 +268,7 @@ def to_rsl_rl_dict(cfg: TrainConfig, algorithm: str = "oscar.rl.ppo:OscarPPO") -
         "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
         "check_for_nan": True,
         "run_name": f"{cfg.task}/{cfg.controller}/seed{cfg.seed}",
-        "logger": "tensorboard",
+        "logger": rsl_rl_logger(cfg.logger),
         "algorithm": {
             **algorithm_cfg,
             "num_learning_epochs": p.num_learning_epochs,

@@ -7,9 +7,17 @@
 second of the iteration, the mean episode return, the task's metric (trace: the tracking error;
 push: completion; pour: the fill fraction), for OSCAR the learned mass matrix's relative error,
 and the time left at this session's mean iteration time. Fields a record lacks (no episode
-ended yet, no learned model) are left out. rsl_rl's own 30-line block per iteration is printed
-instead under `--verbose` (`set_verbose`); TensorBoard and `metrics.json` get everything
-either way (`oscar.rl.runner.RecordingLogger`).
+ended yet, no learned model) are left out. `set_progress_every(k)` prints only every k-th
+iteration's line, and the session's first and last (`oscar quick` prints every 10th).
+
+What rsl_rl prints (its observation sets and model dumps as a runner is built, its git-diff
+banner as learning starts, its 30-line block per iteration) reaches the terminal only under
+`--verbose` (`set_verbose`), in place of the line; TensorBoard and `metrics.json` get
+everything either way (`oscar.rl.runner.RecordingLogger`). rsl_rl has no option for these
+prints, so `rsl_rl_block` redirects stdout around the calls that make them.
+
+Both settings are the process's terminal, not a run's: the `oscar` command sets them from its
+options (`--verbose`), `console` sets them for a block of code.
 """
 
 from __future__ import annotations
@@ -28,18 +36,42 @@ TASK_METRICS: dict[str, tuple[str, str]] = {
 """Record key -> (label, format) of each task's headline metric (trace, push, pour)."""
 
 _verbose = False
+_every = 1
 
 
 def set_verbose(verbose: bool) -> None:
-    """Print rsl_rl's full block per iteration (True) or the one line (False, the default),
-    for the training runs of this process."""
+    """Print what rsl_rl prints, its full block per iteration included (True), or only the one
+    line per iteration (False, the default), for the runs and evaluations of this process."""
     global _verbose
     _verbose = bool(verbose)
 
 
 def is_verbose() -> bool:
-    """Whether rsl_rl's block is printed instead of the line (`set_verbose`)."""
+    """Whether rsl_rl's output is printed, its block instead of the line (`set_verbose`)."""
     return _verbose
+
+
+def set_progress_every(every: int) -> None:
+    """Print the line of every `every`-th iteration (and of a session's first and last), for
+    the runs of this process; 1 (the default): every iteration's."""
+    global _every
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"progress_every must be an integer >= 1, got {every!r}")
+    _every = every
+
+
+@contextlib.contextmanager
+def console(verbose: bool, progress_every: int = 1) -> Iterator[None]:
+    """`set_verbose` and `set_progress_every` for the block, the previous settings restored
+    after it."""
+    before = _verbose, _every
+    set_progress_every(progress_every)
+    set_verbose(verbose)
+    try:
+        yield
+    finally:
+        set_verbose(before[0])
+        set_progress_every(before[1])
 
 
 def format_duration(seconds: float) -> str:
@@ -89,8 +121,9 @@ def progress_line(
 
 @contextlib.contextmanager
 def rsl_rl_block() -> Iterator[None]:
-    """Around rsl_rl's `Logger.log`: what it prints goes to the terminal only under
-    `--verbose` (its TensorBoard writes happen either way)."""
+    """Around a call into rsl_rl that prints (`OnPolicyRunner.__init__`,
+    `Logger.init_logging_writer`, `Logger.log`): what it prints goes to the terminal only under
+    `--verbose` (everything else it does happens either way)."""
     if _verbose:
         yield
         return
@@ -105,19 +138,23 @@ def print_progress(
     total: int,
     name: str | None = None,
 ) -> None:
-    """Print an iteration's line (not under `--verbose`, where rsl_rl's block says it)."""
-    if not _verbose:
+    """Print an iteration's line (not under `--verbose`, where rsl_rl's block says it): the
+    session's first (`start`) and last, and every `set_progress_every`-th."""
+    it = record["iteration"]
+    if not _verbose and (it == start or it + 1 == total or (it + 1) % _every == 0):
         print(progress_line(record, total, eta_seconds(records, start, total), name),
               file=sys.stdout, flush=True)  # fmt: skip
 
 
 __all__ = [
     "TASK_METRICS",
+    "console",
     "eta_seconds",
     "format_duration",
     "is_verbose",
     "print_progress",
     "progress_line",
     "rsl_rl_block",
+    "set_progress_every",
     "set_verbose",
 ]

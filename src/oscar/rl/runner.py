@@ -8,6 +8,12 @@ total iteration count is done. `OscarRunner` gives the learner to the algorithm 
 per iteration (steps, losses, reward, episode metrics, the dynamics model's errors against
 MuJoCo) and writes them to `metrics.json`.
 
+On the terminal a run prints one line per iteration (`oscar.rl.progress`) and its summary at the
+end; what rsl_rl prints (the observation sets and model dumps as the runner is built, the
+git-diff banner as learning starts, its block per iteration) only under `--verbose`
+(`oscar.rl.progress.rsl_rl_block`). The run's scalars go where `TrainConfig.logger` says
+(`oscar.rl.loggers`: TensorBoard by default, Weights & Biases, or nowhere else).
+
 Iteration counts are totals: `iterations=100` trains until 100 iterations are done, also
 across a resume. `--resume` restores everything a continuation needs from the latest
 checkpoint: policy, critic, optimizer, adaptive learning rate, observation normalizers,
@@ -47,6 +53,7 @@ from oscar.dynamics.model import DynamicsModel
 from oscar.errors import Interrupted, UserError, warn
 from oscar.files import atomic_write, check_dir_path, write_json
 from oscar.rl.config import TrainConfig, config_to_dict, to_rsl_rl_dict
+from oscar.rl.loggers import check_logger
 from oscar.rl.phases import build_dynamics, get_phase
 from oscar.rl.ppo import OscarPPO
 from oscar.rl.progress import print_progress, rsl_rl_block
@@ -108,6 +115,12 @@ class RecordingLogger(Logger):
         self.cur_reward_sum.copy_(state["cur_reward_sum"])
         self.cur_episode_length.copy_(state["cur_episode_length"])
         self.tot_timesteps, self.tot_time = state["tot_timesteps"], state["tot_time"]
+
+    def init_logging_writer(self) -> None:
+        """rsl_rl's: build the writer and store the git state (`git/<repo>.diff`), its banner
+        on the terminal only under --verbose."""
+        with rsl_rl_block():
+            super().init_logging_writer()
 
     def flush(self) -> None:
         """Write the TensorBoard events logged so far to the disk."""
@@ -176,7 +189,8 @@ class OscarRunner(OnPolicyRunner):
         dynamics_learner: the learner of the dynamics model the env's controller reads, trained
           one step per PPO minibatch (None: plain PPO).
         """
-        super().__init__(env, train_cfg, log_dir, device)
+        with rsl_rl_block():  # its observation sets and model dumps only under --verbose
+            super().__init__(env, train_cfg, log_dir, device)
         if dynamics_learner is not None:
             if not isinstance(self.alg, OscarPPO):
                 raise RunError(f"a dynamics learner needs the algorithm OscarPPO, not "
@@ -353,7 +367,9 @@ def build_run(
 
 
 def check_config(cfg: TrainConfig) -> None:
-    """A UserError for a size no run can have (checked before anything is built or written)."""
+    """A UserError for a size no run can have, or a logger it cannot use (checked before
+    anything is built or written)."""
+    check_logger(cfg.logger)
     for name, value, least in (("num_envs", cfg.num_envs, 1), ("iterations", cfg.iterations, 1),
                                ("seed", cfg.seed, 0), ("torch_threads", cfg.torch_threads, 0),
                                ("ppo.save_interval", cfg.ppo.save_interval, 1)):  # fmt: skip
