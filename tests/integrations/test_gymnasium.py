@@ -24,6 +24,7 @@ from gymnasium.utils.passive_env_checker import (  # noqa: E402
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper  # noqa: E402
 from gymnasium.vector.utils import batch_space  # noqa: E402
 
+from oscar.dynamics import DynamicsModel  # noqa: E402
 from oscar.errors import UserError  # noqa: E402
 from oscar.integrations.gymnasium import (  # noqa: E402
     ENTRY_POINT,
@@ -178,3 +179,19 @@ def test_random_policy_matches_the_projects_env(task):
             returns[ids] = 0.0
             episodes += ids.numel()
     assert episodes == N  # every env timed out once, then went on equal in its next episode
+
+
+def test_oscar_takes_its_learned_model_as_the_dynamics_keyword():
+    with pytest.raises(ValueError, match="needs a dynamics model.*dynamics='oracle'"):
+        make("trace", controller="oscar")
+    torch.manual_seed(0)
+    model = DynamicsModel()
+    ours = make_env(
+        "trace", env=EnvConfig(num_envs=N, controller="oscar", nthread=1), dynamics=model
+    )
+    env = make("trace", controller="oscar", dynamics=model, seed=5)
+    env.reset(seed=0)  # rebuilt: the new task env reads the same model
+    assert env.task_env.dynamics.model is model
+    actions = 2 * torch.rand(5, N, 18, generator=torch.Generator().manual_seed(1)) - 1
+    for a in actions:
+        assert torch.equal(env.step(a)[1], ours.step(a)[1])
