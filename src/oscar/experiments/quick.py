@@ -77,17 +77,15 @@ class QuickConfig:
 
 
 def placement(cfg: QuickConfig) -> dict[str, str]:
-    """The backend and device overrides of the pipeline's runs (only those given), and their
-    logger."""
-    given = {k: v for k, v in (("backend", cfg.backend), ("device", cfg.device)) if v is not None}
-    return {**given, "logger": cfg.logger}
+    """The backend and device overrides of the pipeline's runs (only those given)."""
+    return {k: v for k, v in (("backend", cfg.backend), ("device", cfg.device)) if v is not None}
 
 
 def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
     """The pipeline's pretraining run: the quick preset's pretraining at the pipeline's size."""
     return run_config("quick", PRETRAIN_TASK, iterations=cfg.pretrain_iterations,
                       num_envs=cfg.num_envs, seed=cfg.seed, run_dir=str(run_dir),
-                      **placement(cfg))  # fmt: skip
+                      logger=cfg.logger, **placement(cfg))  # fmt: skip
 
 
 def run_quick(cfg: QuickConfig) -> dict:
@@ -101,7 +99,7 @@ def _run_quick(cfg: QuickConfig) -> dict:
     out = cfg.out
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} exists and is not empty: remove it or pass another --out")
-    base = dict(num_envs=cfg.num_envs, seed=cfg.seed, **placement(cfg))
+    base = dict(num_envs=cfg.num_envs, seed=cfg.seed, logger=cfg.logger, **placement(cfg))
     pre = train_run(pretrain_run_config(cfg, out / "pretrain"))
     runs = {
         "oscar": train_run(
