@@ -160,7 +160,9 @@ class FinetuneArgs:
 
 @dataclass
 class EvalArgs:
-    """Evaluate a run's deterministic policy; writes <run>/eval.json (or --eval-file)."""
+    """Evaluate a run's deterministic policy; writes <run>/eval.json (or --eval-file): per
+    distribution the summary (mean, std, median, 10th and 90th percentiles of each metric) and
+    each episode's metrics and drawn parameters (`per_episode`); prints the summary."""
 
     run: tyro.conf.Positional[str]
     """The run directory, or a released model directory (`oscar release`, models/)."""
@@ -307,11 +309,7 @@ def evaluate_cmd(args: EvalArgs) -> None:
     summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video,
                        backend=args.backend, device=args.device, eval_file=args.eval_file,
                        seed=args.seed)  # fmt: skip
-    shown = {k: v for k, v in summary.items() if k != PER_EPISODE}
-    print(json.dumps(shown, indent=2))
-    print(
-        f"each episode's metrics and parameters: {results} ({args.distribution!r}, {PER_EPISODE!r})"
-    )
+    print(json.dumps({k: v for k, v in summary.items() if k != PER_EPISODE}, indent=2))
 
 
 def release(args: ReleaseArgs) -> None:

@@ -58,10 +58,8 @@ def test_seed_draws_other_episodes_and_the_default_is_the_runs(tmp_path, capsys)
     drawn = default[PER_EPISODE]["parameters"], other[PER_EPISODE]["parameters"]
     assert all(a != b for a, b in zip(drawn[0]["ball_mass"], drawn[1]["ball_mass"], strict=True))
     assert drawn[0]["path_radius"] != drawn[1]["path_radius"]
-    # the terminal gets the summary, not the per-episode lists nor rsl_rl's model dumps
-    assert '"tracking_error_mm"' in out and PER_EPISODE not in out.split("\n}")[0]
-    assert "Actor Model" not in out and "Resolved observation sets" not in out
-    assert len(out.splitlines()) < 50
+    # the terminal gets the summary as JSON, without the per-episode lists or rsl_rl's dumps
+    assert json.loads(out) == {k: v for k, v in other.items() if k != PER_EPISODE}
 
 
 def test_a_bad_seed_stops_before_the_evaluation(tmp_path):
