@@ -14,7 +14,10 @@ is 1 / sqrt(150) = 82 ms.
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -164,7 +167,7 @@ def test_a_batch_of_scenes_with_their_own_payloads_is_each_scene_on_its_own(arm)
 
 # -- names and errors -------------------------------------------------------------------------------
 def test_what_the_scene_lacks_is_named_with_what_was_expected(model, arm):
-    with pytest.raises(ValueError, match=r"no joint named \['joint1'.*expected the Panda's 7"
+    with pytest.raises(ValueError, match=r"no joint named \['joint1'.*Panda's 7 hinges were expected"
                                          r".*panda_joint1"):  # fmt: skip
         PandaArm(model, ee_site=SITE)  # the default names, which this scene renamed
     with pytest.raises(ValueError, match=r"no site named 'ee_tip'.*scene's sites: \['ee', 'tool_"):
@@ -323,3 +326,18 @@ def test_oscar_gives_the_torques_of_the_projects_own_env(released):
         tau = controller.torques(state, osc.goal_pos, osc.goal_quat, osc.kp, zeta, window)
         torch.testing.assert_close(tau, env.backend.applied_torque, rtol=0, atol=1e-9)
     assert window.abs().sum() > 0
+
+
+def test_the_example_holds_and_traces_its_demo_scene():
+    path = Path(__file__).resolve().parents[2] / "examples" / "osc_in_your_scene.py"
+    spec = importlib.util.spec_from_file_location("osc_in_your_scene", path)
+    example = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = example  # dataclasses look their module up while being built
+    try:
+        spec.loader.exec_module(example)
+        figures = example.run(example.Options())
+    finally:
+        del sys.modules[spec.name]
+    assert figures["push_peak"] > 0.01 and figures["held_after_push"] < 1e-3
+    assert abs(figures["line_lag"] - figures["line_lag_closed_form"]) < 0.5e-3
+    assert figures["line_distance"] < 0.5e-3 and figures["held_at_the_end"] < HOLD_ERROR

@@ -90,9 +90,9 @@ class PandaArm:
         missing = [name for name in self.joints if name not in have]
         if missing:
             raise ValueError(
-                f"the scene has no joint named {missing}: expected the Panda's 7 hinges "
-                f"{list(self.joints)} (pass joints=[...] with your names); the scene's joints: "
-                f"{have}"
+                f"the scene has no joint named {missing}: the Panda's 7 hinges were expected "
+                f"as {list(self.joints)} (pass joints=[...] with your scene's names); the "
+                f"scene's joints: {have}"
             )
         ids = [model.joint(name).id for name in self.joints]
         not_hinge = [name for name, j in zip(self.joints, ids, strict=True)
