@@ -23,10 +23,17 @@ and thread count. The columns split an iteration (medians over the rounds, secon
   `save_interval` iterations);
 - other: the iteration's time not in the columns above.
 
+A second table gives each column's share of its run's iteration (percent), so the next
+bottleneck is visible.
+
 The time `learn` spends once per call (starting and closing the TensorBoard writer, the final
 checkpoint) is left out: a run calls it once. Env steps/s is the iteration's samples over the
 iteration's time. The ratio to the arm is the share of the bare arm's throughput the whole
-training iteration reaches.
+training iteration reaches. OSCAR against OSC: the iteration's ratio, the env + ctrl column's
+ratio (the learned model's H, c, g and the encoder's latent, once per step, against the true
+model's), and the dynamics column against OSC's ppo column (the learner's steps, on their own
+thread, against PPO's whole update); the Coriolis error is `benchmarks/learner_step.py`'s (the
+Jacobian-vector-product path against the full dH/dq, float32).
 
 Scene speedups: bare `Batch.step` of a task's scene as built now (its config's defaults)
 against its legacy construction (`legacy_scene`, the scene before the cheaper pieces), the two
@@ -54,6 +61,7 @@ from typing import Any
 import mujoco
 import numpy as np
 import torch
+from learner_step import coriolis_errors
 from mujoco.batch import Batch
 
 from oscar.rl.config import TrainConfig, preset
@@ -76,8 +84,10 @@ RUNS: dict[str, tuple[str, str, dict[str, Any]]] = {  # name: task, controller, 
     "push osc": ("push", "osc", {}),
     "pour osc": ("pour", "osc", {}),
     "trace osc*": ("trace", "osc", {"update_threads": 0}),
+    "trace oscar2": ("trace", "oscar", {"dynamics_shards": 2}),
 }
-"""The timed runs; * marks the update on every CPU (`TrainConfig.update_threads` 0)."""
+"""The timed runs; * marks the update on every CPU (`TrainConfig.update_threads` 0), 2 the
+dynamics steps in 2 shards (`DynamicsTrainConfig.shards`)."""
 LEGACY = {"trace": trace_legacy_scene, "pour": pour_legacy_scene}
 
 
@@ -252,8 +262,11 @@ def main() -> None:
         for name, (task, controller, overrides) in RUNS.items():
             if controller == "oscar":
                 overrides = {**overrides, "pretrained": args.pretrained}
+            shards = overrides.pop("dynamics_shards", None)
             cfg = preset("quick", task=task, controller=controller, num_envs=n, seed=1,
                          **overrides)  # fmt: skip
+            if shards is not None:
+                cfg.dynamics.shards = shards
             if cfg.torch_threads:
                 torch.set_num_threads(cfg.torch_threads)  # as `oscar.rl.runner.train` does
             runs[name] = TimedRun(cfg, Path(tmp) / name.replace(" ", "_"))
@@ -284,6 +297,10 @@ def main() -> None:
         cells = "".join(f"{m[c]:>9.3f}" for c in (*COLUMNS, "iteration"))
         print(f"{name:>12}{cells}{rate:>10,.0f}{rate / arm_rate:>8.3f}")
     print(f"{'arm bare':>12}{'':>{9 * (len(COLUMNS) + 1)}}{arm_rate:>10,.0f}{1.0:>8.3f}")
+    print("share of the iteration, percent:")
+    print(f"{'run':>12}" + "".join(f"{c:>9}" for c in COLUMNS))
+    for name, m in med.items():
+        print(f"{name:>12}" + "".join(f"{100 * m[c] / m['iteration']:>9.1f}" for c in COLUMNS))
     print(f"scene stepping, {n} envs, the same states and controls:")
     print(f"{'task':>12}{'legacy/s':>10}{'new/s':>10}{'speedup':>9}{'contacts old/new':>18}")
     for task, s in speedups.items():
@@ -299,13 +316,21 @@ def main() -> None:
         "trace_osc_train_vs_arm_bare": rate("trace osc") / arm_rate,
         "trace_oscar_vs_osc_iteration_ratio": med["trace oscar"]["iteration"]
         / med["trace osc"]["iteration"],
+        "oscar_env_ctrl_vs_osc_env_ctrl": med["trace oscar"]["env"] / med["trace osc"]["env"],
+        "oscar_dynamics_vs_ppo_update": med["trace oscar"]["dynamics"] / med["trace osc"]["ppo"],
+        "coriolis_jvp_max_rel_err": coriolis_errors()["tangent"],
+        "oscar_2_shards_vs_oscar_iteration_ratio": med["trace oscar2"]["iteration"]
+        / med["trace oscar"]["iteration"],
         "push_osc_train_vs_arm_bare": rate("push osc") / arm_rate,
         "pour_osc_train_vs_arm_bare": rate("pour osc") / arm_rate,
         "trace_scene_speedup": speedups["trace"]["speedup"],
         "pour_scene_speedup": speedups["pour"]["speedup"],
     }
     for key, value in headlines.items():
-        print(f"{key} = {value:.0f}" if "steps_per_s" in key else f"{key} = {value:.3f}")
+        if "steps_per_s" in key:
+            print(f"{key} = {value:.0f}")
+        else:
+            print(f"{key} = {value:.3g}" if "err" in key else f"{key} = {value:.3f}")
 
 
 if __name__ == "__main__":

@@ -215,3 +215,46 @@ def test_cosine_decay_follows_its_closed_form_and_resumes(make_model, random_sta
     assert constant.learning_rate() == constant.optimizer.param_groups[0]["lr"] == lr0
     with pytest.raises(ValueError, match="final_lr_fraction"):
         LearnerConfig(final_lr_fraction=1.5).validate()
+
+
+@pytest.mark.parametrize("variant", ["mult_free_z", "additive_z"])
+def test_sharded_steps_are_the_same_steps_to_float_rounding(variant, make_model, random_states):
+    """Shards' losses and gradients summed = the batch's (the means divide by the whole batch's
+    valid count, masked samples included); the update is deterministic whichever thread ends
+    first (two sharded learners agree bit for bit)."""
+    cfg = dict(lr=1e-3, normalize_joints=True, max_samples=48)
+    model = make_model(variant, dtype=torch.float32)
+    hist = torch.randn(64, model.encoder.config.history_length, 28)
+    mask = torch.rand(64, generator=torch.Generator().manual_seed(0)) > 0.3
+    batch = {**batch_of(random_states), "history": hist, "mask": mask}
+    learners = [DynamicsLearner(copy.deepcopy(model), LearnerConfig(**cfg, shards=s))
+                for s in (1, 3, 3)]  # fmt: skip
+    for _ in range(4):
+        one, three, again = (learner.update(batch) for learner in learners)
+        assert one.keys() == three.keys()
+        assert 0.0 < one["valid"] < 1.0  # some samples masked, so the count matters
+        for key in one:
+            assert three[key] == pytest.approx(one[key], rel=2e-5, abs=1e-7), key
+        assert three == again
+    ref, sharded, twin = (list(learner.model.parameters()) for learner in learners)
+    for a, b, c in zip(ref, sharded, twin, strict=True):
+        # Adam normalizes each gradient entry: one near zero moves by up to lr (1e-3) either
+        # way, so float32 rounding in the sums may show as up to ~1e-3 lr there
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+        assert torch.equal(b, c)
+    with pytest.raises(ValueError, match="shards"):
+        LearnerConfig(shards=0).validate()
+
+
+def test_samples_recorded_under_inference_mode_train(make_model, random_states):
+    """A rollout's samples are inference tensors; the learner copies what it trains on (with
+    and without a subset), and the step equals one on ordinary tensors."""
+    batch = batch_of(random_states)
+    with torch.inference_mode():
+        recorded = {k: v.clone() for k, v in batch.items()}
+    for cap in (None, 48):
+        a = DynamicsLearner(make_model("base", dtype=torch.float32), LearnerConfig(max_samples=cap))
+        b = DynamicsLearner(make_model("base", dtype=torch.float32), LearnerConfig(max_samples=cap))
+        assert a.update(recorded) == b.update(batch)
+        for pa, pb in zip(a.model.parameters(), b.model.parameters(), strict=True):
+            assert torch.equal(pa, pb)

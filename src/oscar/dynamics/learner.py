@@ -17,6 +17,13 @@ names): there the applied torque is not H qdd + c + g. The scales s are 1 (the
 original: unnormalized, so the 87 N m joints dominate) or, with `normalize_joints`, running
 standard deviations of each target over all valid samples seen (saved with the learner).
 
+With `shards` S > 1, a step's samples are split into S contiguous shards whose losses and
+parameter gradients are computed on S threads of the learner's own (each shard's loss is its
+part of the sums above, divided by the whole batch's valid count, so the shards' gradients add
+up to the batch's); the gradients are summed in shard order, so the result does not depend on
+which thread finished first. Mathematically it is the same step; in floating point the sums
+are taken in another order (float32 rounding, about 1e-7 relative).
+
 `DynamicsLearner.update(batch)` takes one Adam step (lr 1e-4, weight decay 1e-5, gradient
 norm clipped to 2: the original's), or `steps_per_batch` of them, on the trainable parameters
 and returns the losses; the learning rate is constant (the original's) or decays on a cosine
@@ -31,6 +38,8 @@ its own module (the Panda's: `oscar.robot.panda.VELOCITY_LIMIT`, passed by the r
 
 from __future__ import annotations
 
+import concurrent.futures
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -92,6 +101,11 @@ class LearnerConfig:
     """Run the loss (model forward and derivatives) through `torch.compile`: faster per step on
     the CPU, after a compile per new batch shape (docs/results/notes.md, "Learned-dynamics
     speed")."""
+    shards: int = 1
+    """Split each step's samples into this many shards whose losses and gradients are computed
+    on threads of their own (the module docstring), so that a step uses several cores where one
+    is idle (as while PPO's thread waits for the dynamics steps); 1: one pass on the caller's
+    thread."""
 
     def validate(self) -> None:
         for name in ("lr", "weight_decay", "max_grad_norm", "inverse_weight", "forward_weight",
@@ -106,6 +120,8 @@ class LearnerConfig:
             raise ValueError(f"final_lr_fraction must be in [0, 1], got {self.final_lr_fraction}")
         if self.decay_updates is not None and self.decay_updates < 1:
             raise ValueError(f"decay_updates must be >= 1 or None, got {self.decay_updates}")
+        if self.shards < 1:
+            raise ValueError(f"shards must be >= 1, got {self.shards}")
 
 
 def pretrain_learner_config(**overrides) -> LearnerConfig:
@@ -196,6 +212,11 @@ class DynamicsLearner:
         self.updates = 0
         self._loss_fn = torch.compile(self._loss_terms) if cfg.compile else self._loss_terms
         self._generator = torch.Generator(device=device).manual_seed(0)
+        self._pool = (
+            concurrent.futures.ThreadPoolExecutor(cfg.shards, thread_name_prefix="learner-shard")
+            if cfg.shards > 1
+            else None
+        )
 
     # -- batches --------------------------------------------------------------------------
     def _batch(self, batch: Batch) -> dict[str, torch.Tensor]:
@@ -227,7 +248,9 @@ class DynamicsLearner:
         if cap is not None and B > cap:
             idx = torch.randperm(B, generator=self._generator, device=out["q"].device)[:cap]
             out = {k: v[idx] for k, v in out.items()}
-        return out
+        # tensors recorded under inference mode (a rollout's samples) cannot be saved for the
+        # backward pass: copied here, after the subset is drawn, so only the subset is copied
+        return {k: v.clone() if v.is_inference() else v for k, v in out.items()}
 
     def valid_mask(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """(B,) bool: within the velocity limits, the batch's own mask and, with
@@ -246,7 +269,15 @@ class DynamicsLearner:
 
     # -- losses ---------------------------------------------------------------------------
     def losses(self, batch: Batch, update_stats: bool = False):
-        """Dict of loss tensors (with gradients): loss, inverse, forward, power, valid."""
+        """Dict of loss tensors (with gradients): loss, inverse, forward, power, valid, and
+        fallback for the "free" residual (on all samples in one pass, whatever `shards`)."""
+        b, valid, scales = self._prepare(batch, update_stats)
+        terms = self._loss_fn(b["q"], b["qd"], b["qdd"], b["tau"], b.get("history"), valid, *scales)
+        return self._weighted(terms)
+
+    def _prepare(self, batch: Batch, update_stats: bool):
+        """The step's samples (the subset drawn), their valid mask and the loss scales; the
+        normalization statistics merged first where `update_stats`."""
         b = self._batch(batch)
         valid = self.valid_mask(b)
         if update_stats and self.config.normalize_joints:
@@ -260,19 +291,26 @@ class DynamicsLearner:
         else:
             one = b["q"].new_ones(1)
             scales = (one, one, one)
-        inv, fwd, power, frac = self._loss_fn(
-            b["q"], b["qd"], b["qdd"], b["tau"], b.get("history"), valid, *scales
-        )
+        return b, valid, scales
+
+    def _weighted(self, terms) -> dict[str, torch.Tensor]:
+        inv, fwd, power, frac, fallback = terms
         cfg = self.config
         loss = cfg.inverse_weight * inv + cfg.forward_weight * fwd + cfg.power_weight * power
-        return {"loss": loss, "inverse": inv, "forward": fwd, "power": power, "valid": frac}
+        out = {"loss": loss, "inverse": inv, "forward": fwd, "power": power, "valid": frac}
+        if fallback is not None:
+            out["fallback"] = fallback
+        return out
 
-    def _loss_terms(self, q, qd, qdd, tau, history, valid, s_tau, s_qdd, s_p):
-        """The three mean losses over valid samples and the valid fraction (compilable)."""
+    def _loss_terms(self, q, qd, qdd, tau, history, valid, s_tau, s_qdd, s_p, count=None):
+        """The three mean losses over valid samples, the valid fraction and the residual's
+        fallback fraction (compilable). `count`: the divisor of the means (None: the valid
+        samples here; a shard passes its whole batch's)."""
         z = self.model.encode(history) if history is not None else None
         pred = self.model.predict(q, qd, qdd, tau, z)
         w = valid.to(q.dtype)
-        count = w.sum().clamp(min=1.0)
+        if count is None:
+            count = w.sum().clamp(min=1.0)
         zero = torch.zeros_like(qdd)  # select, not multiply: a masked sample may be non-finite
         inv_err = torch.where(valid.unsqueeze(-1), pred.tau - tau, zero)
         fwd_err = torch.where(valid.unsqueeze(-1), pred.qdd - qdd, zero)
@@ -280,7 +318,7 @@ class DynamicsLearner:
         inv = (inv_err**2 / s_tau).sum() / count
         fwd = (fwd_err**2 / s_qdd).sum() / count
         power = (p_err**2 / s_p).sum() / count
-        return inv, fwd, power, w.mean()
+        return inv, fwd, power, w.mean(), pred.fallback
 
     def learning_rate(self) -> float:
         """The learning rate of the next step: `lr`, or with a decay `cosine_lr` at
@@ -305,9 +343,12 @@ class DynamicsLearner:
     def _step(self, batch: Batch, update_stats: bool) -> dict[str, float]:
         assert self.optimizer is not None
         self.model.train()
-        terms = self.losses(batch, update_stats=update_stats)
         self.optimizer.zero_grad(set_to_none=True)
-        terms["loss"].backward()
+        if self._pool is None:
+            terms = self.losses(batch, update_stats=update_stats)
+            terms["loss"].backward()
+        else:
+            terms = self._sharded_backward(*self._prepare(batch, update_stats))
         if self.config.max_grad_norm > 0:
             norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.max_grad_norm)
         else:
@@ -322,8 +363,43 @@ class DynamicsLearner:
         self.updates += 1
         out = {k: float(v.detach()) for k, v in terms.items()}
         out["grad_norm"] = float(norm)
-        if self.model.residual is not None and self.model.residual.needs_check:
-            out["fallback"] = self.model.last_fallback_fraction
+        return out
+
+    def _sharded_backward(self, b, valid, scales) -> dict[str, torch.Tensor]:
+        """The step's losses (detached) with the parameters' gradients set: each shard's loss
+        and gradients on a thread of the pool, summed in shard order (the module docstring)."""
+        assert self._pool is not None
+        count = valid.to(b["q"].dtype).sum().clamp(min=1.0)
+        B = b["q"].shape[0]
+        bounds = [B * k // self.config.shards for k in range(self.config.shards + 1)]
+
+        def shard(lo: int, hi: int):
+            with torch.enable_grad():
+                history = b["history"][lo:hi] if "history" in b else None
+                q, qd, qdd, tau = (b[k][lo:hi] for k in BATCH_KEYS)
+                inv, fwd, power, _, fallback = self._loss_fn(
+                    q, qd, qdd, tau, history, valid[lo:hi], *scales, count=count
+                )
+                loss = self._weighted((inv, fwd, power, None, None))["loss"]
+                grads = torch.autograd.grad(loss, self.params, allow_unused=True)
+            parts = (loss, inv, fwd, power)
+            weight = (hi - lo) / B  # the shard's share of the batch, for the fallback's mean
+            return (
+                [t.detach() for t in parts],
+                grads,
+                None if fallback is None else fallback * weight,
+            )
+
+        futures = [self._pool.submit(shard, lo, hi) for lo, hi in itertools.pairwise(bounds)]
+        results = [f.result() for f in futures]  # in shard order, whichever finished first
+        for i, p in enumerate(self.params):
+            p.grad = _ordered_sum([grads[i] for _, grads, _ in results if grads[i] is not None])
+        sums = [_ordered_sum([parts[k] for parts, _, _ in results]) for k in range(4)]
+        out = dict(zip(("loss", "inverse", "forward", "power"), sums, strict=True))
+        out["valid"] = valid.to(b["q"].dtype).mean()
+        fallbacks = [fallback for _, _, fallback in results if fallback is not None]
+        if fallbacks:
+            out["fallback"] = _ordered_sum(fallbacks)
         return out
 
     @torch.no_grad()
@@ -359,6 +435,15 @@ class DynamicsLearner:
             self._generator.set_state(generator)
         # else: saved on another kind of device (a CUDA generator's state does not fit a CPU
         # one): the subsampling draws restart from the learner's seed
+
+
+def _ordered_sum(tensors: list[torch.Tensor]) -> torch.Tensor | None:
+    """((t_0 + t_1) + t_2) + ...: a fixed order, so the sum's bits do not depend on threads;
+    None for no tensors."""
+    total = None
+    for t in tensors:
+        total = t if total is None else total + t
+    return total
 
 
 def normalized_mse(pred: torch.Tensor, target: torch.Tensor) -> float:

@@ -161,6 +161,9 @@ class Prediction(NamedTuple):
     """(B,) W model energy rate dE/dt at the measured qdd."""
     H: torch.Tensor
     """(B, n, n) kg m^2."""
+    fallback: torch.Tensor | None = None
+    """() the "free" residual's fraction of samples whose matrix factor was dropped (None for
+    the other forms): this pass's own, where `last_fallback_fraction` is the model's last."""
 
 
 @dataclass
@@ -174,6 +177,7 @@ class _Primal:
     V: torch.Tensor
     H_t: torch.Tensor | None
     V_t: torch.Tensor | None
+    fallback: torch.Tensor | None = None
 
 
 class DynamicsModel(nn.Module):
@@ -273,13 +277,14 @@ class DynamicsModel(nn.Module):
         r = res.inputs(x, z, bp.lv, bp.V)
         rp = res.evaluate(r, res.input_tangent(x_t, bp) if x_t is not None else None)
         H, V = res.combine(bp.H, bp.V, rp.F, rp.fV)
+        fallback = None
         if res.needs_check:  # no host sync: the fallback is applied as a select everywhere
             keep = self._spd_keep(H)
-            self._fallback = 1.0 - keep.to(H.dtype).mean()
+            self._fallback = fallback = 1.0 - keep.to(H.dtype).mean()
             res.drop_factor(rp, keep)
             H = bp.H * rp.F
         H_t, V_t = res.combine_tangent(bp, rp) if x_t is not None else (None, None)
-        return _Primal(q, bp, rp, H, V, H_t, V_t)
+        return _Primal(q, bp, rp, H, V, H_t, V_t, fallback)
 
     def _pullback(self, p: _Primal, H_c: torch.Tensor, V_c: torch.Tensor) -> torch.Tensor:
         """d/dq of sum(H_c * H) + V_c V, cotangents (B, M, n, n) and (B, M) -> (B, M, n)."""
@@ -340,7 +345,7 @@ class DynamicsModel(nn.Module):
                 c, g = Hdq + qc[:, 0], qc[:, 1]
                 return _Terms(p.H, Hdq, c + g, p.V_t[:, 0], c, g)
             qc = self._pullback(p, kin.unsqueeze(1), q.new_ones(B, 1))
-            return _Terms(p.H, Hdq, Hdq + qc[:, 0], p.V_t[:, 0])
+            return _Terms(p.H, Hdq, Hdq + qc[:, 0], p.V_t[:, 0], fallback=p.fallback)
         if method == "lagrangian":
             p = self._primal(q, z, self.base.eye.expand(B, n, n))
             dH = p.H_t  # (B, k, n, n) dH/dq_k
@@ -348,7 +353,7 @@ class DynamicsModel(nn.Module):
             kin = -0.5 * torch.einsum("bi,bkij,bj->bk", qd, dH, qd)
             g = p.V_t
             c = Hdq + kin
-            return _Terms(p.H, Hdq, c + g, (g * qd).sum(-1), c, g)
+            return _Terms(p.H, Hdq, c + g, (g * qd).sum(-1), c, g, fallback=p.fallback)
         keep = self._plain_keep(q, z)
 
         def f(qq):
@@ -363,7 +368,8 @@ class DynamicsModel(nn.Module):
         (kin_q,) = vjp((kin, torch.zeros_like(V)))
         (g,) = vjp((torch.zeros_like(H), torch.ones_like(V)))
         c = Hdq + kin_q
-        return _Terms(H, Hdq, c + g, Vdot, c, g)
+        fallback = None if keep is None else 1.0 - keep.to(q.dtype).mean()
+        return _Terms(H, Hdq, c + g, Vdot, c, g, fallback=fallback)
 
     def _base_terms(self, q, qd, separate: bool) -> _Terms:
         """The "tangent" method for the base alone, in matrix-vector form.
@@ -456,7 +462,7 @@ class DynamicsModel(nn.Module):
         H = t.matrix()
         Hqdd = t.mv(qdd)
         power = (qd * Hqdd).sum(-1) + 0.5 * (qd * t.Hdq).sum(-1) + t.Vdot
-        return Prediction(Hqdd + t.cg, _solve(H, tau - t.cg), power, H)
+        return Prediction(Hqdd + t.cg, _solve(H, tau - t.cg), power, H, t.fallback)
 
     def mass_matrix_jacobian(self, q: torch.Tensor, z: torch.Tensor | None = None):
         """dH/dq, (B, n) -> (B, n, n, n) with [:, k] = dH/dq_k (Lagrangian tangents)."""
@@ -476,11 +482,12 @@ def _mvT(A: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 class _Terms:
-    """Result of one derivative pass: H (or its factor L), Hdot qd, c + g, qd^T g, c and g."""
+    """Result of one derivative pass: H (or its factor L), Hdot qd, c + g, qd^T g, c and g,
+    and the "free" residual's fallback fraction of this pass (None for the other forms)."""
 
-    def __init__(self, H, Hdq, cg, Vdot, c=None, g=None, L=None, eps=0.0, eye=None):
+    def __init__(self, H, Hdq, cg, Vdot, c=None, g=None, L=None, eps=0.0, eye=None, fallback=None):
         self.H, self.Hdq, self.cg, self.Vdot, self.c, self.g = H, Hdq, cg, Vdot, c, g
-        self.L, self.eps, self.eye = L, eps, eye
+        self.L, self.eps, self.eye, self.fallback = L, eps, eye, fallback
 
     def matrix(self) -> torch.Tensor:
         """(B, n, n) H, formed from L if only the factor is held."""
@@ -496,36 +503,10 @@ class _Terms:
 
 
 def _solve(H: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """H^-1 rhs for SPD H (B, n, n), rhs (B, n), by Cholesky factorization and two triangular
-    solves. For n <= 8 the factorization is unrolled over (B,) columns, which on the CPU is
-    faster than batched LAPACK calls on 7x7 matrices, forward and backward
-    (docs/results/notes.md, "Learned-dynamics speed")."""
-    n = H.shape[-1]
-    if n > 8:
-        chol = torch.linalg.cholesky_ex(H).L
-        return torch.cholesky_solve(rhs.unsqueeze(-1), chol).squeeze(-1)
-    L: list[list[torch.Tensor]] = [[] for _ in range(n)]  # L[i][j], j <= i, each (B,)
-    for j in range(n):
-        s = H[:, j, j]
-        for k in range(j):
-            s = s - L[j][k] * L[j][k]
-        d = torch.sqrt(s)
-        for i in range(j + 1, n):
-            t = H[:, i, j]
-            for k in range(j):
-                t = t - L[i][k] * L[j][k]
-            L[i].append(t / d)
-        L[j].append(d)
-    y: list[torch.Tensor] = []
-    for i in range(n):  # L y = rhs
-        t = rhs[:, i]
-        for k in range(i):
-            t = t - L[i][k] * y[k]
-        y.append(t / L[i][i])
-    x: list[torch.Tensor | None] = [None] * n
-    for i in reversed(range(n)):  # L^T x = y
-        t = y[i]
-        for k in range(i + 1, n):
-            t = t - L[k][i] * x[k]
-        x[i] = t / L[i][i]
-    return torch.stack(x, dim=-1)
+    """H^-1 rhs for SPD H (B, n, n), rhs (B, n): one batched LU solve (`torch.linalg.solve_ex`,
+    no host sync on failure). For the 7 x 7 matrices of the arm it is several times faster,
+    forward and backward, than a Cholesky factorization unrolled over (B,) columns or batched
+    LAPACK Cholesky calls, and as one op it holds the GIL once, not hundreds of times, which
+    matters while the dynamics step shares the process with PPO's thread
+    (`benchmarks/learner_step.py` times the three)."""
+    return torch.linalg.solve_ex(H, rhs)[0]

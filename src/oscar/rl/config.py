@@ -100,6 +100,12 @@ class DynamicsTrainConfig:
     False: constant (the original). Configs saved before this field load with False."""
     final_lr_fraction: float = 0.01
     """The decayed learning rate's end, as a fraction of `lr` (with `lr_decay`)."""
+    shards: int = 1
+    """Threads of each dynamics step (`LearnerConfig.shards`): its samples split into this many
+    shards whose gradients are computed side by side and summed in a fixed order (the same step
+    up to float32 rounding). Whether more than 1 pays depends on the machine: the shards' Python
+    work shares one interpreter lock with PPO's thread (`benchmarks/train_throughput.py` times
+    it: the run "trace oscar2"). Configs saved before this field load with 1."""
     velocity_mask_scale: float = 10.0
     """Samples with a joint faster than this times the Panda's velocity limit are masked. The
     original masks at the limit itself (1.0) because PhysX clamps joint velocities there, so

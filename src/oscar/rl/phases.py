@@ -156,7 +156,8 @@ def learner_config(cfg: TrainConfig) -> LearnerConfig:
                          max_samples=d.max_samples, velocity_limit=limit,
                          steps_per_batch=d.steps_per_minibatch,
                          decay_updates=steps * d.steps_per_minibatch if d.lr_decay else None,
-                         final_lr_fraction=d.final_lr_fraction)  # fmt: skip
+                         final_lr_fraction=d.final_lr_fraction,
+                         shards=d.shards)  # fmt: skip
 
 
 def build_dynamics(

@@ -247,8 +247,8 @@ class OscarPPO(PPO):
             raise RuntimeError("no dynamics learner attached (attach_dynamics_learner)")
         flat = batch.observations[DYNAMICS_GROUP]
         with torch.inference_mode(False), torch.enable_grad():
-            if flat.is_inference():  # a minibatch gathered under inference mode: autograd
-                flat = flat.clone()  # cannot save inference tensors for the backward pass
+            # a minibatch gathered under inference mode stays one: the learner copies what it
+            # trains on (its subset) out of it
             sample = DynamicsSample.from_flat(
                 flat, self.history_length, self.dynamics_learner.model.n
             )
