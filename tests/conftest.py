@@ -1,3 +1,36 @@
 import os
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--warp-optimization-level",
+        default="0",
+        choices=("0", "1", "2", "3", "default"),
+        help="LLVM/NVRTC optimization level of the Warp kernels the tests compile (default 0; "
+        "'default': Warp's own, -O2 on the CPU, -O3 on CUDA)",
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Compile Warp's kernels at -O0 unless asked otherwise.
+
+    MuJoCo Warp compiles its kernels on first use, for each scene, and caches them
+    (`warp.config.kernel_cache_dir`, `WARP_CACHE_PATH`). On a fresh cache that compile is most of
+    what the warp tests cost, and at -O0 it takes under half the time of Warp's -O2 default; the
+    tests step a few envs for a few hundred steps, which the slower kernels cost a few seconds
+    in all. MuJoCo Warp's own test
+    suite has the same switch (its `--optimization_level`). The level is part of Warp's cache
+    key, so these kernels are cached beside, not in place of, the -O2 ones of real runs.
+    """
+    level = config.getoption("--warp-optimization-level")
+    if level == "default":
+        return
+    try:
+        import warp
+    except ImportError:  # no gpu extra: the warp tests skip themselves
+        return
+    warp.config.optimization_level = int(level)
