@@ -51,3 +51,14 @@ def test_wandb_offline_writes_its_run_files(tmp_path, monkeypatch):
     assert b"Loss/surrogate" in files[0].read_bytes()  # the iteration's scalars are in it
     assert list(run.glob("events.out.tfevents.*"))  # rsl_rl's W&B writer keeps TensorBoard's
     assert (run / "model_0.pt").is_file()
+
+
+def test_the_command_line_sets_the_logger_and_a_resume_may_change_it(tmp_path):
+    run = tmp_path / "cli"
+    size = ["--num-envs", "2", "--run-dir", str(run), "--torch-threads", "1"]
+    main(["train", "--iterations", "1", "--logger", "none", *size])
+    assert json.loads((run / "config.json").read_text())["logger"] == "none"
+    assert not list(run.glob("events.out.tfevents*"))
+    main(["train", "--resume", "--iterations", "2", "--logger", "tensorboard", *size])
+    assert json.loads((run / "config.json").read_text())["logger"] == "tensorboard"
+    assert list(run.glob("events.out.tfevents*"))  # the resumed iteration's scalars
