@@ -504,9 +504,7 @@ class _Terms:
 
 def _solve(H: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     """H^-1 rhs for SPD H (B, n, n), rhs (B, n): one batched LU solve (`torch.linalg.solve_ex`,
-    no host sync on failure). For the 7 x 7 matrices of the arm it is several times faster,
-    forward and backward, than a Cholesky factorization unrolled over (B,) columns or batched
-    LAPACK Cholesky calls, and as one op it holds the GIL once, not hundreds of times, which
-    matters while the dynamics step shares the process with PPO's thread
-    (`benchmarks/learner_step.py` times the three)."""
+    no host sync on failure), one op forward and one backward. `benchmarks/learner_step.py`
+    times it against batched Cholesky; docs/results/notes.md, "Learned-dynamics speed", has the
+    figures against the Cholesky factorization unrolled over columns it replaced."""
     return torch.linalg.solve_ex(H, rhs)[0]
