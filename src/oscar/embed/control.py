@@ -92,7 +92,7 @@ class PoseController:
         self.osc = OSCController(cfg, num_envs, name=controller)
         """The project's controller that evaluates the law."""
         self._learned: ConditionedDynamics | None = None
-        self._true = dynamics == "true"
+        self._true = isinstance(dynamics, str) and dynamics == "true"
         self._source: DynamicsSource | None = None
         if controller == "osc_nominal":
             from oscar.dynamics.nominal import NominalDynamics
