@@ -37,7 +37,7 @@ def _random_state(env, seed: int = 0) -> None:
 
 def test_osc_nominal_gets_the_nominal_model_by_default():
     assert default_dynamics_source("osc_nominal") == "nominal"
-    assert default_dynamics_source("oscar") is None and default_dynamics_source("osc") is None
+    assert default_dynamics_source("oscar") is None
     env = _env(payload=True)
     assert isinstance(env.dynamics, NominalDynamics)
     assert env.controller.name == "osc_nominal" and env.num_actions == 18

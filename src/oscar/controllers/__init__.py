@@ -6,8 +6,10 @@ build them by name with `make_controller`.
 """
 
 from oscar.controllers.base import (
+    GRAVITY_MODELS,
     Controller,
     DynamicsSource,
+    GravityModel,
     RobotState,
     TrueDynamics,
 )
@@ -38,6 +40,8 @@ from oscar.controllers.registry import (
 )
 
 __all__ = [
+    "GRAVITY_MODELS",
+    "GravityModel",
     "CONTROLLERS",
     "Controller",
     "DynamicsSource",

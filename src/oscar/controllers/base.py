@@ -94,6 +94,18 @@ class RobotState:
 Compensation = Literal["gravity", "bias", "none"]
 """Which model torques a controller adds to its law: gravity g(q), the full bias c + g, or none."""
 
+GravityModel = Literal["links", "exact"]
+"""Whose gravity the torque baselines (osc, osc_fixed, joint_torque) compensate:
+
+- "links": the arm's own links alone, what the flange carries (pitcher, weight, payload)
+  excluded, as the paper gives its baselines (the original's `calculate_gravity_torques`, without
+  its index offset between masses and Jacobians). The randomization changes no link's mass or
+  centre of mass, so this is the bare Panda's g(q), read from the dynamics source the env
+  passes (`oscar.dynamics.nominal.NominalDynamics`);
+- "exact": MuJoCo's gravity torques of the arm and everything welded to it (the state's
+  `gravity`): a stronger baseline than the paper's."""
+GRAVITY_MODELS = ("links", "exact")
+
 
 @runtime_checkable
 class DynamicsSource(Protocol):
@@ -156,6 +168,39 @@ class TrueDynamics:
         return self.source.gravity
 
 
+def reads_link_gravity(compensation: Compensation, gravity: GravityModel) -> bool:
+    """Whether a controller on the state's true model compensates the links' gravity, which
+    it reads from the dynamics source the env passes (`GravityModel`)."""
+    return compensation in ("gravity", "bias") and gravity == "links"
+
+
+def compensation_torque(
+    state: RobotState,
+    compensation: Compensation,
+    gravity: GravityModel = "exact",
+    dynamics: DynamicsSource | None = None,
+) -> torch.Tensor | None:
+    """(N, 7) N m the compensation torques of a controller on the state's true model, or None
+    for "none": g(q) for "gravity", c(q, qd) + g(q) for "bias" (c the state's exact Coriolis,
+    bias - gravity), with g the links' alone (`dynamics.gravity`) or the state's exact one, as
+    `gravity` says (`GravityModel`)."""
+    if compensation == "none":
+        return None
+    if compensation not in ("gravity", "bias"):
+        raise ValueError(f"unknown compensation {compensation!r}; valid: 'gravity', 'bias', 'none'")
+    if gravity == "exact":
+        return state.gravity if compensation == "gravity" else state.bias
+    if gravity != "links":
+        raise ValueError(f"unknown gravity {gravity!r}; valid: {list(GRAVITY_MODELS)}")
+    if dynamics is None:
+        raise ValueError(
+            "gravity='links' reads the links' gravity from a dynamics source (the bare arm's "
+            "model, `NominalDynamics`): pass it as control(state, dynamics)"
+        )
+    links = dynamics.gravity(state.q).to(state.gravity.dtype)
+    return links if compensation == "gravity" else state.bias - state.gravity + links
+
+
 def as_vector(
     value: float | Sequence[float] | torch.Tensor,
     size: int,
@@ -188,8 +233,9 @@ class Controller(abc.ABC):
     gravcomp: ClassVar[bool] = False
     """Whether the arm must be built with MuJoCo gravity compensation (`PandaConfig.gravcomp`)."""
     uses_dynamics_model: bool = False
-    """Whether `control` reads its dynamics from the `dynamics` argument (OSCAR) instead of the
-    state's true model; the others ignore the argument."""
+    """Whether `control` reads its dynamics from the `dynamics` argument (OSCAR's model, the
+    nominal model, or the links' gravity of a "links" baseline) instead of the state's true
+    model; the others ignore the argument."""
 
     def __init__(
         self,

@@ -7,9 +7,11 @@ What each is given (baseline fairness, as the paper and the original code):
   (``PandaConfig(actuation="position", gravcomp=True)``: kp 400 N m/rad, critically damped)
   with gravity cancelled by MuJoCo on the arm and everything attached to it, as the original
   disables gravity on the robot for these baselines. They read only q from the state.
-- joint_torque drives the motor arm with gravity on, and adds the simulator's exact gravity
-  torques g(q) (the original added an approximate, index-shifted sum J_i^T m_i g that omits the
-  payload; we do not copy that bug, see docs/oscar-original.md section 10).
+- joint_torque drives the motor arm with gravity on, and adds the gravity torques of the arm's
+  own links, the payload excluded, as the paper's baselines have them (`GravityModel` "links";
+  the original's sum J_i^T m_i g pairs each mass with the next body's Jacobian, a bug we do not
+  copy, docs/oscar-original.md section 10), or with `gravity="exact"` the simulator's exact
+  gravity torques of the arm and its payload.
 """
 
 from __future__ import annotations
@@ -19,12 +21,16 @@ from dataclasses import dataclass, field
 import torch
 
 from oscar.controllers.base import (
+    GRAVITY_MODELS,
     NUM_JOINTS,
     Compensation,
     Controller,
     DynamicsSource,
+    GravityModel,
     RobotState,
     as_vector,
+    compensation_torque,
+    reads_link_gravity,
 )
 from oscar.robot.panda import JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT
 
@@ -169,21 +175,14 @@ class JointTorqueConfig:
     """(7,) N m torque of the normalized command +-1 (the original's +-50 shoulder and elbow,
     +-12 wrist)."""
     compensation: Compensation = "gravity"
-    """Added to the command: "gravity" the true g(q) (the paper's baselines), "bias" the true
-    Coriolis + gravity (MuJoCo qfrc_bias), "none"."""
+    """Added to the command: "gravity" g(q) (the paper's baselines), "bias" the true Coriolis +
+    g(q), "none"."""
+    gravity: GravityModel = "exact"
+    """Whose g(q): the state's exact one, or the links' alone (the paper's baselines, which a
+    task env builds from `EnvConfig.baseline_gravity`; read from the `dynamics` argument):
+    `GravityModel`."""
     torque_limit: tuple[float, ...] = field(default_factory=lambda: tuple(TORQUE_LIMIT))
     """(7,) N m the output is clipped to +- these (the Panda's 87/12)."""
-
-
-def compensation_torque(state: RobotState, compensation: Compensation) -> torch.Tensor | None:
-    """(N, 7) N m the true model's compensation torques, or None for "none"."""
-    if compensation == "gravity":
-        return state.gravity
-    if compensation == "bias":
-        return state.bias
-    if compensation == "none":
-        return None
-    raise ValueError(f"unknown compensation {compensation!r}; valid: 'gravity', 'bias', 'none'")
 
 
 class JointTorqueController(Controller):
@@ -193,8 +192,9 @@ class JointTorqueController(Controller):
 
         tau = clip(tau_cmd + g(q), -tau_limit, tau_limit)
 
-    with g the simulator's exact gravity torques (state.gravity), or the full bias
-    (state.bias) or nothing, as `compensation` says. Reads gravity (or bias) from the state.
+    with g the links' gravity torques (from the `dynamics` argument) or the simulator's exact
+    ones (state.gravity), as `gravity` says; or the full bias, or nothing, as `compensation`
+    says.
     """
 
     name = "joint_torque"
@@ -213,6 +213,8 @@ class JointTorqueController(Controller):
             raise ValueError(
                 f"unknown compensation {cfg.compensation!r}; valid: 'gravity', 'bias', 'none'"
             )
+        if cfg.gravity not in GRAVITY_MODELS:
+            raise ValueError(f"unknown gravity {cfg.gravity!r}; valid: {list(GRAVITY_MODELS)}")
         tmax = as_vector(cfg.max_torque, NUM_JOINTS, "max_torque", device, dtype)
         if not (tmax > 0).all():
             raise ValueError(f"max_torque must be positive, got {tmax}")
@@ -220,6 +222,7 @@ class JointTorqueController(Controller):
         self._limit = as_vector(cfg.torque_limit, NUM_JOINTS, "torque_limit", device, dtype)
         self.command_torque = torch.zeros(num_envs, NUM_JOINTS, dtype=dtype, device=self.device)
         """(N, 7) N m the commanded torque (before compensation)."""
+        self.uses_dynamics_model = reads_link_gravity(cfg.compensation, cfg.gravity)
 
     def _init_envs(self, env_ids: torch.Tensor, state: RobotState) -> None:
         self.command_torque[env_ids] = 0.0
@@ -229,7 +232,8 @@ class JointTorqueController(Controller):
 
     def _compute(self, state: RobotState, dynamics: DynamicsSource | None) -> torch.Tensor:
         tau = self.command_torque
-        comp = compensation_torque(state, self.config.compensation)
+        cfg = self.config
+        comp = compensation_torque(state, cfg.compensation, cfg.gravity, dynamics)
         if comp is not None:
             tau = tau + comp.to(self.dtype)
         return torch.minimum(torch.maximum(tau, -self._limit), self._limit)

@@ -31,9 +31,10 @@ most ~40 kg within +-0.25 rad of it), is continuous at the threshold, and leaves
 J^T F bounded, because J^T has vanishing gain along exactly the directions being capped. Near
 a singularity the projector is approximate only along the capped directions.
 
-What each variant is given: OSC and OSC (no VICES) read the simulator's exact M and gravity
-(the paper gives the baselines the analytical mass matrix and gravity compensation; the
-original's approximate, index-shifted gravity sum is not copied); OSCAR reads only kinematics
+What each variant is given: OSC and OSC (no VICES) read the simulator's exact M and, as the
+paper gives its baselines, the gravity of the arm's own links, what the flange carries
+excluded (`GravityModel` "links"; the original's index-shifted sum is not copied), or with
+`gravity="exact"` the simulator's gravity of the arm and its payload; OSCAR reads only kinematics
 (q, qd, pose, twist, J) from the state and M, c, g from its `DynamicsSource`. With the oracle
 model (`TrueDynamics`) OSCAR is exactly OSC with compensation="bias".
 """
@@ -47,12 +48,16 @@ from typing import Literal
 import torch
 
 from oscar.controllers.base import (
+    GRAVITY_MODELS,
     NUM_JOINTS,
     Compensation,
     Controller,
     DynamicsSource,
+    GravityModel,
     RobotState,
     as_vector,
+    compensation_torque,
+    reads_link_gravity,
 )
 from oscar.controllers.rotations import orientation_error, quat_from_rotvec, quat_mul
 from oscar.robot.panda import DEFAULT_QPOS, TORQUE_LIMIT
@@ -75,6 +80,11 @@ class OSCConfig:
     compensation: Compensation = "gravity"
     """Torque added to the OSC torque: "gravity" g(q) (the baselines, as in the paper), "bias"
     c(q, qd) + g(q) (OSCAR adds its model's c and g), "none"."""
+    gravity: GravityModel = "exact"
+    """With model="true": whose g(q) the compensation holds, the state's exact one or the links'
+    alone (the paper's baselines, which a task env builds from `EnvConfig.baseline_gravity`;
+    read from the `dynamics` argument): `GravityModel`. Ignored with model="given" (the given
+    model's g)."""
     max_delta_pos: float = 0.1
     """m position delta of the normalized command +-1, per axis (the original's +-0.1)."""
     max_delta_rot: float = 0.5
@@ -242,6 +252,8 @@ class OSCController(Controller):
             raise ValueError(
                 f"unknown compensation {cfg.compensation!r}; valid: {list(_COMPENSATIONS)}"
             )
+        if cfg.gravity not in GRAVITY_MODELS:
+            raise ValueError(f"unknown gravity {cfg.gravity!r}; valid: {list(GRAVITY_MODELS)}")
         if cfg.max_delta_pos <= 0 or cfg.max_delta_rot <= 0:
             raise ValueError("max_delta_pos and max_delta_rot must be positive")
         if not (0 <= cfg.kp_range[0] < cfg.kp_range[1]):
@@ -258,7 +270,9 @@ class OSCController(Controller):
             ("fixed", "true"): "osc_fixed",
             ("variable", "true"): "osc",
         }.get((cfg.impedance, cfg.model), "oscar")
-        self.uses_dynamics_model = cfg.model == "given"
+        self.uses_dynamics_model = cfg.model == "given" or reads_link_gravity(
+            cfg.compensation, cfg.gravity
+        )
         dev = torch.device(device)
         delta = [cfg.max_delta_pos] * 3 + [cfg.max_delta_rot] * 3
         low, high = [-d for d in delta], list(delta)
@@ -306,8 +320,9 @@ class OSCController(Controller):
         this variant is given."""
         comp = self.config.compensation
         if self.config.model == "true":
-            tau = {"gravity": state.gravity, "bias": state.bias, "none": None}[comp]
-            return state.mass_matrix, tau
+            return state.mass_matrix, compensation_torque(
+                state, comp, self.config.gravity, dynamics
+            )
         if dynamics is None:
             raise ValueError(f"{self.name} needs a dynamics model: pass torques(state, dynamics)")
         q = state.q

@@ -40,7 +40,8 @@ class ControllerEntry:
     dynamics: str | None = None
     """The dynamics source an env gives this controller when it reads a model and the caller
     passes none (`TaskEnv`): "nominal" for the robot's nominal model
-    (`oscar.dynamics.nominal.NominalDynamics`); None when the caller must pass one (oscar's
+    (`oscar.dynamics.nominal.NominalDynamics`: osc_nominal's M and g, and the links' gravity of
+    the torque baselines, `GravityModel` "links"); None when the caller must pass one (oscar's
     learned model)."""
 
 
@@ -58,10 +59,12 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     "joint_velocity": ControllerEntry(
         JointVelocityController, JointVelocityConfig, JointVelocityConfig
     ),
-    "joint_torque": ControllerEntry(JointTorqueController, JointTorqueConfig, JointTorqueConfig),
+    "joint_torque": ControllerEntry(
+        JointTorqueController, JointTorqueConfig, JointTorqueConfig, "nominal"
+    ),
     "ik": ControllerEntry(IKController, IKConfig, IKConfig),
-    "osc_fixed": ControllerEntry(OSCController, OSCConfig, osc_fixed_config),
-    "osc": ControllerEntry(OSCController, OSCConfig, osc_config),
+    "osc_fixed": ControllerEntry(OSCController, OSCConfig, osc_fixed_config, "nominal"),
+    "osc": ControllerEntry(OSCController, OSCConfig, osc_config, "nominal"),
     "oscar": ControllerEntry(OSCController, OSCConfig, oscar_config),
     "osc_nominal": ControllerEntry(OSCController, OSCConfig, osc_nominal_config, "nominal"),
 }

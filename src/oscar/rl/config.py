@@ -177,6 +177,12 @@ class TrainConfig:
     files in the run directory, Weights & Biases (the `wandb` extra; the event files too), or
     nowhere else. Only the logging depends on it: configs saved before this field load with
     "tensorboard"."""
+    baseline_gravity: Literal["links", "exact"] = "links"
+    """Whose gravity the torque baselines (osc, osc_fixed, joint_torque) compensate: the arm's
+    own links alone, the pitcher, weight and payload excluded, as the paper gives its baselines,
+    or MuJoCo's exact gravity of the arm and all it carries (a stronger baseline; the extra
+    rows). Other controllers ignore it. Configs saved before this field load with "exact", what
+    they were trained with (`LEGACY_VALUES`)."""
 
 
 QUICK_DYNAMICS_SAMPLES = 512
@@ -311,9 +317,15 @@ def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+LEGACY_VALUES: dict[str, Any] = {"baseline_gravity": "exact"}
+"""`TrainConfig` fields whose value in a config saved before the field existed is not today's
+default: what those runs were trained with."""
+
+
 def config_from_dict(data: dict[str, Any]) -> TrainConfig:
-    """Inverse of `config_to_dict`; unknown keys are an error, not silently dropped."""
-    data = dict(data)
+    """Inverse of `config_to_dict`; unknown keys are an error, not silently dropped; a field a
+    saved config lacks takes its `LEGACY_VALUES` value where it has one, else its default."""
+    data = {**LEGACY_VALUES, **data}
     ppo = _build(PPOConfig, data.pop("ppo", {}))
     dyn = _build(DynamicsTrainConfig, data.pop("dynamics", {}))
     cfg = _build(TrainConfig, data)

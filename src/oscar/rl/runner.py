@@ -355,7 +355,8 @@ def build_run(
     model, learner = build_dynamics(cfg, device)
     dist = distribution or cfg.distribution
     env_cfg = EnvConfig(num_envs=num_envs or cfg.num_envs, controller=cfg.controller,
-                        seed=cfg.seed, backend=cfg.backend, device=str(device))  # fmt: skip
+                        seed=cfg.seed, backend=cfg.backend, device=str(device),
+                        baseline_gravity=cfg.baseline_gravity)  # fmt: skip
     env = make_env(
         cfg.task,
         dist,

@@ -43,7 +43,13 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from oscar.controllers import RobotState, TrueDynamics, make_controller
+from oscar.controllers import (
+    GRAVITY_MODELS,
+    GravityModel,
+    RobotState,
+    TrueDynamics,
+    make_controller,
+)
 from oscar.controllers import default_config as default_controller_config
 from oscar.controllers.base import Controller
 from oscar.dynamics.acceleration import AccelerationEstimator
@@ -103,6 +109,11 @@ class EnvConfig:
     device)."""
     nthread: int = 0
     """Physics threads of the cpu backend, 0 for all CPUs."""
+    baseline_gravity: GravityModel = "links"
+    """Whose gravity the torque baselines (osc, osc_fixed, joint_torque) compensate when the
+    env builds their named variant (`controller_config` None): the arm's links alone, as the
+    paper gives them, or MuJoCo's exact gravity of the arm and its payload
+    (`oscar.controllers.GravityModel`)."""
 
 
 @dataclass
@@ -184,8 +195,14 @@ class TaskEnv(VecEnv, abc.ABC):
         ctrl_cfg = cfg.controller_config
         if ctrl_cfg is None:  # the named variant, its posture at the task's default pose
             ctrl_cfg = default_controller_config(cfg.controller)
-            if any(f.name == "rest_qpos" for f in dataclasses.fields(ctrl_cfg)):
+            fields = {f.name for f in dataclasses.fields(ctrl_cfg)}
+            if "rest_qpos" in fields:
                 ctrl_cfg = dataclasses.replace(ctrl_cfg, rest_qpos=tuple(task.default_qpos))
+            if cfg.baseline_gravity not in GRAVITY_MODELS:
+                raise ValueError(f"unknown baseline_gravity {cfg.baseline_gravity!r}; valid: "
+                                 f"{list(GRAVITY_MODELS)}")  # fmt: skip
+            if "gravity" in fields:
+                ctrl_cfg = dataclasses.replace(ctrl_cfg, gravity=cfg.baseline_gravity)
         self.controller: Controller = make_controller(
             cfg.controller, ctrl_cfg, self.num_envs, device=dev
         )
