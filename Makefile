@@ -10,11 +10,9 @@ export MUJOCO_GL ?= egl
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# --no-compile: no bytecode up front for the ~15,000 files installed (much of the install's
-	# time); Python writes it for the modules it imports, on their first import
 	# torch first, pinned to the CPU wheel, so that no dependency pulls a CUDA build
-	$(PY) -m pip install --quiet --no-compile torch==2.13.0
-	$(PY) -m pip install --quiet --no-compile -e '.[dev,gpu,ray,gym,skrl]'
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev,gpu,ray,gym,skrl]'
 	touch $(STAMP)
 
 install: $(STAMP)
