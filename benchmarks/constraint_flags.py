@@ -29,8 +29,8 @@ from mujoco.batch import Batch
 from oscar.rl.phases import run_config
 from oscar.rl.runner import build_run
 from oscar.robot.panda import PandaConfig
-from oscar.sim.backend import add_validity_sensors
 from oscar.sim.mujoco_cpu import VALIDITY_SAMPLES
+from oscar.sim.scene import add_validity_sensors
 from oscar.tasks.pretrain import pretrain_config
 from oscar.tasks.trace.scene import build_trace_scene
 

@@ -13,8 +13,8 @@ import torch
 
 from oscar.robot.panda import DEFAULT_QPOS, JOINT_UPPER, LINK_NAMES, build_panda
 from oscar.robot.payloads import attach_pitcher, attach_weight
-from oscar.sim.backend import add_validity_sensors, validity_bodies
 from oscar.sim.mujoco_cpu import VALIDITY_SAMPLES, MujocoCpuBackend
+from oscar.sim.scene import add_validity_sensors, validity_bodies
 
 HOME = np.asarray(DEFAULT_QPOS["trace"])
 J4 = 3  # joint4, whose upper limit is the one the tests press against

@@ -25,44 +25,63 @@ Backends are chosen by name (`oscar.sim.registry.make_backend`): `MujocoCpuBacke
 MuJoCo through `mujoco.batch.Batch`) and `MujocoWarpBackend` (MuJoCo Warp, for GPUs; the `gpu`
 extra). Both take their state views from `oscar.sim.views.MujocoViews`.
 
+`SimBackend` is a template: its public methods that drive the envs or write the model are
+concrete here, and do what every backend does the same way (the scene's preparation,
+`oscar.sim.scene.prepare_scene`; the validation of env ids, rows and names; the ordering rule's
+bookkeeping), then call the small primitive a backend implements (`_step`, `_reset`,
+`_place_free_body`, `_forward`, `_field_array`, `_commit`, `_load_state`), in the backend's
+own arrays (numpy for the CPU backend, torch on the device for the Warp backend; `_native_ids`
+and `_values`). A backend never calls the ordering rule's guard itself.
+
 Validity flags: every `step` also says, per env, whether a constraint the arm's rigid-body
 dynamics do not contain acted on the arm in any of its substeps: `arm_limit_hit` (an arm joint
-pushed by its limit) and `arm_world_contact` (an arm body touching the static world). Which
-bodies are which comes from the scene (`validity_bodies`):
-
-- static: the bodies without a joint on their path to the world (the world's own geoms: floor,
-  stand, table; the robot base link0; static bodies such as the push tiles);
-- arm: link1 .. link7 and every body welded below them, except the declared payloads
-  (`payload_bodies`: the pitcher, the pusher weight) and what is welded below those;
-
-so the task's own contacts (the ball in the pitcher, the particles, the puck under the weight)
-never set a flag. Both flags come from sensors the backend adds to the scene
-(`add_validity_sensors`): one `jointlimitfrc` per limited arm joint and one `contact` sensor
-(the largest force, world frame) per (arm body, static body) pair whose geoms can collide; a
-flag is set where one of them read non-zero in a substep.
+pushed by its limit) and `arm_world_contact` (an arm body touching the static world), from
+sensors the backend adds to the scene (`oscar.sim.scene.validity_bodies` says which bodies are
+which, `oscar.sim.scene.add_validity_sensors` adds the sensors); the task's own contacts (the
+ball in the pitcher, the puck under the pusher weight) never set a flag.
 """
 
 from __future__ import annotations
 
 import abc
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 import torch
 
-from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
+from oscar.sim.scene import named_id, prepare_scene
+
+DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
+"""The per-joint model fields `set_dof_params` writes."""
+
+Ids = Any
+"""Validated env ids in a backend's own form: (n,) int64, a numpy array (CPU backend) or a
+torch tensor on the device (Warp backend)."""
+Rows = Any
+"""(n, ...) float64 values in a backend's own form (numpy, or torch on the device)."""
+
+
+def _broadcast(array: Rows, shape: tuple[int, ...]) -> Rows:
+    """A broadcast view of a numpy array or torch tensor."""
+    if isinstance(array, torch.Tensor):
+        return array.expand(*shape)
+    return np.broadcast_to(array, shape)
+
+
+def _unit_rows(quat: Rows) -> Rows:
+    """(n, 4) quaternions scaled to unit norm, numpy or torch."""
+    if isinstance(quat, torch.Tensor):
+        return quat / quat.norm(dim=1, keepdim=True)
+    return quat / np.linalg.norm(quat, axis=1, keepdims=True)
 
 
 class SimBackend(abc.ABC):
     """N envs of one scene with a 7-joint arm.
 
-    An implementation enforces the ordering rule with the helpers at the end: it calls
-    `super().__init__()`, `_mark_pending(field)` at every model write and `model_field` call,
-    `_require_committed(name)` first in `step`, `reset`, `forward` and `set_free_body`, and
-    `_take_pending()` in `commit_model` and `load_state_dict`.
+    The public methods that drive the envs and write the model are concrete (the module
+    docstring): an implementation provides the primitives marked abstract below and the views.
     """
 
     num_envs: int
@@ -76,12 +95,65 @@ class SimBackend(abc.ABC):
     model: mujoco.MjModel
     """The compiled nominal model: ids, names, sizes and the unrandomized values. Never
     written; per-env values are in `model_field` and `env_model`."""
+    spec: mujoco.MjSpec
+    """The backend's copy of the scene, with the sensors it added."""
+    ee_site: str
+    """The site whose pose, twist and Jacobian are the end effector's."""
+    home_qpos: np.ndarray
+    """(7,) rad pose a diverged env is reset to."""
+    max_joint_speed: float
+    """rad/s; an env whose arm exceeds it is treated as diverged."""
+    num_diverged_total: int
+    """Diverged envs since construction, summed over steps."""
 
-    def __init__(self) -> None:
+    def __init__(
+        self,
+        spec: mujoco.MjSpec,
+        num_envs: int,
+        ee_site: str,
+        contact_bodies: Sequence[str],
+        payload_bodies: Sequence[str],
+        home_qpos: np.ndarray | None,
+        max_joint_speed: float,
+        nsample: int = 0,
+    ) -> None:
+        """Prepare the scene (`oscar.sim.scene.prepare_scene`) and set what every backend holds.
+
+        Args (every backend's constructor takes these, with the defaults of `MujocoCpuBackend`):
+          spec: the scene; copied, not modified.
+          num_envs: N, at least 1.
+          ee_site: the site whose pose, twist and Jacobian are the end effector's.
+          contact_bodies: bodies whose net contact force `contact_force` reports.
+          payload_bodies: bodies welded to the arm that belong to the task (the pitcher, the
+            pusher weight): their contacts set no validity flag
+            (`oscar.sim.scene.validity_bodies`).
+          home_qpos: (7,) rad pose a diverged env is reset to; the model's qpos0 if None.
+          max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
+          nsample: history samples per validity sensor (`add_validity_sensors`), the backend's
+            own choice.
+
+        Raises:
+          ValueError: `num_envs` below 1, or a scene without the arm (`find_arm`).
+          KeyError: a contact or payload body, or the ee site, that is not in the scene.
+        """
         self._pending: dict[str, None] = {}  # model fields written since the last commit, in order
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        scene = prepare_scene(spec, ee_site, contact_bodies, payload_bodies, home_qpos, nsample)
+        self.spec, self.model = scene.spec, scene.model
+        self.num_envs = num_envs
+        self.timestep = float(scene.model.opt.timestep)
+        self.max_joint_speed = max_joint_speed
+        self.ee_site = ee_site
+        self.home_qpos = scene.arm.home_qpos
+        self.num_diverged_total = 0
+        self._arm = scene.arm
+        self._ee = scene.arm.ee
+        self._contact_bodies = scene.contact_bodies
+        self._validity = scene.validity
+        self._written: set[str] = set()  # model fields given per-env values (for checkpoints)
 
     # -- driving ----------------------------------------------------------------------------
-    @abc.abstractmethod
     def step(self, ctrl: torch.Tensor, substeps: int = 4) -> None:
         """Apply `ctrl` (N, 7), held constant, for `substeps` physics steps.
 
@@ -92,11 +164,16 @@ class SimBackend(abc.ABC):
         Raises:
           RuntimeError: model writes are pending (call `commit_model` first).
         """
+        if ctrl.shape != (self.num_envs, 7):
+            raise ValueError(f"ctrl must have shape ({self.num_envs}, 7), got {tuple(ctrl.shape)}")
+        if substeps < 1:
+            raise ValueError(f"substeps must be at least 1, got {substeps}")
+        self._require_committed("step")
+        self._step(ctrl, substeps)
 
-    @abc.abstractmethod
     def reset(
         self,
-        env_ids: torch.Tensor,
+        env_ids: torch.Tensor | np.ndarray,
         qpos: torch.Tensor,
         qvel: torch.Tensor | None = None,
         free_bodies: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
@@ -112,10 +189,23 @@ class SimBackend(abc.ABC):
         Raises:
           RuntimeError: model writes are pending (call `commit_model` first).
         """
+        self._require_committed("reset")
+        ids = self._ids(env_ids)
+        n = len(ids)
+        qpos_rows = self._rows(qpos, n, (7,), "qpos")
+        qvel_rows = None if qvel is None else self._rows(qvel, n, (7,), "qvel")
+        placements = []
+        for name, (pos, quat) in (free_bodies or {}).items():
+            adr = int(self.model.jnt_qposadr[self._free_joint(name)])
+            placements.append((adr, self._rows(pos, n, (3,), f"{name} pos"),
+                               self._rows(quat, n, (4,), f"{name} quat")))  # fmt: skip
+        if n == 0:
+            return
+        placements = [(adr, pos, _unit_rows(quat)) for adr, pos, quat in placements]
+        self._reset(ids, qpos_rows, qvel_rows, placements)
 
-    @abc.abstractmethod
     def set_free_body(
-        self, env_ids: torch.Tensor, name: str, pos: torch.Tensor, quat: torch.Tensor
+        self, env_ids: torch.Tensor | np.ndarray, name: str, pos: torch.Tensor, quat: torch.Tensor
     ) -> None:
         """Place a free body (pos (n, 3) m, quat (n, 4)) at rest in envs `env_ids`, then
         recompute their views.
@@ -123,15 +213,48 @@ class SimBackend(abc.ABC):
         Raises:
           RuntimeError: model writes are pending (call `commit_model` first).
         """
+        self._require_committed("set_free_body")
+        ids = self._ids(env_ids)
+        joint = self._free_joint(name)
+        adr, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
+        pos_rows = self._rows(pos, len(ids), (3,), f"{name} pos")
+        quat_rows = self._rows(quat, len(ids), (4,), f"{name} quat")
+        self._place_free_body(ids, adr, dof, pos_rows, _unit_rows(quat_rows))
 
-    @abc.abstractmethod
-    def forward(self, env_ids: torch.Tensor | None = None) -> None:
+    def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
         """Recompute the views of `env_ids` (all if None) from the current state, after writing
         state (`qpos`, `qvel`) by hand.
 
         Raises:
           RuntimeError: model writes are pending (call `commit_model` first).
         """
+        self._require_committed("forward")
+        self._forward(None if env_ids is None else self._ids(env_ids))
+
+    # -- the primitives of driving ------------------------------------------------------------
+    @abc.abstractmethod
+    def _step(self, ctrl: torch.Tensor, substeps: int) -> None:
+        """`step` on validated arguments, committed."""
+
+    @abc.abstractmethod
+    def _reset(
+        self,
+        ids: Ids,
+        qpos: Rows,
+        qvel: Rows | None,
+        placements: list[tuple[int, Rows, Rows]],
+    ) -> None:
+        """`reset` of n >= 1 envs `ids`: qpos (n, 7), qvel (n, 7) or None; `placements`: the
+        free bodies, (qpos address, pos (n, 3), unit quat (n, 4))."""
+
+    @abc.abstractmethod
+    def _place_free_body(self, ids: Ids, adr: int, dof: int, pos: Rows, quat: Rows) -> None:
+        """`set_free_body` of the free joint at qpos address `adr` and dof address `dof`:
+        pos (n, 3), unit quat (n, 4)."""
+
+    @abc.abstractmethod
+    def _forward(self, ids: Ids | None) -> None:
+        """`forward` of validated `ids` (all if None)."""
 
     # -- state views ------------------------------------------------------------------------
     @property
@@ -248,8 +371,9 @@ class SimBackend(abc.ABC):
         """(N,) kg a named body's mass in each env (a copy: write through `set_body_mass`)."""
 
     # -- per-env model parameters (domain randomization); each marks its field pending -----
-    @abc.abstractmethod
-    def set_dof_params(self, field: str, env_ids: torch.Tensor, values: torch.Tensor) -> None:
+    def set_dof_params(
+        self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
+    ) -> None:
         """Set a per-joint parameter of the arm for some envs; `commit_model` before stepping.
 
         Args:
@@ -257,28 +381,58 @@ class SimBackend(abc.ABC):
           env_ids: (n,) env indices.
           values: (n, 7) or (7,) values.
         """
+        if field not in DOF_FIELDS:
+            raise ValueError(f"unknown dof field {field!r}; valid: {list(DOF_FIELDS)}")
+        ids = self._ids(env_ids)
+        rows = self._rows(values, len(ids), (7,), field)
+        self._writable(field)[ids, :7] = rows
 
-    @abc.abstractmethod
     def set_body_mass(
-        self, env_ids: torch.Tensor, body: str, mass: torch.Tensor, scale_inertia: bool = True
+        self,
+        env_ids: torch.Tensor | np.ndarray,
+        body: str,
+        mass: torch.Tensor,
+        scale_inertia: bool = True,
     ) -> None:
         """Set a body's mass (n,) kg for some envs; with `scale_inertia` its inertia is scaled by
         the same factor (same shape and density). `commit_model` before stepping."""
+        ids = self._ids(env_ids)
+        new = self._rows(mass, len(ids), (), f"{body} mass")
+        if bool((new <= 0).any()):
+            raise ValueError(f"{body} mass must be positive")
+        bid = self._body_id(body)
+        masses = self._writable("body_mass")
+        if scale_inertia:
+            inertia = self._writable("body_inertia")
+            inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
+        masses[ids, bid] = new
+        self._masses_written(ids)
 
-    @abc.abstractmethod
-    def set_geom_friction(self, env_ids: torch.Tensor, geom: str, friction: torch.Tensor) -> None:
+    def set_geom_friction(
+        self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
+    ) -> None:
         """Set a geom's sliding friction (n,) for some envs (torsional and rolling kept);
         `commit_model` before stepping."""
+        ids = self._ids(env_ids)
+        try:
+            gid = self.model.geom(geom).id
+        except KeyError:
+            raise KeyError(f"no geom named {geom!r}") from None
+        values = self._rows(friction, len(ids), (), f"{geom} friction")
+        if bool((values < 0).any()):
+            raise ValueError(f"{geom} friction must be non-negative")
+        self._writable("geom_friction")[ids, gid, 0] = values
 
-    @abc.abstractmethod
     def model_field(self, name: str) -> torch.Tensor:
-        """(N, ...) the live, writable, zero-copy per-env values of an MjModel field (named as
-        in MjModel; MjOption fields as "opt.<name>"), on `device`, for what the setters do not
-        cover. Write torch values into it (`field[env_ids, index] = tensor`), then
-        `commit_model(env_ids)`. Every call marks the field pending, also a read."""
+        """(N, ...) the live, writable per-env values of an MjModel field (named as in MjModel;
+        MjOption fields as "opt.<name>"), on `device`, for what the setters do not cover (each
+        backend's `_field_array` says what it holds and refuses). Write torch values into it
+        (`field[env_ids, index] = tensor`), then `commit_model(env_ids)`. Every call marks the
+        field pending, also a read."""
+        values = self._writable(name)
+        return values if isinstance(values, torch.Tensor) else torch.from_numpy(values)
 
-    @abc.abstractmethod
-    def commit_model(self, env_ids: torch.Tensor | None = None) -> None:
+    def commit_model(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
         """Make the model writes since the last commit take effect in envs `env_ids` (all if
         None): recompute the constants MuJoCo derives from the written fields (mj_setConst),
         where one of them is an input of it, and clear the pending writes.
@@ -286,16 +440,42 @@ class SimBackend(abc.ABC):
         Call it once after writing per-env model parameters of `env_ids`, before the next
         `step`, `reset`, `forward` or `set_free_body`; pass every env that was written.
         """
+        ids = None if env_ids is None else self._ids(env_ids)
+        self._commit(ids, self._take_pending())
+
+    # -- the primitives of model writes -------------------------------------------------------
+    @abc.abstractmethod
+    def _field_array(self, name: str) -> Rows:
+        """(N, ...) the writable per-env values of model field `name` in the backend's own
+        storage, made per-env on first use.
+
+        Raises:
+          ValueError: a field the backend cannot give per-env values (the message says why).
+        """
+
+    def _masses_written(self, ids: Ids) -> None:
+        """Called after `set_body_mass` wrote the masses of envs `ids`; nothing by default."""
+        del ids
+
+    @abc.abstractmethod
+    def _commit(self, ids: Ids | None, pending: tuple[str, ...]) -> None:
+        """`commit_model` of validated `ids` (all if None) and the `pending` fields, in the
+        order first written (already cleared)."""
 
     # -- checkpoints ------------------------------------------------------------------------
     @abc.abstractmethod
     def state_dict(self) -> dict[str, Any]:
         """The integration state of every env and the per-env model parameters written so far."""
 
-    @abc.abstractmethod
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a `state_dict` of a backend of the same scene and size (its model parameters
         committed, pending writes cleared)."""
+        self._load_state(state)
+        self._take_pending()
+
+    @abc.abstractmethod
+    def _load_state(self, state: dict[str, Any]) -> None:
+        """`load_state_dict`; the fields pending before it are in `_pending` (cleared after)."""
 
     # -- one env as plain MuJoCo objects (rendering, tests) -----------------------------------
     @abc.abstractmethod
@@ -308,7 +488,82 @@ class SimBackend(abc.ABC):
         """Env `env`'s whole MjData, current after the last step/reset/forward; written into
         `data` if given, else a new one."""
 
-    # -- the ordering rule, shared by every backend -------------------------------------------
+    # -- ids, rows and names --------------------------------------------------------------------
+    def _ids(self, env_ids: torch.Tensor | np.ndarray | Sequence[int]) -> Ids:
+        """Validated int64 env ids (any order, unique), in the backend's form (`_native_ids`).
+
+        Raises:
+          ValueError: not a 1-D integer array, or ids repeated.
+          IndexError: an id outside [0, N).
+        """
+        ids = torch.as_tensor(
+            np.asarray(env_ids) if not isinstance(env_ids, torch.Tensor) else env_ids
+        )
+        if ids.ndim != 1 or (ids.numel() and (ids.is_floating_point() or ids.dtype == torch.bool)):
+            dtype = str(ids.dtype).removeprefix("torch.")
+            raise ValueError(
+                f"env_ids must be a 1-D integer array, got shape {tuple(ids.shape)} {dtype}"
+            )
+        if ids.numel():
+            if ids.min() < 0 or ids.max() >= self.num_envs:
+                bad = ids[(ids < 0) | (ids >= self.num_envs)][0]
+                raise IndexError(f"env id {int(bad)} out of range [0, {self.num_envs})")
+            if torch.unique(ids).numel() != ids.numel():
+                raise ValueError("env_ids must be unique")
+        return self._native_ids(ids)
+
+    def _rows(
+        self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str
+    ) -> Rows:
+        """`values` as (n, *shape) float64 rows in the backend's form (`_values`); values of
+        `shape` alone are broadcast to every row.
+
+        Raises:
+          ValueError: another shape (the message names `what`).
+        """
+        array = self._values(values)
+        if tuple(array.shape) == shape:
+            array = _broadcast(array, (n, *shape))
+        if tuple(array.shape) != (n, *shape):
+            raise ValueError(
+                f"{what} must have shape ({n}, {', '.join(map(str, shape))}), "
+                f"got {tuple(array.shape)}"
+            )
+        return array
+
+    @abc.abstractmethod
+    def _native_ids(self, ids: torch.Tensor) -> Ids:
+        """Validated (n,) integer ids (a torch tensor where the caller's were) in the backend's
+        form: int64, numpy or on the device."""
+
+    @abc.abstractmethod
+    def _values(self, values: torch.Tensor | np.ndarray) -> Rows:
+        """`values` as float64 in the backend's form (numpy, or torch on the device)."""
+
+    def _site_id(self, name: str) -> int:
+        return named_id(self.model, "site", "sites", name)
+
+    def _body_id(self, name: str) -> int:
+        return named_id(self.model, "body", "bodies", name)
+
+    def _free_joint(self, name: str) -> int:
+        """Id of the free joint of body `name`."""
+        body = self._body_id(name)
+        m = self.model
+        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                return j
+        raise ValueError(f"body {name!r} has no free joint")
+
+    # -- the ordering rule ----------------------------------------------------------------------
+    def _writable(self, name: str) -> Rows:
+        """The per-env values of model field `name` (`_field_array`), marked written (for
+        checkpoints) and pending."""
+        values = self._field_array(name)
+        self._written.add(name)
+        self._mark_pending(name)
+        return values
+
     def _mark_pending(self, field: str) -> None:
         """Record a write (or a writable view handed out) of model field `field`."""
         self._pending[field] = None
@@ -328,135 +583,3 @@ class SimBackend(abc.ABC):
                 "commit_model(env_ids) after writing per-env model parameters, before step, "
                 "reset, forward or set_free_body"
             )
-
-
-# -- the validity flags' sensors, shared by every backend -----------------------------------------
-# contact sensor intprm: data = force (bit 1), reduce = maxforce (2), one result
-_CONTACT_FORCE, _REDUCE_MAXFORCE = 2, 2
-
-VALIDITY_PREFIX = "validity_"
-"""Name prefix of the sensors `add_validity_sensors` adds."""
-
-
-@dataclass(frozen=True)
-class ValidityBodies:
-    """Which bodies of a scene the validity flags look at (`validity_bodies`), by body id."""
-
-    arm: tuple[int, ...]
-    """link1 .. link7 and the bodies welded below them, without the payloads."""
-    static: tuple[int, ...]
-    """Bodies without a joint on their path to the world (the world body 0 included)."""
-    pairs: tuple[tuple[int, int], ...]
-    """(arm body, static body) pairs with geoms that can collide (contype/conaffinity, or an
-    explicit contact pair)."""
-    limited_joints: tuple[int, ...]
-    """Joint ids of the arm joints that have limits."""
-
-
-def validity_bodies(model: mujoco.MjModel, payload_bodies: Sequence[str] = ()) -> ValidityBodies:
-    """The arm bodies, the static bodies and the pairs of them that can touch, in `model`.
-
-    Args:
-      model: a scene built around the Panda (`oscar.robot.panda.build_panda`).
-      payload_bodies: bodies welded to the arm that are part of the task (payloads), excluded
-        from the arm with every body welded below them.
-
-    Raises:
-      KeyError: a payload body that is not in the scene (the message lists the bodies).
-    """
-    m = model
-    names = [m.body(i).name for i in range(m.nbody)]
-    unknown = [name for name in payload_bodies if name not in names]
-    if unknown:
-        raise KeyError(f"payload bodies {unknown} are not in the scene; bodies: "
-                       f"{[n for n in names if n]}")  # fmt: skip
-    payloads = {names.index(name) for name in payload_bodies}
-    links = {m.body(name).id for name in LINK_NAMES[1:]}
-
-    static, arm = [], []
-    for body in range(m.nbody):
-        chain = [body]  # the body and its ancestors, up to the world
-        while chain[-1] > 0:
-            chain.append(int(m.body_parentid[chain[-1]]))
-        if not any(m.body_jntnum[b] for b in chain):
-            static.append(body)
-            continue
-        link = next((i for i, b in enumerate(chain) if b in links), None)
-        if link is None:
-            continue
-        welded = chain[:link]  # the body and its ancestors below the link
-        if not any(m.body_jntnum[b] for b in welded) and not payloads & set(welded):
-            arm.append(body)
-    geoms = {b: np.flatnonzero(m.geom_bodyid == b) for b in (*arm, *static)}
-    explicit = {frozenset((int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])))
-                for g1, g2 in zip(m.pair_geom1, m.pair_geom2, strict=True)}  # fmt: skip
-    pairs = []
-    for a in arm:
-        for s in static:
-            ga, gs = geoms[a], geoms[s]
-            if not ga.size or not gs.size:
-                continue
-            touch = (m.geom_contype[ga][:, None] & m.geom_conaffinity[gs][None, :]) | (
-                m.geom_contype[gs][None, :] & m.geom_conaffinity[ga][:, None]
-            )
-            if touch.any() or frozenset((a, s)) in explicit:
-                pairs.append((a, s))
-    joints = tuple(m.joint(name).id for name in JOINT_NAMES if m.jnt_limited[m.joint(name).id])
-    return ValidityBodies(tuple(arm), tuple(static), tuple(pairs), joints)
-
-
-@dataclass(frozen=True)
-class ValiditySensors:
-    """The sensors `add_validity_sensors` added, by name."""
-
-    limits: tuple[str, ...]
-    """One `jointlimitfrc` sensor per limited arm joint (N m, dim 1)."""
-    contacts: tuple[str, ...]
-    """One `contact` sensor per (arm body, static body) pair: the force of the pair's contact
-    with the largest normal force (N, world frame, dim 3), zero without one."""
-
-
-def add_validity_sensors(
-    spec: mujoco.MjSpec, payload_bodies: Sequence[str] = (), nsample: int = 0
-) -> ValiditySensors:
-    """Add the sensors of the validity flags to `spec` (see the module docstring).
-
-    Args:
-      spec: the scene, modified in place (a backend's own copy). Bodies of a pair without a
-        name are named `validity_body<id>`.
-      payload_bodies: see `validity_bodies`.
-      nsample: samples of each sensor's MuJoCo history buffer (0: none): a backend that steps
-        several substeps in one call reads the values of each substep from it.
-    """
-    model = spec.compile()
-    found = validity_bodies(model, payload_bodies)
-    by_id = {body.id: body for body in spec.bodies}  # ids of the compiled model
-
-    def name(body: int) -> str:
-        if not by_id[body].name:
-            by_id[body].name = f"{VALIDITY_PREFIX}body{body}"
-        return by_id[body].name
-
-    limits, contacts = [], []
-    for joint in found.limited_joints:
-        sensor = spec.add_sensor(
-            name=f"{VALIDITY_PREFIX}limit_{model.joint(joint).name}",
-            type=mujoco.mjtSensor.mjSENS_JOINTLIMITFRC,
-            objtype=mujoco.mjtObj.mjOBJ_JOINT,
-            objname=model.joint(joint).name,
-        )
-        sensor.nsample = nsample
-        limits.append(sensor.name)
-    for arm, static in found.pairs:
-        sensor = spec.add_sensor(
-            name=f"{VALIDITY_PREFIX}contact_{name(arm)}_{name(static)}",
-            type=mujoco.mjtSensor.mjSENS_CONTACT,
-            objtype=mujoco.mjtObj.mjOBJ_BODY,
-            objname=name(arm),
-            reftype=mujoco.mjtObj.mjOBJ_BODY,
-            refname=name(static),
-        )
-        sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = _CONTACT_FORCE, _REDUCE_MAXFORCE, 1
-        sensor.nsample = nsample
-        contacts.append(sensor.name)
-    return ValiditySensors(tuple(limits), tuple(contacts))

@@ -24,7 +24,7 @@ gets their inputs:
   matmul with a constant, and the subtree masses m_i of the arm joints' bodies, an (N, 7) table
   computed from the per-env body masses (see the last item).
 - Validity flags (`arm_limit_hit`, `arm_world_contact`): the sensors of
-  `oscar.sim.backend.add_validity_sensors`, each with a MuJoCo history buffer of
+  `oscar.sim.scene.add_validity_sensors`, each with a MuJoCo history buffer of
   `VALIDITY_SAMPLES` samples, which MuJoCo fills with the sensor's value of every substep; after
   a step the samples stamped at or after the step's start time are its substeps'. A step of
   more substeps than that runs in batch calls of at most `VALIDITY_SAMPLES`. The buffers are
@@ -47,8 +47,8 @@ import numpy as np
 import torch
 from mujoco.batch import Batch, SimulationError
 
-from oscar.sim.backend import add_validity_sensors
-from oscar.sim.views import MujocoViews, add_contact_sensors
+from oscar.sim.scene import in_subtree, is_setconst_input
+from oscar.sim.views import MujocoViews
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 _NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
@@ -73,15 +73,6 @@ _BAD_STATE = _as_slice(
         [int(getattr(mujoco.mjtWarning, f"mjWARN_{w}")) for w in ("BADQPOS", "BADQVEL", "BADQACC")]
     )
 )
-_DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
-# the model fields mj_setConst reads, as `Batch.expand` documents them (all, if unlisted)
-_SETCONST_INPUTS = frozenset(getattr(mujoco.MjModel, "_setconst_inputs", ()))
-
-
-def _is_setconst_input(name: str) -> bool:
-    """Whether mj_setConst reads model field `name`, so that `commit_model` reruns it after a
-    write: the fields MuJoCo lists in `MjModel._setconst_inputs` and the MjOption fields."""
-    return name.startswith("opt.") or not _SETCONST_INPUTS or name in _SETCONST_INPUTS
 
 
 def _torch_view(array: np.ndarray) -> torch.Tensor:
@@ -109,41 +100,22 @@ class MujocoCpuBackend(MujocoViews):
         """Compile the scene and start the batch.
 
         Args:
-          spec: the scene; copied, not modified.
-          num_envs: N, at least 1.
-          ee_site: the site whose pose, twist and Jacobian are the end effector's.
-          contact_bodies: bodies whose net contact force `contact_force` reports.
-          home_qpos: (7,) rad pose a diverged env is reset to; the model's qpos0 if None.
           nthread: worker threads, 0 for all CPUs.
-          max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
           persistent: one MjData per env (True) or per thread (False); None picks True up to
             `PERSISTENT_MAX_ENVS` envs. Both step bit-identically; only the speed differs.
-          payload_bodies: bodies welded to the arm that belong to the task (the pitcher, the
-            pusher weight): their contacts set no validity flag
-            (`oscar.sim.backend.validity_bodies`).
+          the others: as `SimBackend.__init__`.
         """
-        super().__init__()
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
-        spec = spec.copy()
-        self._contact_bodies = tuple(contact_bodies)
-        add_contact_sensors(spec, self._contact_bodies)
-        self._validity = add_validity_sensors(spec, payload_bodies, nsample=VALIDITY_SAMPLES)
-        self.model = spec.compile()
-        self.spec = spec
+        super().__init__(spec, num_envs, ee_site, contact_bodies, payload_bodies, home_qpos,
+                         max_joint_speed, nsample=VALIDITY_SAMPLES)  # fmt: skip
         m = self.model
-        self.num_envs = num_envs
-        self.timestep = float(m.opt.timestep)
         self.device = torch.device("cpu")
-        self.max_joint_speed = max_joint_speed
-
-        joint_ids, link_ids = self._find_arm(ee_site, home_qpos)
+        joint_ids, link_ids = self._arm.joint_ids, self._arm.link_ids
         # plain slices when the ids are consecutive (they are for build_panda): views, no gather
         self._joint_index, self._link_index = _as_slice(joint_ids), _as_slice(link_ids)
 
         # subtree indicator (7, nbody): S[i, b] = 1 if body b moves with joint i
         self._subtree = np.array(
-            [[self._in_subtree(b, link) for b in range(m.nbody)] for link in link_ids],
+            [[in_subtree(m, b, link) for b in range(m.nbody)] for link in link_ids],
             dtype=np.float64,
         )
         self._mass_index = torch.from_numpy(self._arm_mass_index(m)).reshape(-1)  # (49,)
@@ -184,10 +156,7 @@ class MujocoCpuBackend(MujocoViews):
         self._arm_bodies = np.flatnonzero(self._subtree.any(axis=0))
         self._arm_masses = np.tile(m.body_mass[self._arm_bodies], (num_envs, 1))
         self._diverged = torch.zeros(num_envs, dtype=torch.bool)
-        self.num_diverged_total = 0
-        """Diverged envs since construction, summed over steps."""
         self._cache: dict[str, torch.Tensor] = {}
-        self._written: set[str] = set()  # model fields given per-env values (for checkpoints)
 
         self._batch.reset(stage=_NONE)
         self._qpos_np[:, :7] = self.home_qpos
@@ -236,42 +205,17 @@ class MujocoCpuBackend(MujocoViews):
             keep[adr : adr + 2 + VALIDITY_SAMPLES * (1 + int(m.sensor_dim[sid]))] = False
         return np.flatnonzero(keep)
 
-    # -- ids --------------------------------------------------------------------------------
-    def _ids(self, env_ids: torch.Tensor | np.ndarray | Sequence[int]) -> np.ndarray:
-        """Validated int64 env ids (any order, unique) as numpy."""
-        ids = np.asarray(env_ids.cpu() if isinstance(env_ids, torch.Tensor) else env_ids)
-        if ids.ndim != 1 or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
-            raise ValueError(
-                f"env_ids must be a 1-D integer array, got shape {ids.shape} {ids.dtype}"
-            )
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            bad = ids[(ids < 0) | (ids >= self.num_envs)][0]
-            raise IndexError(f"env id {bad} out of range [0, {self.num_envs})")
-        if np.unique(ids).size != ids.size:
-            raise ValueError("env_ids must be unique")
-        return ids.astype(np.int64)
+    # -- ids and values: numpy ------------------------------------------------------------
+    def _native_ids(self, ids: torch.Tensor) -> np.ndarray:
+        return ids.cpu().numpy().astype(np.int64)
 
-    def _rows(
-        self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str
-    ) -> np.ndarray:
-        array = np.asarray(
+    def _values(self, values: torch.Tensor | np.ndarray) -> np.ndarray:
+        return np.asarray(
             values.detach().cpu() if isinstance(values, torch.Tensor) else values, np.float64
         )
-        if array.shape == shape:
-            array = np.broadcast_to(array, (n, *shape))
-        if array.shape != (n, *shape):
-            raise ValueError(
-                f"{what} must have shape ({n}, {', '.join(map(str, shape))}), got {array.shape}"
-            )
-        return array
 
     # -- driving ----------------------------------------------------------------------------
-    def step(self, ctrl: torch.Tensor, substeps: int = 4) -> None:
-        if ctrl.shape != (self.num_envs, 7):
-            raise ValueError(f"ctrl must have shape ({self.num_envs}, 7), got {tuple(ctrl.shape)}")
-        if substeps < 1:
-            raise ValueError(f"substeps must be at least 1, got {substeps}")
-        self._require_committed("step")
+    def _step(self, ctrl: torch.Tensor, substeps: int) -> None:
         self._ctrl[:, :7] = ctrl
         failed = []
         self._limit_hit[:] = False
@@ -320,64 +264,37 @@ class MujocoCpuBackend(MujocoViews):
             self.num_diverged_total += ids.size
             self.reset(ids, torch.from_numpy(np.broadcast_to(self.home_qpos, (ids.size, 7)).copy()))
 
-    def reset(
+    def _reset(
         self,
-        env_ids: torch.Tensor | np.ndarray,
-        qpos: torch.Tensor,
-        qvel: torch.Tensor | None = None,
-        free_bodies: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
+        ids: np.ndarray,
+        qpos: np.ndarray,
+        qvel: np.ndarray | None,
+        placements: list[tuple[int, np.ndarray, np.ndarray]],
     ) -> None:
-        self._require_committed("reset")
-        ids = self._ids(env_ids)
-        qpos_np = self._rows(qpos, ids.size, (7,), "qpos")
-        qvel_np = None if qvel is None else self._rows(qvel, ids.size, (7,), "qvel")
-        writes = []
-        for name, (pos, quat) in (free_bodies or {}).items():
-            adr = int(self.model.jnt_qposadr[self._free_joint(name)])
-            writes.append((adr, self._rows(pos, ids.size, (3,), f"{name} pos"),
-                           self._rows(quat, ids.size, (4,), f"{name} quat")))  # fmt: skip
-        if ids.size == 0:
-            return
         order = np.argsort(ids)
         self._batch.reset(ids[order], stage=_NONE)
-        self._qpos_np[ids, :7] = qpos_np
-        if qvel_np is not None:
-            self._qvel_np[ids, :7] = qvel_np
-        for adr, pos, quat in writes:
+        self._qpos_np[ids, :7] = qpos
+        if qvel is not None:
+            self._qvel_np[ids, :7] = qvel
+        for adr, pos, quat in placements:
             self._qpos_np[ids, adr : adr + 3] = pos
-            self._qpos_np[ids, adr + 3 : adr + 7] = quat / np.linalg.norm(
-                quat, axis=1, keepdims=True
-            )
+            self._qpos_np[ids, adr + 3 : adr + 7] = quat
         self._warnings[ids] = self._batch.warning[ids][:, _BAD_STATE, 1]
         self._batch.forward(ids[order], stage=_VEL)
         self._cache.clear()
 
-    def set_free_body(
-        self,
-        env_ids: torch.Tensor | np.ndarray,
-        name: str,
-        pos: torch.Tensor,
-        quat: torch.Tensor,
+    def _place_free_body(
+        self, ids: np.ndarray, adr: int, dof: int, pos: np.ndarray, quat: np.ndarray
     ) -> None:
-        self._require_committed("set_free_body")
-        ids = self._ids(env_ids)
-        joint = self._free_joint(name)
-        adr, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
-        pos_np = self._rows(pos, ids.size, (3,), f"{name} pos")
-        quat_np = self._rows(quat, ids.size, (4,), f"{name} quat")
-        self._qpos_np[ids, adr : adr + 3] = pos_np
-        self._qpos_np[ids, adr + 3 : adr + 7] = quat_np / np.linalg.norm(
-            quat_np, axis=1, keepdims=True
-        )
+        self._qpos_np[ids, adr : adr + 3] = pos
+        self._qpos_np[ids, adr + 3 : adr + 7] = quat
         self._qvel_np[ids, dof : dof + 6] = 0.0
         if ids.size:
             self._batch.forward(np.sort(ids), stage=_VEL)
         self._cache.clear()
 
-    def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
-        self._require_committed("forward")
-        ids = None if env_ids is None else np.sort(self._ids(env_ids))
-        self._batch.forward(ids, stage=_VEL)
+    def _forward(self, ids: np.ndarray | None) -> None:
+        self._batch.forward(None if ids is None else np.sort(ids), stage=_VEL)
         self._cache.clear()
 
     # -- state views: the shared ones are MujocoViews' -------------------------------------
@@ -403,37 +320,18 @@ class MujocoCpuBackend(MujocoViews):
         return torch.from_numpy(self._world_contact)
 
     # -- per-env model parameters (domain randomization) ------------------------------------
-    def set_dof_params(
-        self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
-    ) -> None:
-        if field not in _DOF_FIELDS:
-            raise ValueError(f"unknown dof field {field!r}; valid: {list(_DOF_FIELDS)}")
-        ids = self._ids(env_ids)
-        self._batch.expand(field)[ids, :7] = self._rows(values, ids.size, (7,), field)
-        self._written.add(field)
-        self._mark_pending(field)
+    def _field_array(self, name: str) -> np.ndarray:
+        """(N, ...) live per-env values of an expandable MjModel field (`Batch.expand`: the
+        field becomes per-env on first use); `model_field` hands out a zero-copy torch view.
 
-    def set_body_mass(
-        self,
-        env_ids: torch.Tensor | np.ndarray,
-        body: str,
-        mass: torch.Tensor,
-        scale_inertia: bool = True,
-    ) -> None:
-        ids = self._ids(env_ids)
-        new = self._rows(mass, ids.size, (), f"{body} mass")
-        if (new <= 0).any():
-            raise ValueError(f"{body} mass must be positive")
-        bid = self._body_id(body)
-        masses = self._batch.expand("body_mass")
-        if scale_inertia:
-            inertia = self._batch.expand("body_inertia")
-            inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
-        masses[ids, bid] = new
-        fields = ("body_mass", "body_inertia") if scale_inertia else ("body_mass",)
-        self._written.update(fields)
-        for name in fields:
-            self._mark_pending(name)
+        `opt.gravity` is refused: the `gravity` view is computed with the nominal model's
+        gravity (a constant), so a per-env gravity would make it silently wrong."""
+        if name == "opt.gravity":
+            raise ValueError("the cpu backend's gravity view assumes the model's own opt.gravity:"
+                             " a per-env gravity is not supported (the warp backend's is)")  # fmt: skip
+        return self._batch.expand(name)
+
+    def _masses_written(self, ids: np.ndarray) -> None:
         self._update_subtree_mass(ids)
 
     def body_mass(self, name: str) -> torch.Tensor:
@@ -445,41 +343,10 @@ class MujocoCpuBackend(MujocoViews):
             )
         return torch.from_numpy(masses[:, bid].copy())
 
-    def set_geom_friction(
-        self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
-    ) -> None:
-        ids = self._ids(env_ids)
-        try:
-            gid = self.model.geom(geom).id
-        except KeyError:
-            raise KeyError(f"no geom named {geom!r}") from None
-        values = self._rows(friction, ids.size, (), f"{geom} friction")
-        if (values < 0).any():
-            raise ValueError(f"{geom} friction must be non-negative")
-        self._batch.expand("geom_friction")[ids, gid, 0] = values
-        self._written.add("geom_friction")
-        self._mark_pending("geom_friction")
-
-    def model_field(self, name: str) -> torch.Tensor:
-        """(N, ...) live per-env values of an expandable MjModel field (`Batch.expand`: the
-        field becomes per-env on first use), a zero-copy torch view of the batch's array.
-
-        `opt.gravity` is refused: the `gravity` view is computed with the nominal model's
-        gravity (a constant), so a per-env gravity would make it silently wrong."""
-        if name == "opt.gravity":
-            raise ValueError("the cpu backend's gravity view assumes the model's own opt.gravity:"
-                             " a per-env gravity is not supported (the warp backend's is)")  # fmt: skip
-        view = torch.from_numpy(self._batch.expand(name))
-        self._written.add(name)
-        self._mark_pending(name)
-        return view
-
-    def commit_model(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
-        """Run mj_setConst on envs `env_ids` (all if None) if a pending field is one of its
-        inputs, and refresh the subtree masses `gravity` uses where an arm body's mass changed;
-        then clear the pending writes."""
-        ids = np.arange(self.num_envs) if env_ids is None else np.sort(self._ids(env_ids))
-        pending = self._take_pending()
+    def _commit(self, ids: np.ndarray | None, pending: tuple[str, ...]) -> None:
+        """Run mj_setConst on envs `ids` (all if None) if a pending field is one of its inputs,
+        and refresh the subtree masses `gravity` uses where an arm body's mass changed."""
+        ids = np.arange(self.num_envs) if ids is None else np.sort(ids)
         if not ids.size:
             return
         if "body_mass" in pending:
@@ -487,7 +354,7 @@ class MujocoCpuBackend(MujocoViews):
             changed = (masses != self._arm_masses[ids]).any(axis=1)
             if changed.any():
                 self._update_subtree_mass(ids[changed])
-        if any(_is_setconst_input(name) for name in pending):
+        if any(is_setconst_input(name) for name in pending):
             self._batch.set_const(ids)
 
     def _update_subtree_mass(self, ids: np.ndarray) -> None:
@@ -510,7 +377,7 @@ class MujocoCpuBackend(MujocoViews):
             "num_diverged_total": self.num_diverged_total,
         }
 
-    def load_state_dict(self, state: dict) -> None:
+    def _load_state(self, state: dict) -> None:
         """Restore a `state_dict` of a backend of the same scene and size (the validity
         sensors' history buffers start empty)."""
         shape = (self.num_envs, self._state_keep.size)
@@ -518,11 +385,11 @@ class MujocoCpuBackend(MujocoViews):
             raise ValueError(
                 f"state of shape {state['state'].shape} does not fit this backend's {shape}"
             )
-        pending = self._take_pending()
+        pending = tuple(self._pending)
         for name, values in state["expanded"].items():
             self._batch.expand(name)[...] = values
             self._written.add(name)
-        if any(_is_setconst_input(name) for name in (*pending, *state["expanded"])):
+        if any(is_setconst_input(name) for name in (*pending, *state["expanded"])):
             self._batch.set_const()
         rows = np.zeros_like(self._batch.state)  # history buffers empty
         rows[:, self._state_keep] = state["state"]

@@ -27,7 +27,7 @@ views it computes itself:
 - Gravity torques: the gravity `opt.gravity` and the subtree masses m_i (`body_subtreemass`) of
   MuJoCo Warp's model arrays, per env where they were given per-env values (`commit_model`).
 - Validity flags (`arm_limit_hit`, `arm_world_contact`): the sensors of
-  `oscar.sim.backend.add_validity_sensors`, read on the device after every substep's physics
+  `oscar.sim.scene.add_validity_sensors`, read on the device after every substep's physics
   (a kernel sets an env's flag where one of them is non-zero), inside the step's graph.
 - End-effector orientation: the site's body orientation times the site's local quaternion.
 
@@ -72,14 +72,11 @@ except ImportError as err:  # the optional extra
         "the warp backend needs MuJoCo Warp: pip install 'oscar-mujoco[gpu]'"
     ) from err
 
-from oscar.sim.backend import add_validity_sensors
-from oscar.sim.views import MujocoViews, add_contact_sensors
+from oscar.sim.scene import is_setconst_input
+from oscar.sim.views import MujocoViews
 
-_DOF_FIELDS = ("dof_damping", "dof_frictionloss", "dof_armature")
 _STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)  # the CPU batch's state rows, the same layout
 
-# the model fields mj_setConst reads, as MuJoCo lists them (the CPU backend's test as well)
-_SETCONST_INPUTS = frozenset(getattr(mujoco.MjModel, "_setconst_inputs", ()))
 # the batched fields MuJoCo Warp's set_const writes
 _SETCONST_OUTPUTS = (
     "body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0",
@@ -108,11 +105,6 @@ def _batched_specs(cls: type) -> dict[str, Any]:
 
 _MODEL_BATCHED = _batched_specs(mjw.Model)
 _OPTION_BATCHED = _batched_specs(mjw.Option)
-
-
-def _is_setconst_input(name: str) -> bool:
-    """Whether mj_setConst reads model field `name` (MjOption fields included)."""
-    return name.startswith("opt.") or not _SETCONST_INPUTS or name in _SETCONST_INPUTS
 
 
 @wp.kernel
@@ -207,14 +199,8 @@ class MujocoWarpBackend(MujocoViews):
         """Compile the scene and put N copies of it on the device.
 
         Args:
-          spec: the scene; copied, not modified.
-          num_envs: N, at least 1.
-          ee_site: the site whose pose, twist and Jacobian are the end effector's.
-          contact_bodies: bodies whose net contact force `contact_force` reports.
-          home_qpos: (7,) rad pose a diverged env is reset to; the model's qpos0 if None.
           nthread: unused (the CPU backend's worker threads); accepted so that every backend
             takes the env's options.
-          max_joint_speed: rad/s; an env whose arm exceeds it is treated as diverged.
           device: the Warp/torch device ("cuda", "cuda:1", "cpu"); None picks CUDA if there is
             a GPU, else Warp's CPU device.
           nconmax: contacts allocated per env (MuJoCo Warp's default if None; raise it for
@@ -222,31 +208,18 @@ class MujocoWarpBackend(MujocoViews):
           njmax: constraint rows allocated per env (MuJoCo Warp's default if None).
           graph: replay the Warp work from captured graphs (see the module docstring); False
             launches every kernel eagerly. The results are the same.
-          payload_bodies: bodies welded to the arm that belong to the task (the pitcher, the
-            pusher weight): their contacts set no validity flag
-            (`oscar.sim.backend.validity_bodies`).
+          the others: as `SimBackend.__init__`.
         """
-        super().__init__()
         del nthread
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
-        spec = spec.copy()
-        self._contact_bodies = tuple(contact_bodies)
-        add_contact_sensors(spec, self._contact_bodies)
-        self._validity = add_validity_sensors(spec, payload_bodies)
-        self.model = spec.compile()
-        self.spec = spec
+        super().__init__(spec, num_envs, ee_site, contact_bodies, payload_bodies, home_qpos,
+                         max_joint_speed)  # fmt: skip
         m = self.model
-        self.num_envs = num_envs
-        self.timestep = float(m.opt.timestep)
-        self.max_joint_speed = max_joint_speed
         self._wp_device = _warp_device(device)
         self.device = torch.device(wp.device_to_torch(self._wp_device))
         self._graph = graph
 
-        joint_ids, link_ids = self._find_arm(ee_site, home_qpos)
-        self._joint_index = torch.from_numpy(joint_ids).to(self.device)
-        self._link_index = torch.from_numpy(link_ids).to(self.device)
+        self._joint_index = torch.from_numpy(self._arm.joint_ids).to(self.device)
+        self._link_index = torch.from_numpy(self._arm.link_ids).to(self.device)
         self._ee_body = int(m.site_bodyid[self._ee])
         self._home = torch.from_numpy(self.home_qpos).to(self.device)
         self._mass_index = torch.from_numpy(self._arm_mass_index(m)).reshape(-1).to(self.device)
@@ -298,10 +271,7 @@ class MujocoWarpBackend(MujocoViews):
         self._model_views: dict[str, torch.Tensor] = {}
         self._per_env: set[str] = set()  # model fields given (N, ...) storage
         self._fields: dict[str, torch.Tensor] = {}  # float64 values handed out by model_field
-        self._written: set[str] = set()  # model fields given per-env values (for checkpoints)
         self._diverged = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
-        self.num_diverged_total = 0
-        """Diverged envs since construction, summed over steps."""
         self._cache: dict[str, torch.Tensor] = {}
 
         self._run("stages", self._stages)
@@ -414,45 +384,15 @@ class MujocoWarpBackend(MujocoViews):
         self._ee_quat.copy_(quat / quat.norm(dim=-1, keepdim=True))
         self._cache.clear()
 
-    # -- ids and values -----------------------------------------------------------------------
-    def _ids(self, env_ids: torch.Tensor | np.ndarray | Sequence[int]) -> torch.Tensor:
-        """Validated int64 env ids (any order, unique) on the device."""
-        ids = torch.as_tensor(
-            np.asarray(env_ids) if not isinstance(env_ids, torch.Tensor) else env_ids
-        )
-        if ids.ndim != 1 or (ids.numel() and (ids.is_floating_point() or ids.dtype == torch.bool)):
-            raise ValueError(
-                f"env_ids must be a 1-D integer array, got shape {tuple(ids.shape)} {ids.dtype}"
-            )
-        ids = ids.to(device=self.device, dtype=torch.int64)
-        if ids.numel():
-            low, high, unique = ids.min(), ids.max(), torch.unique(ids).numel()
-            if low < 0 or high >= self.num_envs:
-                bad = ids[(ids < 0) | (ids >= self.num_envs)][0]
-                raise IndexError(f"env id {int(bad)} out of range [0, {self.num_envs})")
-            if unique != ids.numel():
-                raise ValueError("env_ids must be unique")
-        return ids
+    # -- ids and values: torch on the device ---------------------------------------------------
+    def _native_ids(self, ids: torch.Tensor) -> torch.Tensor:
+        return ids.to(device=self.device, dtype=torch.int64)
 
-    def _rows(
-        self, values: torch.Tensor | np.ndarray, n: int, shape: tuple[int, ...], what: str
-    ) -> torch.Tensor:
-        array = torch.as_tensor(values, dtype=torch.float64).to(self.device)
-        if tuple(array.shape) == shape:
-            array = array.expand(n, *shape)
-        if tuple(array.shape) != (n, *shape):
-            raise ValueError(
-                f"{what} must have shape ({n}, {', '.join(map(str, shape))}), got {tuple(array.shape)}"
-            )
-        return array
+    def _values(self, values: torch.Tensor | np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(values, dtype=torch.float64).to(self.device)
 
     # -- driving ----------------------------------------------------------------------------
-    def step(self, ctrl: torch.Tensor, substeps: int = 4) -> None:
-        if ctrl.shape != (self.num_envs, 7):
-            raise ValueError(f"ctrl must have shape ({self.num_envs}, 7), got {tuple(ctrl.shape)}")
-        if substeps < 1:
-            raise ValueError(f"substeps must be at least 1, got {substeps}")
-        self._require_committed("step")
+    def _step(self, ctrl: torch.Tensor, substeps: int) -> None:
         self._push()
         self._w["ctrl"][:, :7] = ctrl.to(self.device)
         self._run(("step", substeps), lambda: self._substeps(substeps))
@@ -472,25 +412,13 @@ class MujocoWarpBackend(MujocoViews):
             self.num_diverged_total += int(ids.numel())
             self.reset(ids, self._home.expand(ids.numel(), 7))
 
-    def reset(
+    def _reset(
         self,
-        env_ids: torch.Tensor | np.ndarray,
+        ids: torch.Tensor,
         qpos: torch.Tensor,
-        qvel: torch.Tensor | None = None,
-        free_bodies: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
+        qvel: torch.Tensor | None,
+        placements: list[tuple[int, torch.Tensor, torch.Tensor]],
     ) -> None:
-        self._require_committed("reset")
-        ids = self._ids(env_ids)
-        n = ids.numel()
-        qpos_rows = self._rows(qpos, n, (7,), "qpos")
-        qvel_rows = None if qvel is None else self._rows(qvel, n, (7,), "qvel")
-        writes = []
-        for name, (pos, quat) in (free_bodies or {}).items():
-            adr = int(self.model.jnt_qposadr[self._free_joint(name)])
-            writes.append((adr, self._rows(pos, n, (3,), f"{name} pos"),
-                           self._rows(quat, n, (4,), f"{name} quat")))  # fmt: skip
-        if n == 0:
-            return
         self._push()
         mask = wp.to_torch(self._reset_mask)
         mask.zero_()
@@ -498,42 +426,28 @@ class MujocoWarpBackend(MujocoViews):
         self._run("reset", self._reset_program)
         self._w["actuator_force"][ids] = 0.0  # as MuJoCo's reset (MuJoCo Warp's keeps it)
         qpos32, qvel32 = self._w["qpos"], self._w["qvel"]
-        qpos32[ids, :7] = qpos_rows.to(qpos32.dtype)
-        if qvel_rows is not None:
-            qvel32[ids, :7] = qvel_rows.to(qvel32.dtype)
-        for adr, pos, quat in writes:
+        qpos32[ids, :7] = qpos.to(qpos32.dtype)
+        if qvel is not None:
+            qvel32[ids, :7] = qvel.to(qvel32.dtype)
+        for adr, pos, quat in placements:
             qpos32[ids, adr : adr + 3] = pos.to(qpos32.dtype)
-            qpos32[ids, adr + 3 : adr + 7] = (quat / quat.norm(dim=1, keepdim=True)).to(
-                qpos32.dtype
-            )
+            qpos32[ids, adr + 3 : adr + 7] = quat.to(qpos32.dtype)
         self._run("stages", self._stages)
         self._pull()
 
-    def set_free_body(
-        self,
-        env_ids: torch.Tensor | np.ndarray,
-        name: str,
-        pos: torch.Tensor,
-        quat: torch.Tensor,
+    def _place_free_body(
+        self, ids: torch.Tensor, adr: int, dof: int, pos: torch.Tensor, quat: torch.Tensor
     ) -> None:
-        self._require_committed("set_free_body")
-        ids = self._ids(env_ids)
-        joint = self._free_joint(name)
-        adr, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
-        pos_rows = self._rows(pos, ids.numel(), (3,), f"{name} pos")
-        quat_rows = self._rows(quat, ids.numel(), (4,), f"{name} quat")
         qpos, qvel = self._f64["qpos"], self._f64["qvel"]
-        qpos[ids, adr : adr + 3] = pos_rows
-        qpos[ids, adr + 3 : adr + 7] = quat_rows / quat_rows.norm(dim=1, keepdim=True)
+        qpos[ids, adr : adr + 3] = pos
+        qpos[ids, adr + 3 : adr + 7] = quat
         qvel[ids, dof : dof + 6] = 0.0
-        self.forward()
+        self._forward(None)
 
-    def forward(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+    def _forward(self, ids: torch.Tensor | None) -> None:
         """Recompute the views from the current state. MuJoCo Warp recomputes every env; those
-        outside `env_ids` get the values they had (their state did not change)."""
-        self._require_committed("forward")
-        if env_ids is not None:
-            self._ids(env_ids)
+        outside `ids` get the values they had (their state did not change)."""
+        del ids
         self._push()
         self._run("stages", self._stages)
         self._pull()
@@ -600,7 +514,7 @@ class MujocoWarpBackend(MujocoViews):
         if name in self._per_env:
             return
         fields = [name]
-        if _is_setconst_input(name):
+        if is_setconst_input(name):
             fields += [f for f in _SETCONST_OUTPUTS if f in _MODEL_BATCHED]
         for field in fields:
             if field in self._per_env:
@@ -617,8 +531,17 @@ class MujocoWarpBackend(MujocoViews):
                 self._graphs.clear()  # they hold the old array
             self._per_env.add(field)
 
-    def _field(self, name: str) -> torch.Tensor:
-        """The (N, ...) float64 per-env values of a model field that `model_field` hands out."""
+    def _field_array(self, name: str) -> torch.Tensor:
+        """(N, ...) live, writable float64 per-env values of a batched MjModel field, on
+        `device`, in MjModel's per-env layout (e.g. geom_aabb (N, ngeom, 6)): a float64 mirror
+        of MuJoCo Warp's float32 array (the field becomes per-env in Warp on first use), handed
+        to Warp by `commit_model`, which the ordering rule requires before the next step. (The
+        CPU backend's is MuJoCo's own array, zero-copy.) `bvh_aabb` (C MuJoCo's midphase, which
+        MuJoCo Warp does not use) is kept only here, for `env_model`.
+
+        Raises:
+          ValueError: not a batched field of MuJoCo Warp's model (the message lists them).
+        """
         if name not in self._fields:
             if name in _HOST_ONLY_FIELDS:
                 nominal = torch.from_numpy(np.array(getattr(self.model, name), np.float64))
@@ -629,44 +552,6 @@ class MujocoWarpBackend(MujocoViews):
             self._fields[name] = values.to(torch.float64, copy=True)
         return self._fields[name]
 
-    def model_field(self, name: str) -> torch.Tensor:
-        """(N, ...) live, writable float64 per-env values of a batched MjModel field, on
-        `device`, in MjModel's per-env layout (e.g. geom_aabb (N, ngeom, 6)): a float64 mirror
-        of MuJoCo Warp's float32 array (the field becomes per-env in Warp on first use), handed
-        to Warp by `commit_model`, which the ordering rule requires before the next step. (The
-        CPU backend's is MuJoCo's own array, zero-copy.) `bvh_aabb` (C MuJoCo's midphase, which
-        MuJoCo Warp does not use) is kept only here, for `env_model`."""
-        values = self._field(name)
-        self._written.add(name)
-        self._mark_pending(name)
-        return values
-
-    def set_dof_params(
-        self, field: str, env_ids: torch.Tensor | np.ndarray, values: torch.Tensor
-    ) -> None:
-        if field not in _DOF_FIELDS:
-            raise ValueError(f"unknown dof field {field!r}; valid: {list(_DOF_FIELDS)}")
-        ids = self._ids(env_ids)
-        self.model_field(field)[ids, :7] = self._rows(values, ids.numel(), (7,), field)
-
-    def set_body_mass(
-        self,
-        env_ids: torch.Tensor | np.ndarray,
-        body: str,
-        mass: torch.Tensor,
-        scale_inertia: bool = True,
-    ) -> None:
-        ids = self._ids(env_ids)
-        new = self._rows(mass, ids.numel(), (), f"{body} mass")
-        if bool((new <= 0).any()):
-            raise ValueError(f"{body} mass must be positive")
-        bid = self._body_id(body)
-        masses = self.model_field("body_mass")
-        if scale_inertia:
-            inertia = self.model_field("body_inertia")
-            inertia[ids, bid] *= (new / masses[ids, bid])[:, None]
-        masses[ids, bid] = new
-
     def body_mass(self, name: str) -> torch.Tensor:
         """(N,) kg a named body's mass in each env (a copy: write through `set_body_mass`)."""
         bid = self._body_id(name)
@@ -675,32 +560,18 @@ class MujocoWarpBackend(MujocoViews):
         masses = self._model_array_view("body_mass")[:, bid].double()
         return masses.expand(self.num_envs).clone()
 
-    def set_geom_friction(
-        self, env_ids: torch.Tensor | np.ndarray, geom: str, friction: torch.Tensor
-    ) -> None:
-        ids = self._ids(env_ids)
-        try:
-            gid = self.model.geom(geom).id
-        except KeyError:
-            raise KeyError(f"no geom named {geom!r}") from None
-        values = self._rows(friction, ids.numel(), (), f"{geom} friction")
-        if bool((values < 0).any()):
-            raise ValueError(f"{geom} friction must be non-negative")
-        self.model_field("geom_friction")[ids, gid, 0] = values
-
-    def commit_model(self, env_ids: torch.Tensor | np.ndarray | None = None) -> None:
+    def _commit(self, ids: torch.Tensor | None, pending: tuple[str, ...]) -> None:
         """Hand the pending fields' values to MuJoCo Warp (float32, every env, as the CPU
-        backend's writes are immediate), recompute the constants of envs `env_ids` (all if
-        None) with set_const if a pending field is one of mj_setConst's inputs, then the stages,
-        so that the views follow the new model; clear the pending writes. set_const runs on
-        every env: the constants of the others are put back as they were."""
-        ids = None if env_ids is None else self._ids(env_ids)
-        pending = [name for name in self._take_pending() if name not in _HOST_ONLY_FIELDS]
+        backend's writes are immediate), recompute the constants of envs `ids` (all if None)
+        with set_const if a pending field is one of mj_setConst's inputs, then the stages, so
+        that the views follow the new model. set_const runs on every env: the constants of the
+        others are put back as they were."""
+        pending = [name for name in pending if name not in _HOST_ONLY_FIELDS]
         for name in pending:
             self._model_array_view(name).copy_(self._fields[name])
         if not pending or (ids is not None and not ids.numel()):
             return
-        if any(_is_setconst_input(name) for name in pending):
+        if any(is_setconst_input(name) for name in pending):
             self._set_const(ids)
         for name in {*pending, *_SETCONST_OUTPUTS} & set(self._fields):  # what Warp holds now
             self._fields[name].copy_(self._model_array_view(name))
@@ -745,7 +616,7 @@ class MujocoWarpBackend(MujocoViews):
             "num_diverged_total": self.num_diverged_total,
         }
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
+    def _load_state(self, state: dict[str, Any]) -> None:
         """Restore a `state_dict` of a backend (Warp or CPU) of the same scene and size."""
         rows = np.asarray(state["state"])
         size = mujoco.mj_stateSize(self.model, _STATE)

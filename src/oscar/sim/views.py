@@ -1,4 +1,4 @@
-"""The state views every MuJoCo backend computes the same way, and the scene look-ups they use.
+"""The state views every MuJoCo backend computes the same way.
 
 `MujocoViews` implements the views of `oscar.sim.backend.SimBackend` from MuJoCo's data
 arrays, for any backend that holds MjData's fields batch first (`MujocoCpuBackend`:
@@ -12,9 +12,10 @@ A backend provides:
 - `_com_cross_gravity` and `_subtree_masses`: the gravity vector and subtree masses of every
   env, which the backends hold differently (a constant and an (N, 7) table kept up to date by
   the CPU backend; MuJoCo Warp's per-env model arrays, randomizable per env);
-- `_ee`, `_contact_bodies`, `_diverged` and `_cache` (below);
+- `_diverged` and `_cache` (below);
 
-and the views it computes differently itself (`ee_quat`, the validity flags, `body_mass`).
+and the views it computes differently itself (`ee_quat`, the validity flags, `body_mass`). The
+end-effector site `_ee` and the contact bodies are the scene's (`SimBackend.__init__`).
 
 How each shared quantity is obtained from MuJoCo's arrays (world frame, SI units):
 
@@ -39,8 +40,8 @@ How each shared quantity is obtained from MuJoCo's arrays (world frame, SI units
   gathered from the backend's storage of `M` by `_mass_index`.
 - Bias torques: `qfrc_bias` (Coriolis, centrifugal, gravity) of the arm dofs; applied torques:
   `actuator_force` of the arm's actuators.
-- Contact forces: the `contact` sensor of `add_contact_sensors` on each requested body (net
-  force, world frame), negated so that it is the force acting on the body.
+- Contact forces: the `contact` sensor of `oscar.sim.scene.add_contact_sensors` on each
+  requested body (net force, world frame), negated so that it is the force acting on the body.
 
 The Jacobian and the gravity torques share the joint frames and are computed together on the
 first read of either; they, `ee_vel` and `mass_matrix` are kept in `_cache` until the backend
@@ -50,47 +51,18 @@ clears it, which it does whenever its arrays change.
 from __future__ import annotations
 
 import abc
-from collections.abc import Sequence
 
-import mujoco
 import numpy as np
 import torch
 
-from oscar.robot.panda import JOINT_NAMES, LINK_NAMES
 from oscar.sim.backend import SimBackend
-
-# contact sensor intprm: data = force (bit 1), reduce = netforce (3), one result
-_CONTACT_FORCE, _REDUCE_NETFORCE = 2, 3
-
-
-def add_contact_sensors(spec: mujoco.MjSpec, bodies: Sequence[str]) -> None:
-    """Add to `spec` (in place) the net-contact-force sensor `contact_<body>` that
-    `MujocoViews.contact_force` reads, on each of `bodies`.
-
-    Raises:
-      KeyError: a body that is not in the scene (the message lists the bodies).
-    """
-    body_names = {b.name for b in spec.bodies}
-    for name in bodies:
-        if name not in body_names:
-            raise KeyError(
-                f"contact body {name!r} is not in the scene; bodies: {sorted(body_names - {''})}"
-            )
-        sensor = spec.add_sensor(
-            name=f"contact_{name}",
-            type=mujoco.mjtSensor.mjSENS_CONTACT,
-            objtype=mujoco.mjtObj.mjOBJ_BODY,
-            objname=name,
-        )
-        sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = _CONTACT_FORCE, _REDUCE_NETFORCE, 1
+from oscar.sim.scene import named_id
 
 
 class MujocoViews(SimBackend):
     """The `SimBackend` views of a MuJoCo backend, on the hooks its subclass provides (see the
     module docstring)."""
 
-    _ee: int
-    """Id of the end-effector site."""
     _joint_index: slice | np.ndarray | torch.Tensor
     """The arm's 7 joints (JOINT_NAMES order) in per-joint arrays: a slice, or int64 ids."""
     _link_index: slice | np.ndarray | torch.Tensor
@@ -99,8 +71,6 @@ class MujocoViews(SimBackend):
     _mass_index: torch.Tensor
     """(49,) int64 positions in the backend's storage of `M` of the arm block's entries, row by
     row."""
-    _contact_bodies: tuple[str, ...]
-    """The bodies `add_contact_sensors` put a sensor on."""
     _diverged: torch.Tensor
     """(N,) bool, the `diverged` view, written by the backend's step."""
     _cache: dict[str, torch.Tensor]
@@ -122,74 +92,6 @@ class MujocoViews(SimBackend):
     @abc.abstractmethod
     def _subtree_masses(self) -> torch.Tensor:
         """(N or 1, 7) kg the subtree masses m_i of the arm joints' bodies."""
-
-    # -- the arm and the scene's names --------------------------------------------------------
-    def _find_arm(
-        self, ee_site: str, home_qpos: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Check that `model` has the arm the views describe, and set `ee_site`, `_ee` and
-        `home_qpos` (the model's qpos0 if None).
-
-        Returns:
-          (7,) int64 the arm's joint ids and (7,) int64 the ids of their bodies (link1 .. link7).
-
-        Raises:
-          ValueError: the arm's joints are not the first 7 qpos and dofs, the scene has fewer
-            than 7 actuators, the site is not on link7 or below it, or `home_qpos` is not (7,).
-          KeyError: no site named `ee_site`.
-        """
-        m = self.model
-        joint_ids = np.array([m.joint(n).id for n in JOINT_NAMES])
-        if not (np.array_equal(m.jnt_qposadr[joint_ids], np.arange(7))
-                and np.array_equal(m.jnt_dofadr[joint_ids], np.arange(7))):  # fmt: skip
-            raise ValueError("the arm's joints must be the scene's first 7 qpos and dofs")
-        if m.nu < 7:
-            raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")
-        link_ids = np.array([m.body(n).id for n in LINK_NAMES[1:]])  # body of joint i
-        self.ee_site = ee_site
-        self._ee = self._site_id(ee_site)
-        if not self._in_subtree(int(m.site_bodyid[self._ee]), int(link_ids[-1])):
-            raise ValueError(f"ee site {ee_site!r} must be on link7 or a body welded below it")
-        self.home_qpos = np.array(m.qpos0[:7] if home_qpos is None else home_qpos, dtype=np.float64)
-        if self.home_qpos.shape != (7,):
-            raise ValueError(f"home_qpos must have shape (7,), got {self.home_qpos.shape}")
-        return joint_ids, link_ids
-
-    def _named(self, kind: str, plural: str, name: str) -> int:
-        """Id of the model's `kind` ("site", "body", "sensor") named `name`.
-
-        Raises:
-          KeyError: there is none (the message lists the `plural` there are).
-        """
-        lookup = getattr(self.model, kind)
-        try:
-            return lookup(name).id
-        except KeyError:
-            names = [lookup(i).name for i in range(getattr(self.model, f"n{kind}"))]
-            raise KeyError(f"no {kind} named {name!r}; {plural}: {names}") from None
-
-    def _site_id(self, name: str) -> int:
-        return self._named("site", "sites", name)
-
-    def _body_id(self, name: str) -> int:
-        return self._named("body", "bodies", name)
-
-    def _in_subtree(self, body: int, root: int) -> bool:
-        """Whether `body` is `root` or welded/jointed somewhere below it."""
-        while body > 0:
-            if body == root:
-                return True
-            body = self.model.body_parentid[body]
-        return root == 0
-
-    def _free_joint(self, name: str) -> int:
-        """Id of the free joint of body `name`."""
-        body = self._body_id(name)
-        m = self.model
-        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
-            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-                return j
-        raise ValueError(f"body {name!r} has no free joint")
 
     # -- state views ------------------------------------------------------------------------
     @property
@@ -292,6 +194,6 @@ class MujocoViews(SimBackend):
         """(N, dim) live values of a sensor the scene's spec defines itself (e.g. a contact
         sensor between two bodies), as MuJoCo writes them (acceleration-stage sensors: from
         the last substep)."""
-        sid = self._named("sensor", "sensors", name)
+        sid = named_id(self.model, "sensor", "sensors", name)
         adr, dim = int(self.model.sensor_adr[sid]), int(self.model.sensor_dim[sid])
         return self._array("sensordata")[:, adr : adr + dim]
