@@ -14,6 +14,7 @@ from oscar.robot.payloads import attach_weight
 from oscar.sim import SimBackend, backend_names, make_backend
 from oscar.sim.mujoco_cpu import MujocoCpuBackend
 from oscar.sim.randomization import apply_joint_randomization, joint_randomization
+from oscar.sim.registry import OPTIONAL_BACKENDS, backend_class
 
 HOME = DEFAULT_QPOS["trace"]
 # the fields mj_setConst derives from masses, inertias and armature
@@ -183,3 +184,30 @@ def test_the_interface_declares_every_public_member_of_the_cpu_backend():
     declared |= set(inspect.get_annotations(SimBackend))
     assert public - CPU_ONLY <= declared, sorted(public - CPU_ONLY - declared)
     assert "set_const" not in public and "set_body_inertia" not in public
+
+
+TEMPLATE = (
+    "step",
+    "reset",
+    "set_free_body",
+    "forward",
+    "set_dof_params",
+    "set_body_mass",
+    "set_geom_friction",
+    "model_field",
+    "commit_model",
+    "load_state_dict",
+)
+"""The public methods the interface implements itself (validation, the ordering rule)."""
+
+
+def test_every_backend_drives_and_writes_through_the_interfaces_own_methods():
+    classes = [MujocoCpuBackend]
+    for name in OPTIONAL_BACKENDS:
+        try:
+            classes.append(backend_class(name))
+        except ImportError:  # the extra is not installed: nothing of it to check
+            pass
+    for cls in classes:
+        overridden = [n for n in TEMPLATE if getattr(cls, n) is not getattr(SimBackend, n)]
+        assert not overridden, (cls.__name__, overridden)
