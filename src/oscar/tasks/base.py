@@ -144,7 +144,7 @@ class Scene:
     """Bodies whose contact forces the task reads."""
     payload_bodies: tuple[str, ...] = ()
     """Bodies welded to the arm that belong to the task (the pitcher, the pusher weight): their
-    contacts do not flag the dynamics samples (`oscar.sim.backend.validity_bodies`)."""
+    contacts do not flag the dynamics samples (`oscar.sim.scene.validity_bodies`)."""
 
 
 def env_device(cfg: EnvConfig) -> torch.device:
