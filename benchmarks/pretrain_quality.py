@@ -34,12 +34,15 @@ gravity (the bare arm, its nominal joint parameters, q' = 0):
   (RMS of H_hat_ij - M_ij over the states, divided by the RMS of M's diagonal entries i, j).
 
     python benchmarks/pretrain_quality.py [--quick] [--full] [--base RUN] [--trace-run DIR]
-    python benchmarks/pretrain_quality.py --score-only --base models/pretrain
+    python benchmarks/pretrain_quality.py --no-demo --base models/pretrain
+    python benchmarks/pretrain_quality.py --no-demo --full [--distribution NAME]
+        [--iterations N] [--dynamics FIELD=VALUE ...]
 
 `--quick` runs a quarter of the demo's iterations (a smoke check of the benchmark itself).
-`--score-only` skips the demo's pretraining: it scores `--base` (a run or a released model
-directory) alone. `--full --distribution NAME` pretrains on another pretraining distribution,
-timed (`pretrain_minutes`).
+`--no-demo --base RUN` skips the demo's pretraining: it scores `--base` (a run or a released
+model directory) alone. `--full` times the quick preset's pretraining (`pretrain_minutes`);
+`--distribution NAME`, `--iterations N` and `--dynamics FIELD=VALUE ...` change its motion,
+length and learner.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ import torch
 
 from oscar.dynamics.model import DynamicsModel, model_variant
 from oscar.experiments.quick import QuickConfig, pretrain_run_config
+from oscar.rl.config import quick_pretrain_dynamics
 from oscar.rl.phases import PRETRAIN_TASK, pretrained_base, run_config
 from oscar.rl.runner import train
 from oscar.robot.panda import JOINT_LOWER, JOINT_UPPER
@@ -237,6 +241,11 @@ def main() -> None:
                         "timed and scored")  # fmt: skip
     parser.add_argument("--distribution", default=None, help="with --full: the pretraining "
                         "distribution (the quick preset's if not given)")  # fmt: skip
+    parser.add_argument("--dynamics", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="with --full: the quick preset's pretraining learner with these "
+                        "DynamicsTrainConfig fields changed (e.g. steps_per_minibatch=8)")  # fmt: skip
+    parser.add_argument("--iterations", type=int, default=None, help="with --full: the "
+                        "pretraining's iterations (the quick preset's if not given)")  # fmt: skip
     parser.add_argument("--base", type=Path, default=None, help="score this pretraining run or "
                         "released base instead of a new full pretraining")  # fmt: skip
     parser.add_argument("--no-demo", action="store_true", help="skip the demo's pretraining")
@@ -256,6 +265,13 @@ def main() -> None:
 
         if not args.full or args.distribution not in PRETRAIN_DISTRIBUTIONS:
             parser.error(f"--distribution goes with --full, one of {list(PRETRAIN_DISTRIBUTIONS)}")
+    dynamics = quick_pretrain_dynamics()
+    for item in args.dynamics:
+        name, _, value = item.partition("=")
+        fields = {f.name: f for f in dataclasses.fields(dynamics)}
+        if not args.full or name not in fields:
+            parser.error(f"--dynamics {item}: goes with --full, a field of {sorted(fields)}")
+        dynamics = dataclasses.replace(dynamics, **{name: json.loads(value)})
     torch.set_num_threads(1)
     out = args.out or Path(tempfile.mkdtemp(prefix="pretrain_quality_"))
     keys: dict[str, float] = {}
@@ -263,7 +279,11 @@ def main() -> None:
         keys |= demo_pretraining(args.quick, out)
     base = args.base
     if args.full:
-        overrides = {} if args.distribution is None else {"distribution": args.distribution}
+        overrides: dict[str, Any] = {"dynamics": dynamics}
+        if args.distribution is not None:
+            overrides["distribution"] = args.distribution
+        if args.iterations is not None:
+            overrides["iterations"] = args.iterations
         load = os.getloadavg()[0]
         start = time.time()
         base = Path(train(run_config("quick", PRETRAIN_TASK, run_dir=str(out / "full"),

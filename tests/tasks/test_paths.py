@@ -155,5 +155,5 @@ def test_pretraining_workspace_reaches_the_tasks_heights_tilts_and_speeds():
     assert lo < 1.1 and hi > 1.8 and lo > 1.0  # table height (push), not through the table
     assert tilt > 1.2 > train_tilt - 0.3
     assert speed > 1.5 * train_speed
-    with pytest.raises(ValueError, match="valid: \\['train', 'workspace'\\]"):
+    with pytest.raises(ValueError, match="valid: \\['train', 'workspace', 'arm'\\]"):
         pretrain_config("wide")

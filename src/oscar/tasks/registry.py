@@ -9,7 +9,7 @@ from typing import Any
 from oscar.tasks.base import EnvConfig, TaskConfig, TaskEnv
 from oscar.tasks.pour.config import pour_config
 from oscar.tasks.pour.env import PourEnv
-from oscar.tasks.pretrain import PRETRAIN_DISTRIBUTIONS, pretrain_config
+from oscar.tasks.pretrain import PRETRAIN_DISTRIBUTIONS, PretrainEnv, pretrain_config
 from oscar.tasks.push.config import push_config
 from oscar.tasks.push.env import PushEnv
 from oscar.tasks.trace.config import trace_config
@@ -29,7 +29,7 @@ class TaskEntry:
 
 
 TASKS: dict[str, TaskEntry] = {
-    "pretrain": TaskEntry(TraceEnv, pretrain_config, PRETRAIN_DISTRIBUTIONS),
+    "pretrain": TaskEntry(PretrainEnv, pretrain_config, PRETRAIN_DISTRIBUTIONS),
     "trace": TaskEntry(TraceEnv, trace_config, ("train", "zero_shot", "finetune")),
     "push": TaskEntry(PushEnv, push_config, ("train", "zero_shot", "finetune")),
     "pour": TaskEntry(PourEnv, pour_config, ("train", "zero_shot", "finetune")),
