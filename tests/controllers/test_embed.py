@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import torch
 
-from oscar.controllers import RobotState
+from oscar.controllers import OSCConfig, RobotState
 from oscar.controllers.rotations import quat_angle
 from oscar.dynamics.conditioned import ConditionedDynamics
 from oscar.embed import (
@@ -225,6 +225,22 @@ def test_osc_holds_the_pose_under_a_push_and_returns_to_it(model, arm):
     # back to its orientation, up to the dead band the joints' dry friction (2e-3 N m) leaves
     # against the wrist's rotational stiffness kp Lambda_rot (~1 N m/rad): a few mrad
     assert quat_angle(state.ee_quat[0:1], start[None])[0] < 5e-3
+
+
+def test_osc_on_the_links_gravity_is_off_by_the_payloads_closed_form_offset(model, arm):
+    """The paper's OSC baseline compensates the bare links' gravity, not the payload's: at rest
+    it settles off the goal by e = kp^-1 J M^-1 (g - g_links) (the OSCAR test has the
+    derivation), with MuJoCo's M and g and the bare arm's g_links."""
+    from oscar.dynamics.nominal import NominalDynamics
+
+    controller = PoseController("osc", config=OSCConfig(gravity="links"))
+    positions, goals, state, _ = run(model, arm, controller, hold, push=0.0, steps=60)
+    links = NominalDynamics(1, nthread=1).gravity(state.q)
+    solve = torch.linalg.solve(state.mass_matrix, (state.gravity - links).unsqueeze(-1))
+    predicted = (state.jacobian @ solve).squeeze(-1)[0, :3] / KP
+    error = goals[-1] - positions[-1]
+    assert error.norm() > 0.01  # the capsule's weight, uncompensated
+    assert (error - predicted).norm() < 0.5e-3, (error, predicted)
 
 
 @pytest.mark.parametrize("dynamics", [None, "true"], ids=["osc", "oscar_true_dynamics"])

@@ -6,8 +6,10 @@ The law is `oscar.controllers.osc.OSCController`'s, unchanged (its module docstr
 the goal and gains are written into the controller's `goal_pos`, `goal_quat`, `kp` and `kd`
 and its `control` computes the torque. The variants differ only in where M, c and g come from:
 
-    osc          the state's true M and gravity (MuJoCo's, from `PandaArm.state`), gravity
-                 compensation: the paper's OSC
+    osc          the state's true M and gravity (MuJoCo's, from `PandaArm.state`: the arm and
+                 whatever the scene welds to it), gravity compensation; with
+                 `OSCConfig(gravity="links")` the bare links' gravity only, as the paper gives
+                 its OSC baseline (read from `NominalDynamics`)
     osc_nominal  the bare Panda's nominal M and g (`oscar.dynamics.nominal.NominalDynamics`),
                  gravity compensation: what a user without a learned model has
     oscar        a dynamics model's M, c and g, bias compensation: the learned model of a released
@@ -62,8 +64,9 @@ class PoseController:
           "true" for MuJoCo's own M, c and g (the reference), or any `DynamicsSource`; None
           for osc and osc_nominal.
         config: the OSC settings (null-space posture gains, singularity floor, torque limits;
-          see `OSCConfig`); the controller's default if None. Its impedance, model,
-          compensation, kp and damping ratio fields are the variant's and the call's.
+          the gravity osc compensates; see `OSCConfig`); the controller's default if None.
+          Its impedance, model, compensation, kp and damping ratio fields are the variant's
+          and the call's.
         rest_qpos: (7,) rad the posture the null-space term pulls toward (default
           `config.rest_qpos`, the tasks' tool-down pose).
 
@@ -94,7 +97,7 @@ class PoseController:
         self._learned: ConditionedDynamics | None = None
         self._true = isinstance(dynamics, str) and dynamics == "true"
         self._source: DynamicsSource | None = None
-        if controller == "osc_nominal":
+        if controller == "osc_nominal" or (controller == "osc" and cfg.gravity == "links"):
             from oscar.dynamics.nominal import NominalDynamics
 
             self._source = NominalDynamics(num_envs, nthread=1)
