@@ -89,6 +89,16 @@ CASES = {  # name: (argv, what the line says)
                          "unknown device 'tpu'; valid:"),
     "finetune resumes a train run": (["finetune", "{tmp}", "--resume", "--run-dir", "{run}"],
                                      "{run} is a train run (trace/osc): continue it with"),
+    "recipe": (["train", "--recipe", "fast", "--run-dir", "{new}"],
+               "unknown recipe 'fast'; valid: ['quick', 'playground']"),
+    "ppo range": (["pretrain", "--ppo.learning-rate", "0", "--run-dir", "{new}"],
+                  "ppo.learning_rate (--ppo.learning-rate) must be a number > 0 and <= 1, got 0.0"),
+    "ppo minibatches": (["train", "--num-envs", "2", "--ppo.num-steps-per-env", "4",
+                         "--ppo.num-mini-batches", "9", "--run-dir", "{new}"],
+                        "ppo.num_mini_batches (--ppo.num-mini-batches) must be at most the "
+                        "rollout's 8 samples"),
+    "resume other ppo": (["train", "--resume", "--run-dir", "{run}", "--ppo.gamma", "0.9"],
+                         "not --ppo.gamma 0.9 (the run's ppo.gamma is 0.99)"),
 }  # fmt: skip
 
 

@@ -18,6 +18,12 @@ what rsl_rl prints as well (its model dumps, observation sets, git-diff banner a
 iteration, in place of the line). `--logger tensorboard|wandb|none` says where the run's
 scalars go besides metrics.json (`oscar.rl.loggers`; TensorBoard if not given).
 
+`oscar train|pretrain --recipe NAME` takes a named recipe's env count and PPO settings in
+place of the preset's (`oscar.rl.recipes`: quick, playground), and every PPO setting is an
+option of its own, `--ppo.learning-rate 5e-4 --ppo.num-steps-per-env 16 ...` (the fields of
+`oscar.rl.config.PPOConfig`), replacing the recipe's or the preset's; each is checked against
+its valid range (`oscar.rl.recipes.PPO_VALID`) before any work starts.
+
 `oscar train|pretrain --resume --run-dir RUN` and `oscar finetune SRC --resume` continue a run
 where it stopped, up to its own total unless --iterations gives another. Every option is
 checked before any work starts: a bad value, path or file is a `UserError`, printed as one
@@ -33,7 +39,7 @@ import dataclasses
 import json
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import tyro
@@ -43,6 +49,13 @@ from oscar.demos.trace import TraceDemoConfig, run_trace_demo
 from oscar.errors import UserError
 from oscar.experiments.command import ExperimentArgs
 from oscar.experiments.quick import QuickConfig
+from oscar.options import optional_options
+from oscar.rl.config import PPOConfig
+
+PPOOptions = optional_options(PPOConfig, "PPOOptions", exclude=("save_interval",),
+                              hint="(default: the recipe's, else the preset's)")  # fmt: skip
+"""`--ppo.<field>`: the `PPOConfig` fields a command line gives (`--save-interval` is its
+checkpoint interval)."""
 
 
 @dataclass
@@ -84,6 +97,14 @@ class RunArgs:
     """Where the run's scalars go besides metrics.json: TensorBoard event files, Weights &
     Biases (the wandb extra; WANDB_MODE=offline keeps it on the disk) or none (`oscar.rl.loggers`).
     tensorboard if not given; with --resume the run's own unless given."""
+    recipe: str | None = None
+    """A named recipe's env count and PPO settings in place of the preset's (`oscar.rl.recipes`:
+    quick, playground); --num-envs and --ppo.* replace the recipe's. The preset's iterations
+    stay: at a shorter rollout the same iterations are fewer env steps."""
+    ppo: PPOOptions = field(default_factory=PPOOptions)
+    """PPO settings (`oscar.rl.config.PPOConfig`), each replacing the recipe's or the preset's.
+    With --resume each must be the run's (as must --recipe's): a resumed run keeps the PPO it
+    started with, its learning rate restored from the checkpoint's optimizer."""
 
 
 @dataclass
@@ -220,7 +241,7 @@ def pretrain(args: PretrainArgs) -> None:
     given = {} if args.distribution is None else {"distribution": args.distribution}
     cfg = run_config(args.preset, PRETRAIN_TASK, seed=_or(args.seed, 1),
                      torch_threads=_or(args.torch_threads, 1), **given)  # fmt: skip
-    cfg = _sized(cfg, args)
+    cfg = _sized(_tuned(cfg, args), args)
     cfg = _placed(cfg, args.backend, args.device)
     train(cfg)
 
@@ -256,7 +277,7 @@ def train_cmd(args: TrainArgs) -> None:
         cfg.dynamics.normalize_joints = args.normalize_dynamics
     if args.dynamics_samples is not None:
         cfg.dynamics.max_samples = args.dynamics_samples or None
-    cfg = _sized(cfg, args)
+    cfg = _sized(_tuned(cfg, args), args)
     cfg = _placed(cfg, args.backend, args.device)
     train(cfg)
 
@@ -370,6 +391,16 @@ def experiment(args: ExperimentArgs) -> None:
     run_experiment(args)
 
 
+def _tuned(cfg, args: RunArgs):
+    """The preset's config with the recipe and the PPO settings the command line gives."""
+    from oscar.options import given_values
+    from oscar.rl.recipes import apply_recipe, get_recipe
+
+    if args.recipe is not None:
+        cfg = apply_recipe(cfg, get_recipe(args.recipe))
+    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, **given_values(args.ppo)))
+
+
 def _sized(cfg, args: RunArgs):
     """The preset's config with the sizes (and the logger) the command line gives."""
     changes = {
@@ -409,6 +440,14 @@ def _check_run_args(args: RunArgs | FinetuneArgs) -> None:
         check_dir_path(args.run_dir, "--run-dir")
     if args.resume and args.run_dir is None and not isinstance(args, FinetuneArgs):
         raise UserError("--resume continues the run in --run-dir: give it (--run-dir RUN)")
+    if isinstance(args, RunArgs):
+        from oscar.options import given_values
+        from oscar.rl.recipes import check_ppo_value, get_recipe
+
+        if args.recipe is not None:
+            get_recipe(args.recipe)  # an unknown name stops here, naming the valid ones
+        for name, value in given_values(args.ppo).items():
+            check_ppo_value(name, value)
 
 
 def _given(option: str, value: Any) -> tuple[str, Any] | None:
@@ -430,10 +469,30 @@ def _resume(args: RunArgs, phases: tuple[str, ...], given: dict[str, tuple[str, 
     from oscar.rl.runner import resume_run
 
     options = {"seed": _given("--seed", args.seed), "num_envs": _given("--num-envs", args.num_envs)}
-    expect = {k: v for k, v in {**options, **given}.items() if v is not None}
+    given = {**options, **given}
+    # a given option in place of the recipe's value of its field
+    expect = {**_given_ppo_options(args), **{k: v for k, v in given.items() if v is not None}}
     assert args.run_dir is not None
     resume_run(args.run_dir, args.iterations, phases=phases, expect=expect,
                override=_overrides(args))  # fmt: skip
+
+
+def _given_ppo_options(args: RunArgs) -> dict[str, tuple[str, Any]]:
+    """The recipe's settings and the --ppo.* options the command line gives, as `resume_run`'s
+    `expect` (each option in place of the recipe's value of its field)."""
+    from oscar.options import given_values
+    from oscar.rl.recipes import get_recipe, option_name
+
+    given: dict[str, tuple[str, Any]] = {}
+    if args.recipe is not None:
+        recipe, how = get_recipe(args.recipe), f"--recipe {args.recipe}"
+        given["num_envs"] = (how, recipe.num_envs)
+        for f in dataclasses.fields(PPOOptions):
+            given[f"ppo.{f.name}"] = (how, getattr(recipe.ppo, f.name))
+    for name, value in given_values(args.ppo).items():
+        shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
+        given[f"ppo.{name}"] = (f"{option_name(name)} {shown}", value)
+    return given
 
 
 def _given_train_options(args: TrainArgs) -> dict[str, tuple[str, Any]]:

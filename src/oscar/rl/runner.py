@@ -57,6 +57,7 @@ from oscar.rl.loggers import check_logger
 from oscar.rl.phases import build_dynamics, get_phase
 from oscar.rl.ppo import OscarPPO
 from oscar.rl.progress import print_progress, rsl_rl_block
+from oscar.rl.recipes import check_ppo
 from oscar.rl.runs import (
     CONFIG_FILE,
     METRICS_FILE,
@@ -368,14 +369,14 @@ def build_run(
 
 
 def check_config(cfg: TrainConfig) -> None:
-    """A UserError for a size no run can have, or a logger it cannot use (checked before
-    anything is built or written)."""
+    """A UserError for a size no run can have, a logger it cannot use, or a PPO setting out of
+    its range (`oscar.rl.recipes.check_ppo`), checked before anything is built or written."""
     check_logger(cfg.logger)
     for name, value, least in (("num_envs", cfg.num_envs, 1), ("iterations", cfg.iterations, 1),
-                               ("seed", cfg.seed, 0), ("torch_threads", cfg.torch_threads, 0),
-                               ("ppo.save_interval", cfg.ppo.save_interval, 1)):  # fmt: skip
+                               ("seed", cfg.seed, 0), ("torch_threads", cfg.torch_threads, 0)):  # fmt: skip
         if not isinstance(value, int) or isinstance(value, bool) or value < least:
             raise UserError(f"{name} must be an integer >= {least}, got {value!r}")
+    check_ppo(cfg.ppo, cfg.num_envs)
 
 
 def train(cfg: TrainConfig, resume: bool = False) -> Path:
