@@ -84,7 +84,8 @@ def test_arm_paths_start_at_the_tool_and_keep_their_shape():
     assert (first[anywhere] < 1e-9).all() and (first[~anywhere] > 1e-3).all()
     assert (quat_angle(env.path_quat[anywhere, 0], ee_quat[anywhere]) < 1e-6).all()
     pos, quat = env.path_pos.clone() + 0.3, env.path_quat.clone()
-    quat = quat_mul(quat_from_rotvec(torch.tensor([0.4, -0.2, 0.9], dtype=quat.dtype)), quat)
+    turn = quat_from_rotvec(torch.tensor([0.4, -0.2, 0.9], dtype=quat.dtype))
+    quat = quat_mul(turn.expand_as(quat), quat)
     env.path_pos[:], env.path_quat[:] = pos, quat
     env.anchor_paths(torch.arange(16))
     torch.testing.assert_close(env.path_pos[:, 0], ee_pos)
