@@ -143,6 +143,10 @@ class TrainArgs(RunArgs):
     dynamics_samples: int | None = None
     """oscar: train each dynamics step on a random subset of at most this many samples of the
     PPO minibatch; 0 for all of it (the preset's if not given: quick 512, paper all)."""
+    baseline_gravity: Literal["links", "exact"] | None = None
+    """osc, osc_fixed, joint_torque: compensate the gravity of the arm's own links, the pitcher,
+    weight and payload excluded (links: the paper's baselines, the default), or MuJoCo's exact
+    gravity of the arm and all it carries (exact: a stronger baseline)."""
 
 
 @dataclass
@@ -277,6 +281,8 @@ def train_cmd(args: TrainArgs) -> None:
         cfg.dynamics.normalize_joints = args.normalize_dynamics
     if args.dynamics_samples is not None:
         cfg.dynamics.max_samples = args.dynamics_samples or None
+    if args.baseline_gravity is not None:
+        cfg.baseline_gravity = args.baseline_gravity
     cfg = _sized(_tuned(cfg, args), args)
     cfg = _placed(cfg, args.backend, args.device)
     train(cfg)
@@ -503,6 +509,7 @@ def _given_train_options(args: TrainArgs) -> dict[str, tuple[str, Any]]:
         "controller": _given("--controller", args.controller),
         "pretrained": _given("--pretrained", args.pretrained),
         "dynamics.normalize_joints": _given("--normalize-dynamics", args.normalize_dynamics),
+        "baseline_gravity": _given("--baseline-gravity", args.baseline_gravity),
     }
     if args.dynamics_samples is not None:
         given["dynamics.max_samples"] = (f"--dynamics-samples {args.dynamics_samples}",

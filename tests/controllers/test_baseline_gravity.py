@@ -94,3 +94,24 @@ def test_bad_choices_name_the_valid_ones():
     ctrl.set_command(torch.zeros(N, 18, dtype=torch.float64), state)
     with pytest.raises(ValueError, match="links' gravity from a dynamics source"):
         ctrl.control(state)
+
+
+def test_oscar_train_takes_baseline_gravity_and_a_resume_keeps_it(tmp_path, capsys):
+    """`oscar train --baseline-gravity exact` trains with it (saved in the config, built into
+    the env's controller); links without it; a resume refuses the other choice."""
+    from oscar.cli import main
+    from oscar.rl.runner import build_run
+
+    for flags, expected in (([], "links"), (["--baseline-gravity", "exact"], "exact")):
+        run = tmp_path / expected
+        main(["train", "--controller", "joint_torque", "--num-envs", "2", "--iterations", "1",
+              "--run-dir", str(run), *flags])  # fmt: skip
+        cfg = load_config(run)
+        assert cfg.baseline_gravity == expected
+        assert build_run(cfg, num_envs=2).env.controller.config.gravity == expected
+    with pytest.raises(SystemExit):
+        main(["train", "--resume", "--run-dir", str(tmp_path / "exact"), "--iterations", "2",
+              "--baseline-gravity", "links"])  # fmt: skip
+    assert "not --baseline-gravity links (the run's baseline_gravity is 'exact')" in (
+        capsys.readouterr().err
+    )
