@@ -20,6 +20,8 @@ from oscar.tasks.push import (
     sample_bend_paths,
     tile_centers,
 )
+from oscar.tasks.push.geometry import PATH_ORIGIN, PLATFORM_HALF, START_PLATFORM_POS
+from oscar.tasks.rewards import reward_terms
 from oscar.tasks.scripted import osc_command
 
 
@@ -53,6 +55,29 @@ def hold(env: PushEnv) -> torch.Tensor:
     return osc_command(
         env, torch.zeros(n, 3, dtype=torch.float64), torch.zeros(n, 3, dtype=torch.float64)
     )
+
+
+def surface_under(env: PushEnv, xy: torch.Tensor) -> torch.Tensor:
+    """(N,) m the height of the top surface under the points xy (N, 2): the start platform
+    behind the path, a tile (the highest one whose square holds the point), the goal platform
+    past the last tile, NaN where there is nothing."""
+    t, half = env.task, env.task.path_width / 2 + 1e-9
+    inside = ((env.tile_pos[..., :2] - xy[:, None]).abs() <= half).all(-1)  # (N, L)
+    tops = torch.where(inside, env.tile_pos[..., 2] + TILE_HALF_HEIGHT, torch.nan)
+    z = torch.where(inside.any(-1), tops.nan_to_num(-1.0).amax(-1), torch.nan)
+    start_top = START_PLATFORM_POS[2] + PLATFORM_HALF[2]
+    goal_top = goal_platform_pos(t)[2] + PLATFORM_HALF[2]
+    z = torch.where(xy[:, 0] < PATH_ORIGIN[0], start_top, z)
+    past = xy[:, 0] > env.tile_pos[:, -1, 0] + half
+    return torch.where(past, goal_top, z)
+
+
+def progress_reward(env: PushEnv) -> torch.Tensor:
+    """(N,) the part of the push reward that pays for the puck's progress along the path:
+    r_path completed + max(0.5 target r_path / tiles, r_goal goal), from the env's own terms."""
+    t, v = env.task, reward_terms(env, env.reward_terms)
+    shaping = 0.5 * v["target"] * t.r_path / t.num_tiles
+    return t.r_path * v["completed"] + torch.maximum(shaping, t.r_goal * v["goal"])
 
 
 # -- paths and geometry -------------------------------------------------------------------------
@@ -214,6 +239,55 @@ def test_progress_advances_tile_by_tile_and_goal_needs_the_goal_platform():
     assert (env2.tile_index == 0).all() and env2.fell().all()
 
 
+def test_progress_reward_rises_as_the_puck_moves_along_the_path_and_falls_off_it():
+    """Ground truth: the sampled path. The puck, placed at rest every 1 cm along the line
+    through the tile centres (from the start platform to the goal platform), must be paid more
+    at every step (`completed` at each tile, the target term in between) and end with the goal;
+    moved sideways off the path from its first tile it must be paid less at every step, with no
+    tile gained."""
+    env = make(n=3, seed=2)
+    t, w = env.task, env.task.path_width
+    x = torch.tensor([1.0, 0.0], dtype=torch.float64)
+    first, last = env.tile_pos[:, 0, :2], env.tile_pos[:, -1, :2]
+    waypoints = [first - 0.08 * x, *env.tile_pos[:, :, :2].unbind(1), last + (w + 0.05) * x]
+    points = []
+    for a, b in zip(waypoints[:-1], waypoints[1:], strict=False):
+        steps = round(float((b - a).norm(dim=-1).max()) / 0.01)
+        points += [a + (b - a) * k / steps for k in range(steps)]
+    points.append(waypoints[-1])
+    paid, index, goal = [], [], []
+    for xy in points:
+        place_puck(env, torch.cat((xy, surface_under(env, xy)[:, None]), dim=-1))
+        env.step(hold(env))
+        paid.append(progress_reward(env))
+        index.append(env.tile_index.clone())
+        goal.append(env.goal_reached())
+    paid, index, goal = torch.stack(paid), torch.stack(index), torch.stack(goal)
+    assert (index.diff(dim=0) >= 0).all() and (index.diff(dim=0) <= 1).all()
+    assert (index[-1] == t.num_tiles).all() and goal[-1].all()
+    for e in range(env.num_envs):  # more at every step until the goal, then the goal's pay
+        first_goal = int(goal[:, e].nonzero()[0])
+        assert (paid[: first_goal + 1, e].diff() > 0).all(), paid[:, e].diff()
+        assert goal[first_goal:, e].all()
+        torch.testing.assert_close(
+            paid[first_goal:, e], torch.full_like(paid[first_goal:, e], t.r_path + t.r_goal)
+        )
+    # off the path: sideways from the first tile, away from the bend (no tile there)
+    env = make(n=3, seed=2)
+    place_puck(env, torch.cat((first, surface_under(env, first)[:, None]), dim=-1))
+    env.step(hold(env))
+    assert (env.tile_index == 1).all()
+    away = -torch.sign(env.tile_pos[:, -1, 1] - env.tile_pos[:, 0, 1])
+    off = []
+    for k in range(1, 8):
+        xy = first + torch.stack((torch.zeros(3, dtype=torch.float64), 0.01 * k * away), -1)
+        place_puck(env, torch.cat((xy, env.tile_pos[:, 0, 2:] + TILE_HALF_HEIGHT), dim=-1))
+        env.step(hold(env))
+        off.append(progress_reward(env))
+    off = torch.stack(off)
+    assert (off.diff(dim=0) < 0).all() and (env.tile_index == 1).all()
+
+
 def test_observations_and_privileged_terms():
     env = make(n=3)
     assert env.observation_terms == [
@@ -273,10 +347,13 @@ def test_randomization_per_env_resampled_at_reset_and_ood_values():
 def first_segment():
     """The scripted pusher for 200 steps on 3 envs, with the contact readings of every step."""
     env = make(n=3, seed=11)
-    rec = {"index": [], "weight": [], "arm": [], "contact": [], "mode": []}
+    rec = {"index": [], "weight": [], "arm": [], "contact": [], "mode": [], "command": []}
     expert = PushExpert(env)
+    kp = torch.full((3, 6), expert.config.kp, dtype=torch.float64)
     for _ in range(200):
-        _, _, _, extras = env.step(expert(env))
+        delta, rot = expert.pose_delta(env)  # the physical command, before the policy's clip
+        rec["command"].append(torch.cat((delta, rot, kp, torch.ones_like(kp)), dim=-1))
+        _, _, _, extras = env.step(osc_command(env, delta, rot, kp=expert.config.kp))
         rec["index"].append(env.tile_index.clone())
         rec["weight"].append(env.backend.contact_force("weight").norm(dim=-1))
         rec["arm"].append(env.arm_contact_force())
@@ -290,6 +367,19 @@ def test_scripted_pusher_advances_the_tile_index_along_the_first_segment(first_s
     assert (rec["index"][-1] >= 2).all(), rec["index"][-1]  # tile (0, s) and the bend row's
     assert (rec["index"].diff(dim=0) >= 0).all()  # never goes back
     assert not env.fell().any()
+
+
+def test_scripted_pusher_commands_lie_within_the_policys_action_bounds(first_segment):
+    """The pusher advances the tiles through the policy's own interface (the clipped
+    normalized command): its position deltas and gains never leave the controller's ranges, so
+    a policy can express them; only a rare large turn of the weight is clipped."""
+    env, rec = first_segment
+    command, ctrl = rec["command"], env.controller  # (T, N, 18) physical
+    low, high = ctrl.command_low.double(), ctrl.command_high.double()
+    inside = (command >= low - 1e-9) & (command <= high + 1e-9)
+    assert inside[..., :3].all() and inside[..., 6:].all()
+    assert inside[..., 3:6].double().mean() > 0.99
+    assert (command[..., :3].norm(dim=-1) > 0.05).any()  # the deltas are not all small
 
 
 def test_contact_forces_nonzero_on_the_weight_while_pushing_zero_on_the_arm(first_segment):

@@ -135,7 +135,15 @@ class PushExpert:
         return ends, dirs
 
     def __call__(self, env: PushEnv) -> torch.Tensor:
-        """(N, A) the normalized OSC command of this step."""
+        """(N, A) the normalized OSC command of this step: `pose_delta`'s delta pose with the
+        config's stiffness, critically damped (`oscar.tasks.scripted.osc_command`, which clips
+        to the policy's bounds)."""
+        return osc_command(env, *self.pose_delta(env), kp=self.config.kp)
+
+    def pose_delta(self, env: PushEnv) -> tuple[torch.Tensor, torch.Tensor]:
+        """This step's physical delta pose, before any clipping: (N, 3) m position delta and
+        (N, 3) rad axis-angle rotation delta, world frame. Advances the pusher's state (call it
+        once per step, as `__call__` does)."""
         be, c = env.backend, self.config
         n, rows = env.num_envs, torch.arange(env.num_envs, device=env.device)
         fresh = env.episode_length_buf == 0
@@ -213,5 +221,4 @@ class PushExpert:
         turn = torch.zeros(n, 3, dtype=torch.float64, device=env.device)
         turn[:, 2] = yaw
         goal_quat = quat_mul(quat_from_rotvec(turn), self.quat.expand(n, 4))
-        delta_rot = orientation_error(goal_quat, be.ee_quat)
-        return osc_command(env, delta, delta_rot, kp=c.kp)
+        return delta, orientation_error(goal_quat, be.ee_quat)
