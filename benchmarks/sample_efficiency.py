@@ -27,7 +27,8 @@ gives the curves' shape between budgets and the steps to 90 %.
 - steps to 90 %: the training log's curve smoothed by a centred moving mean over a window of
   10 % of the run's env steps (halved at the ends), from its first smoothed value to its last:
   the env steps where the smoothed curve first reaches 90 % of that improvement (nan where the
-  curve got worse). The same figure from the budgets' curve (linear between budgets, from the
+  curve got worse; marked a lower bound where it falls in the run's last 10 %, the curve not
+  levelled off). The same figure from the budgets' curve (linear between budgets, from the
   first budget to the last) is in the JSON and the table.
 - minutes: the sum of the run's iterations' collect and learn time (`metrics.json`), the time an
   uninterrupted `oscar train` spends in its iterations; building the env and the evaluations
@@ -327,28 +328,31 @@ def headlines(runs: list[dict[str, Any]], args: argparse.Namespace) -> dict[str,
     value = _nanmean([r["steps_to_90pct"] for r in mine])
     worse = [f"seed {r['seed']}: {r['log']['smoothed'][0]:.3g} -> {r['log']['smoothed'][-1]:.3g}"
              for r in mine if math.isnan(r["steps_to_90pct"]) and len(r["log"]["smoothed"]) > 1]  # fmt: skip
-    why = (
-        ""
-        if not math.isnan(value)
-        else (
-            f"the training log's smoothed curve ended no better than it started ({'; '.join(worse)})"
-            if worse
-            else "the training log has fewer than two iterations with an episode's end"
-        )
-    )
+    late = [r["seed"] for r in mine if r["log"]["env_steps"]
+            and r["steps_to_90pct"] > (1 - SMOOTHING) * r["log"]["env_steps"][-1]]  # fmt: skip
+    if late:
+        why = (f"a lower bound: 90 % of the improvement so far comes in the run's last "
+               f"{SMOOTHING:.0%} of env steps (seeds {late}), the curve still improving at its end")  # fmt: skip
+    elif worse:
+        why = f"the training log's smoothed curve ended no better than it started ({'; '.join(worse)})"
+    elif math.isnan(value):
+        why = "the training log has fewer than two iterations with an episode's end"
+    else:
+        why = ""
     out[f"{prefix}_steps_to_90pct"] = (value, why)
     return out
 
 
 def figure(runs: list[dict[str, Any]], args: argparse.Namespace, path: Path) -> Path:
     """The metric against env steps and against minutes: each recipe's evaluations (mean +- std
-    over seeds) and its runs' smoothed training-log curves (thin: the stochastic policy)."""
+    over seeds) and its runs' smoothed training-log curves (thin: the stochastic policy); an
+    error on a log scale."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    _, _, label = headline_metric(args.task)
+    _, higher, label = headline_metric(args.task)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for color, recipe in zip(plt.rcParams["axes.prop_cycle"].by_key()["color"], args.recipes,
                              strict=False):  # fmt: skip
@@ -366,7 +370,8 @@ def figure(runs: list[dict[str, Any]], args: argparse.Namespace, path: Path) -> 
         ax.axhline(args.threshold, color="gray", ls="--", lw=0.8)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
+        ax.set_yscale("linear" if higher else "log")  # an error spans decades
+        ax.grid(alpha=0.3, which="both")
     axes[0].legend()
     fig.suptitle(f"{args.task} / {args.controller}: deterministic evaluations (markers) and the "
                  f"training log, smoothed (thin)")  # fmt: skip
