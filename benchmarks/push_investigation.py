@@ -69,14 +69,15 @@ def replay(envs: int, sigmas: list[float], seed: int, squash: bool) -> None:
         env = make_env("push", "train", EnvConfig(num_envs=envs, controller="osc", seed=seed))
         expert = PushExpert(env)
         noise = torch.Generator().manual_seed(seed + 1)
-        commands = []
+        commands, ret = [], torch.zeros(envs)
         for _ in range(env.max_episode_length):
             u = expert_command(env, expert)
             commands.append(u)
             eps = torch.randn(u.shape, generator=noise, dtype=torch.float64)
-            _, _, _, extras = env.step(noisy(u, eps, sigma, squash).float())
+            _, reward, _, extras = env.step(noisy(u, eps, sigma, squash).float())
+            ret += reward
         log = extras["log"]  # every env ends its first episode at the last step
-        rows.append((sigma, log["Metric/completed"], log["Metric/goal"], log["Metric/fell"]))
+        rows.append((sigma, log["Metric/completed"], log["Metric/goal"], log["Metric/fell"], ret))
         if sigma == sigmas[0]:
             u = torch.stack(commands).abs()  # (T, N, 18)
             print(f"the pusher's normalized commands (sigma {sigma}, {envs} envs x 300 steps)")
@@ -91,14 +92,15 @@ def replay(envs: int, sigmas: list[float], seed: int, squash: bool) -> None:
             print(f"push_expert_kp_at_upper_bound = {(u[..., 6:12] >= 0.99).double().mean():.3f}")
     how = "tanh-squashed (the original's)" if squash else "clipped (this project's)"
     print(f"\nthe pusher with Gaussian noise on its normalized commands, {how}, {envs} episodes")
-    print(f"{'sigma':>6} {'completed':>10} {'std':>6} {'goal':>6} {'fell':>6}")
-    for sigma, completed, goal, fell in rows:
+    print(f"{'sigma':>6} {'completed':>10} {'std':>6} {'goal':>6} {'fell':>6} {'return':>7}")
+    for sigma, completed, goal, fell, ret in rows:
         print(f"{sigma:6.2f} {completed.mean():10.3f} {completed.std():6.3f} {goal.mean():6.3f}"
-              f" {fell.mean():6.3f}")  # fmt: skip
+              f" {fell.mean():6.3f} {ret.mean():7.1f}")  # fmt: skip
     tag = "_tanh" if squash else ""
-    for sigma, completed, _, fell in rows:
+    for sigma, completed, _, fell, ret in rows:
         print(f"push_expert{tag}_completed_sigma_{sigma:g} = {completed.mean():.3f}")
         print(f"push_expert{tag}_fell_sigma_{sigma:g} = {fell.mean():.3f}")
+        print(f"push_expert{tag}_return_sigma_{sigma:g} = {ret.mean():.1f}")
 
 
 # -- curves -------------------------------------------------------------------------------------
