@@ -136,8 +136,9 @@ def first_crossing(steps: np.ndarray, values: np.ndarray, level: float, higher: 
     return float(s0 + (s1 - s0) * (level - v0) / (v1 - v0))
 
 
-def steps_to_fraction(steps: np.ndarray, values: np.ndarray, higher: bool,
-                      fraction: float = FRACTION) -> float:  # fmt: skip
+def steps_to_fraction(
+    steps: np.ndarray, values: np.ndarray, higher: bool, fraction: float = FRACTION
+) -> float:
     """The env steps where the curve first covers `fraction` of its improvement from its first
     value to its last (nan if it has fewer than two points or got worse)."""
     if len(values) < 2:
@@ -165,16 +166,16 @@ def train_budgets(args: argparse.Namespace, recipe: str, seed: int, runs: Path) 
     from oscar.rl.runs import latest_checkpoint, read_records
 
     key, higher, _ = headline_metric(args.task)
-    cfg = run_config("quick", args.task, controller=args.controller, seed=seed,
-                     logger="none")  # fmt: skip
+    cfg = run_config("quick", args.task, controller=args.controller, seed=seed, logger="none")
     cfg = apply_recipe(cfg, get_recipe(recipe))
     if args.num_envs is not None:
         cfg = dataclasses.replace(cfg, num_envs=args.num_envs)
     per_iteration = cfg.num_envs * cfg.ppo.num_steps_per_env
     run_dir = runs / f"{recipe}_seed{seed}"
     # no checkpoint between budgets: the last iteration of each is saved
-    cfg = dataclasses.replace(cfg, run_dir=str(run_dir),
-                              ppo=dataclasses.replace(cfg.ppo, save_interval=10**9))  # fmt: skip
+    cfg = dataclasses.replace(
+        cfg, run_dir=str(run_dir), ppo=dataclasses.replace(cfg.ppo, save_interval=10**9)
+    )
     load_before = os.getloadavg()
     started = time.perf_counter()
     budgets = []
@@ -186,27 +187,40 @@ def train_budgets(args: argparse.Namespace, recipe: str, seed: int, runs: Path) 
                 train(dataclasses.replace(cfg, iterations=iterations))
             else:
                 resume_run(run_dir, iterations)
-            summary = evaluate(run_dir, "train", episodes=args.episodes,
-                               num_envs=min(args.episodes, args.eval_envs),
-                               checkpoint=latest_checkpoint(run_dir),
-                               eval_file=run_dir / f"eval_{iterations}.json",
-                               seed=args.eval_seed)  # fmt: skip
+            summary = evaluate(
+                run_dir,
+                "train",
+                episodes=args.episodes,
+                num_envs=min(args.episodes, args.eval_envs),
+                checkpoint=latest_checkpoint(run_dir),
+                eval_file=run_dir / f"eval_{iterations}.json",
+                seed=args.eval_seed,
+            )
             records = read_records(run_dir, iterations)
-            budgets.append({
-                "budget": budget, "iterations": iterations,
-                "env_steps": iterations * per_iteration,
-                "minutes": sum(r["collect_s"] + r["learn_s"] for r in records) / 60,
-                "mean": summary[key]["mean"], "std": summary[key]["std"],
-                "episodes": summary["per_episode"]["metrics"][key],
-            })  # fmt: skip
+            budgets.append(
+                {
+                    "budget": budget,
+                    "iterations": iterations,
+                    "env_steps": iterations * per_iteration,
+                    "minutes": sum(r["collect_s"] + r["learn_s"] for r in records) / 60,
+                    "mean": summary[key]["mean"],
+                    "std": summary[key]["std"],
+                    "episodes": summary["per_episode"]["metrics"][key],
+                }
+            )
     wall = time.perf_counter() - started
     records = read_records(run_dir, budgets[-1]["iterations"])
     minutes = np.cumsum([r["collect_s"] + r["learn_s"] for r in records]) / 60
-    logged = [(r["env_steps"], m, r[f"Metric/{key}"])
-              for r, m in zip(records, minutes, strict=True) if f"Metric/{key}" in r]  # fmt: skip
+    logged = [
+        (r["env_steps"], m, r[f"Metric/{key}"])
+        for r, m in zip(records, minutes, strict=True)
+        if f"Metric/{key}" in r
+    ]
     # the iterations in which an episode ended (none in a run shorter than an episode)
-    log_steps, log_minutes, log_values = (np.array(c, dtype=float).reshape(-1) for c in
-                                          (zip(*logged, strict=True) if logged else ([], [], [])))  # fmt: skip
+    log_steps, log_minutes, log_values = (
+        np.array(c, dtype=float).reshape(-1)
+        for c in (zip(*logged, strict=True) if logged else ([], [], []))
+    )
     log_smooth = (
         smoothed(log_steps, log_values, SMOOTHING * log_steps[-1]) if logged else log_values
     )
@@ -217,18 +231,26 @@ def train_budgets(args: argparse.Namespace, recipe: str, seed: int, runs: Path) 
     all_steps = np.array([0.0] + [r["env_steps"] for r in records], dtype=float)
     all_minutes = np.concatenate([[0.0], minutes])
     return {
-        "recipe": recipe, "seed": seed, "num_envs": cfg.num_envs, "ppo": dataclasses.asdict(cfg.ppo),
+        "recipe": recipe,
+        "seed": seed,
+        "num_envs": cfg.num_envs,
+        "ppo": dataclasses.asdict(cfg.ppo),
         "budgets": budgets,
-        "log": {"env_steps": log_steps.tolist(), "minutes": log_minutes.tolist(),
-                "value": log_values.tolist(), "smoothed": log_smooth.tolist()},
+        "log": {
+            "env_steps": log_steps.tolist(),
+            "minutes": log_minutes.tolist(),
+            "value": log_values.tolist(),
+            "smoothed": log_smooth.tolist(),
+        },
         "steps_to_threshold": to_threshold,
         "minutes_to_threshold": interpolate(to_threshold, all_steps, all_minutes),
         "steps_to_90pct": steps_to_fraction(log_steps, log_smooth, higher),
         "steps_to_90pct_budgets": steps_to_fraction(b_steps, b_values, higher),
-        "minutes": float(b_minutes[-1]), "wall_minutes": wall / 60,
+        "minutes": float(b_minutes[-1]),
+        "wall_minutes": wall / 60,
         "env_steps_per_s": float(b_steps[-1] / (60 * b_minutes[-1])),
         "load_average": {"before": list(load_before), "after": list(os.getloadavg())},
-    }  # fmt: skip
+    }
 
 
 # -- what is printed ------------------------------------------------------------------------------
@@ -252,10 +274,13 @@ def steps_label(steps: float) -> str:
 def table(runs: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
     """The table per recipe and budget (means over seeds), then a line per recipe."""
     key, _, label = headline_metric(args.task)
-    lines = [f"{args.task} / {args.controller}, train distribution: {label} of the deterministic "
-             f"policy on {args.episodes} episodes (mean +- std over seeds {args.seeds})", "",
-             f"{'recipe':>12} {'budget':>7} {'env steps':>10} {key:>22} {'episodes sd':>11} "
-             f"{'minutes':>8}"]  # fmt: skip
+    lines = [
+        f"{args.task} / {args.controller}, train distribution: {label} of the deterministic "
+        f"policy on {args.episodes} episodes (mean +- std over seeds {args.seeds})",
+        "",
+        f"{'recipe':>12} {'budget':>7} {'env steps':>10} {key:>22} {'episodes sd':>11} "
+        f"{'minutes':>8}",
+    ]
     for recipe in args.recipes:
         mine = [r for r in runs if r["recipe"] == recipe]
         for i, budget in enumerate(args.budgets):
@@ -263,16 +288,23 @@ def table(runs: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
             steps = mine[0]["budgets"][i]["env_steps"]
             minutes = np.mean([r["budgets"][i]["minutes"] for r in mine])
             spread = np.mean([r["budgets"][i]["std"] for r in mine])
-            lines.append(f"{recipe:>12} {steps_label(budget):>7} {steps:>10d} "
-                         f"{f'{m:.3g} +- {s:.2g}':>22} {spread:>11.3g} {minutes:>8.2f}")  # fmt: skip
-    lines += ["", f"{'recipe':>12} {'envs x steps':>12} {'epochs x mb':>11} "
-              f"{'to ' + f'{args.threshold:g}':>10} {'min to it':>9} {'90% (log)':>10} "
-              f"{'90% (evals)':>11} {'steps/s':>8} {'load':>9}"]  # fmt: skip
+            lines.append(
+                f"{recipe:>12} {steps_label(budget):>7} {steps:>10d} "
+                f"{f'{m:.3g} +- {s:.2g}':>22} {spread:>11.3g} {minutes:>8.2f}"
+            )
+    lines += [
+        "",
+        f"{'recipe':>12} {'envs x steps':>12} {'epochs x mb':>11} "
+        f"{'to ' + f'{args.threshold:g}':>10} {'min to it':>9} {'90% (log)':>10} "
+        f"{'90% (evals)':>11} {'steps/s':>8} {'load':>9}",
+    ]
     for recipe in args.recipes:
         mine = [r for r in runs if r["recipe"] == recipe]
         p = mine[0]["ppo"]
-        load = np.mean([r["load_average"]["before"][0] for r in mine] +
-                       [r["load_average"]["after"][0] for r in mine])  # fmt: skip
+        load = np.mean(
+            [r["load_average"]["before"][0] for r in mine]
+            + [r["load_average"]["after"][0] for r in mine]
+        )
         envs = f"{mine[0]['num_envs']} x {p['num_steps_per_env']}"
         reuse = f"{p['num_learning_epochs']} x {p['num_mini_batches']}"
         lines.append(
@@ -287,9 +319,11 @@ def table(runs: list[dict[str, Any]], args: argparse.Namespace) -> list[str]:
         "(episodes sd: the std over a run's evaluation episodes, mean over seeds; "
         "minutes: the run's iterations' time to the budget)"
     )
-    lines.append("(to threshold: env steps from the evaluations, nan if no budget met it; "
-                 "90 %: env steps to 90 % of the improvement; load: the 1-min load average "
-                 "before and after the runs)")  # fmt: skip
+    lines.append(
+        "(to threshold: env steps from the evaluations, nan if no budget met it; "
+        "90 %: env steps to 90 % of the improvement; load: the 1-min load average "
+        "before and after the runs)"
+    )
     return lines
 
 
@@ -320,19 +354,31 @@ def headlines(runs: list[dict[str, Any]], args: argparse.Namespace) -> dict[str,
         ours = mine[0]
         missing = [r["recipe"] for r in (ours, base) if math.isnan(r["minutes_to_threshold"])]
         if missing:
-            out[key] = (math.nan, f"{' and '.join(missing)} did not reach {args.threshold:g} "
-                        f"({headline_metric(args.task)[0]}) "
-                        f"within {steps_label(args.budgets[-1])} env steps (seed {ours['seed']})")  # fmt: skip
+            out[key] = (
+                math.nan,
+                f"{' and '.join(missing)} did not reach {args.threshold:g} "
+                f"({headline_metric(args.task)[0]}) "
+                f"within {steps_label(args.budgets[-1])} env steps (seed {ours['seed']})",
+            )
         else:
             out[key] = (ours["minutes_to_threshold"] / base["minutes_to_threshold"], "")
     value = _nanmean([r["steps_to_90pct"] for r in mine])
-    worse = [f"seed {r['seed']}: {r['log']['smoothed'][0]:.3g} -> {r['log']['smoothed'][-1]:.3g}"
-             for r in mine if math.isnan(r["steps_to_90pct"]) and len(r["log"]["smoothed"]) > 1]  # fmt: skip
-    late = [r["seed"] for r in mine if r["log"]["env_steps"]
-            and r["steps_to_90pct"] > (1 - SMOOTHING) * r["log"]["env_steps"][-1]]  # fmt: skip
+    worse = [
+        f"seed {r['seed']}: {r['log']['smoothed'][0]:.3g} -> {r['log']['smoothed'][-1]:.3g}"
+        for r in mine
+        if math.isnan(r["steps_to_90pct"]) and len(r["log"]["smoothed"]) > 1
+    ]
+    late = [
+        r["seed"]
+        for r in mine
+        if r["log"]["env_steps"]
+        and r["steps_to_90pct"] > (1 - SMOOTHING) * r["log"]["env_steps"][-1]
+    ]
     if late:
-        why = (f"a lower bound: 90 % of the improvement so far comes in the run's last "
-               f"{SMOOTHING:.0%} of env steps (seeds {late}), the curve still improving at its end")  # fmt: skip
+        why = (
+            f"a lower bound: 90 % of the improvement so far comes in the run's last "
+            f"{SMOOTHING:.0%} of env steps (seeds {late}), the curve still improving at its end"
+        )
     elif worse:
         why = f"the training log's smoothed curve ended no better than it started ({'; '.join(worse)})"
     elif math.isnan(value):
@@ -354,18 +400,31 @@ def figure(runs: list[dict[str, Any]], args: argparse.Namespace, path: Path) -> 
 
     _, higher, label = headline_metric(args.task)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for color, recipe in zip(plt.rcParams["axes.prop_cycle"].by_key()["color"], args.recipes,
-                             strict=False):  # fmt: skip
+    for color, recipe in zip(
+        plt.rcParams["axes.prop_cycle"].by_key()["color"], args.recipes, strict=False
+    ):
         mine = [r for r in runs if r["recipe"] == recipe]
         for ax, x in zip(axes, ("env_steps", "minutes"), strict=True):
             scale = 1e6 if x == "env_steps" else 1.0
             for r in mine:
-                ax.plot(np.array(r["log"][x]) / scale, r["log"]["smoothed"], color=color,
-                        lw=0.8, alpha=0.5)  # fmt: skip
+                ax.plot(
+                    np.array(r["log"][x]) / scale,
+                    r["log"]["smoothed"],
+                    color=color,
+                    lw=0.8,
+                    alpha=0.5,
+                )
             xs = np.mean([[b[x] for b in r["budgets"]] for r in mine], axis=0) / scale
             values = np.array([[b["mean"] for b in r["budgets"]] for r in mine])
-            ax.errorbar(xs, values.mean(0), yerr=values.std(0), color=color, marker="o",
-                        capsize=3, label=f"{recipe} (evaluations)")  # fmt: skip
+            ax.errorbar(
+                xs,
+                values.mean(0),
+                yerr=values.std(0),
+                color=color,
+                marker="o",
+                capsize=3,
+                label=f"{recipe} (evaluations)",
+            )
     for ax, xlabel in zip(axes, ("env steps (M)", "minutes (iterations' time)"), strict=True):
         ax.axhline(args.threshold, color="gray", ls="--", lw=0.8)
         ax.set_xlabel(xlabel)
@@ -373,8 +432,10 @@ def figure(runs: list[dict[str, Any]], args: argparse.Namespace, path: Path) -> 
         ax.set_yscale("linear" if higher else "log")  # an error spans decades
         ax.grid(alpha=0.3, which="both")
     axes[0].legend()
-    fig.suptitle(f"{args.task} / {args.controller}: deterministic evaluations (markers) and the "
-                 f"training log, smoothed (thin)")  # fmt: skip
+    fig.suptitle(
+        f"{args.task} / {args.controller}: deterministic evaluations (markers) and the "
+        f"training log, smoothed (thin)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -415,9 +476,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, default=16, help="evaluation episodes per budget")
     p.add_argument("--eval-envs", type=int, default=16, help="envs of an evaluation")
     p.add_argument("--eval-seed", type=int, default=0, help="env seed of every evaluation")
-    p.add_argument("--threshold", type=float, default=None,
-                   help="the metric's threshold (default: the task's: trace 10 mm, pour 0.5, "
-                        "push 0.3)")  # fmt: skip
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="the metric's threshold (default: the task's: trace 10 mm, pour 0.5, push 0.3)",
+    )
     p.add_argument("--baseline", default="quick", help="recipe the minutes are compared with")
     p.add_argument("--headline", default=None, help="recipe of the headline figures (the last)")
     p.add_argument("--out", type=Path, default=Path("outputs/sample-efficiency"))
@@ -428,10 +492,16 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         help="where the runs' directories go (a temporary directory if not given)",
     )
     args = p.parse_args(argv)
-    quick = {"recipes": ["quick", "playground"], "seeds": [1],
-             "budgets": [100_000, 200_000, 300_000]}  # fmt: skip
-    default = {"recipes": ["quick", "playground"], "seeds": [1, 2, 3],
-               "budgets": [250_000, 500_000, 1_000_000]}  # fmt: skip
+    quick = {
+        "recipes": ["quick", "playground"],
+        "seeds": [1],
+        "budgets": [100_000, 200_000, 300_000],
+    }
+    default = {
+        "recipes": ["quick", "playground"],
+        "seeds": [1, 2, 3],
+        "budgets": [250_000, 500_000, 1_000_000],
+    }
     for name, value in (quick if args.quick else default).items():
         if getattr(args, name) is None:
             setattr(args, name, value)
@@ -463,16 +533,22 @@ def machine() -> dict[str, Any]:
     import torch
 
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                check=True).stdout.strip()  # fmt: skip
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = None
     cpu = platform.processor() or platform.machine()
     with contextlib.suppress(OSError):
         model = [ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if "model name" in ln]
         cpu = model[0].split(":", 1)[1].strip() if model else cpu
-    return {"cpu": cpu, "cores": os.cpu_count(), "torch": torch.__version__, "commit": commit,
-            "python": platform.python_version()}  # fmt: skip
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "commit": commit,
+        "python": platform.python_version(),
+    }
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -484,13 +560,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     try:
         for recipe in args.recipes:
             for seed in args.seeds:
-                print(f"training {recipe} seed {seed} to {steps_label(args.budgets[-1])} env "
-                      f"steps ...", flush=True)  # fmt: skip
+                print(
+                    f"training {recipe} seed {seed} to {steps_label(args.budgets[-1])} env "
+                    f"steps ...",
+                    flush=True,
+                )
                 runs.append(train_budgets(args, recipe, seed, runs_dir))
                 r = runs[-1]
-                print(f"  {r['minutes']:.2f} min in its iterations, {r['wall_minutes']:.2f} min "
-                      f"with builds and evaluations; load {r['load_average']['after'][0]:.2f}",
-                      flush=True)  # fmt: skip
+                print(
+                    f"  {r['minutes']:.2f} min in its iterations, {r['wall_minutes']:.2f} min "
+                    f"with builds and evaluations; load {r['load_average']['after'][0]:.2f}",
+                    flush=True,
+                )
     finally:
         if args.runs is None:
             shutil.rmtree(runs_dir, ignore_errors=True)
@@ -506,10 +587,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]) if argv is None else argv,
         "arguments": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-        "started": started, "machine": machine(), "runs": runs,
+        "started": started,
+        "machine": machine(),
+        "runs": runs,
         "headlines": {k: v for k, (v, _) in heads.items()},
         "headline_notes": {k: why for k, (_, why) in heads.items() if why},
-    }  # fmt: skip
+    }
     (args.out / "sample_efficiency.json").write_text(json.dumps(result, indent=1) + "\n")
     figure(runs, args, args.out / "sample_efficiency.png")
     print(f"\nwrote {args.out / 'sample_efficiency.json'} and {args.out / 'sample_efficiency.png'}")

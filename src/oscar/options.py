@@ -14,7 +14,7 @@ import dataclasses
 import inspect
 import typing
 from collections.abc import Iterable
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import tyro
 
@@ -25,9 +25,13 @@ def field_docstrings(cls: type) -> dict[str, str]:
     body = ast.parse(inspect.cleandoc("\n" + inspect.getsource(cls))).body[0].body
     docs = {}
     for node, after in zip(body, body[1:], strict=False):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
-                and isinstance(after.value.value, str)):  # fmt: skip
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
             docs[node.target.id] = inspect.cleandoc(after.value.value)
     return docs
 
@@ -40,20 +44,28 @@ def optional_options(cls: type, name: str, exclude: Iterable[str] = (), hint: st
     docs = field_docstrings(cls)
     skip = set(exclude)
     fields = [
-        (f.name,
-         Annotated[Optional[hints[f.name]],  # noqa: UP045 (a runtime type, for tyro)
-                   tyro.conf.arg(help=docs.get(f.name, ""), help_behavior_hint=hint or None)],
-         dataclasses.field(default=None))
-        for f in dataclasses.fields(cls) if f.name not in skip
-    ]  # fmt: skip
+        (
+            f.name,
+            Annotated[
+                hints[f.name] | None,
+                tyro.conf.arg(help=docs.get(f.name, ""), help_behavior_hint=hint or None),
+            ],
+            dataclasses.field(default=None),
+        )
+        for f in dataclasses.fields(cls)
+        if f.name not in skip
+    ]
     doc = f"The fields of `{cls.__name__}` a command line gives (None: not given)."
     return dataclasses.make_dataclass(name, fields, namespace={"__doc__": doc})
 
 
 def given_values(options: Any) -> dict[str, Any]:
     """The fields of an `optional_options` instance that were given (not None), by name."""
-    return {f.name: getattr(options, f.name) for f in dataclasses.fields(options)
-            if getattr(options, f.name) is not None}  # fmt: skip
+    return {
+        f.name: getattr(options, f.name)
+        for f in dataclasses.fields(options)
+        if getattr(options, f.name) is not None
+    }
 
 
 __all__ = ["field_docstrings", "given_values", "optional_options"]

@@ -54,9 +54,28 @@ def test_the_centred_mean_keeps_a_line_inside_and_averages_noise(bench):
 def test_a_tiny_run_reports_the_evaluations_of_its_budgets(bench, tmp_path, capsys):
     from oscar.rl.evaluate import evaluate
 
-    bench.main(["--recipes", "quick", "playground", "--seeds", "1", "--budgets", "128",
-                         "256", "--num-envs", "4", "--episodes", "2", "--eval-envs", "2",
-                         "--out", str(tmp_path / "out"), "--runs", str(tmp_path / "runs")])  # fmt: skip
+    bench.main(
+        [
+            "--recipes",
+            "quick",
+            "playground",
+            "--seeds",
+            "1",
+            "--budgets",
+            "128",
+            "256",
+            "--num-envs",
+            "4",
+            "--episodes",
+            "2",
+            "--eval-envs",
+            "2",
+            "--out",
+            str(tmp_path / "out"),
+            "--runs",
+            str(tmp_path / "runs"),
+        ]
+    )
     out = capsys.readouterr().out
     assert "trace_osc_train_mm_at_500k = nan" in out and "# trace_osc_train_mm_at_500k: not" in out
     assert "trace_osc_steps_to_90pct = " in out
@@ -67,10 +86,19 @@ def test_a_tiny_run_reports_the_evaluations_of_its_budgets(bench, tmp_path, caps
     assert [b["iterations"] for b in play["budgets"]] == [2, 4]  # 4 envs x 16 steps
     assert play["ppo"]["num_learning_epochs"] == 8 and quick["ppo"]["num_learning_epochs"] == 4
     run = tmp_path / "runs" / "playground_seed1"
-    again = evaluate(run, "train", episodes=2, num_envs=2, checkpoint=run / "model_3.pt", seed=0,
-                     eval_file=tmp_path / "again.json")  # fmt: skip
+    again = evaluate(
+        run,
+        "train",
+        episodes=2,
+        num_envs=2,
+        checkpoint=run / "model_3.pt",
+        seed=0,
+        eval_file=tmp_path / "again.json",
+    )
     assert play["budgets"][-1]["episodes"] == again["per_episode"]["metrics"]["tracking_error_mm"]
     assert play["budgets"][-1]["mean"] == again["tracking_error_mm"]["mean"]
-    assert saved["headlines"].keys() == {"trace_osc_train_mm_at_500k",
-                                         "trace_osc_minutes_to_10mm_vs_quick",
-                                         "trace_osc_steps_to_90pct"}  # fmt: skip
+    assert saved["headlines"].keys() == {
+        "trace_osc_train_mm_at_500k",
+        "trace_osc_minutes_to_10mm_vs_quick",
+        "trace_osc_steps_to_90pct",
+    }

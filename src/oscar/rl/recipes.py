@@ -54,8 +54,14 @@ def quick_recipe() -> Recipe:
     return Recipe(num_envs=cfg.num_envs, ppo=cfg.ppo)
 
 
-PLAYGROUND = {"num_steps_per_env": 16, "num_learning_epochs": 8, "num_mini_batches": 8,
-              "learning_rate": 5e-4, "entropy_coef": 5e-3, "gamma": 0.97}  # fmt: skip
+PLAYGROUND = {
+    "num_steps_per_env": 16,
+    "num_learning_epochs": 8,
+    "num_mini_batches": 8,
+    "learning_rate": 5e-4,
+    "entropy_coef": 5e-3,
+    "gamma": 0.97,
+}
 """The PPO fields the `playground` recipe changes from the original's (`PPOConfig`'s defaults):
 MuJoCo Playground's PandaPickCubeCartesian reuse of each sample (8 epochs x 8 minibatches), its
 learning rate and discount, a shorter rollout (its unroll is 10) and an entropy bonus a little
@@ -108,8 +114,10 @@ def _is_number(v: Any) -> bool:
 
 
 def _integer(least: int) -> Valid:
-    return Valid(f"an integer >= {least}",
-                 lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= least)  # fmt: skip
+    return Valid(
+        f"an integer >= {least}",
+        lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= least,
+    )
 
 
 def _number(low: float, high: float | None = None, low_open: bool = False) -> Valid:
@@ -117,8 +125,12 @@ def _number(low: float, high: float | None = None, low_open: bool = False) -> Va
     text = f"a number {'>' if low_open else '>='} {low:g}" + (
         "" if high is None else f" and <= {high:g}"
     )
-    return Valid(text, lambda v: _is_number(v) and (v > low if low_open else v >= low)
-                 and (high is None or v <= high))  # fmt: skip
+    return Valid(
+        text,
+        lambda v: (
+            _is_number(v) and (v > low if low_open else v >= low) and (high is None or v <= high)
+        ),
+    )
 
 
 def _choice(choices: tuple[Any, ...]) -> Valid:
@@ -128,13 +140,16 @@ def _choice(choices: tuple[Any, ...]) -> Valid:
 
 
 def _layers() -> Valid:
-    return Valid("one or more layer widths, each an integer >= 1",
-                 lambda v: isinstance(v, tuple | list) and len(v) > 0
-                 and all(_integer(1).test(w) for w in v))  # fmt: skip
+    return Valid(
+        "one or more layer widths, each an integer >= 1",
+        lambda v: (
+            isinstance(v, tuple | list) and len(v) > 0 and all(_integer(1).test(w) for w in v)
+        ),
+    )
 
 
 def _activation() -> Valid:
-    """A name rsl_rl's `resolve_nn_activation` knows (its error lists them)."""
+    """A name rsl_rl's `resolve_nn_activation` resolves (the description lists rsl_rl 5.5's)."""
     from rsl_rl.utils import resolve_nn_activation
 
     def known(v: Any) -> bool:
@@ -144,8 +159,11 @@ def _activation() -> Valid:
             return False
         return isinstance(v, str)
 
-    return Valid("an activation rsl_rl knows (elu, selu, relu, crelu, lrelu, tanh, sigmoid, "
-                 "softplus, gelu, swish, mish, identity)", known)  # fmt: skip
+    return Valid(
+        "an activation rsl_rl knows (elu, selu, relu, crelu, lrelu, tanh, sigmoid, "
+        "softplus, gelu, swish, mish, identity)",
+        known,
+    )
 
 
 PPO_VALID: dict[str, Valid] = {
@@ -184,8 +202,9 @@ def check_ppo_value(field: str, value: Any) -> None:
         raise UserError(f"unknown PPO setting {field!r}; valid: {list(PPO_VALID)}")
     valid = PPO_VALID[field]
     if not valid.test(value):
-        raise UserError(f"ppo.{field} ({option_name(field)}) must be {valid.description}, "
-                        f"got {value!r}")  # fmt: skip
+        raise UserError(
+            f"ppo.{field} ({option_name(field)}) must be {valid.description}, got {value!r}"
+        )
 
 
 def check_ppo(ppo: PPOConfig, num_envs: int) -> None:
@@ -195,10 +214,12 @@ def check_ppo(ppo: PPOConfig, num_envs: int) -> None:
         check_ppo_value(f.name, getattr(ppo, f.name))
     samples = num_envs * ppo.num_steps_per_env
     if ppo.num_mini_batches > samples:
-        raise UserError(f"ppo.num_mini_batches ({option_name('num_mini_batches')}) must be at "
-                        f"most the rollout's {samples} samples (num_envs {num_envs} x "
-                        f"num_steps_per_env {ppo.num_steps_per_env}), got "
-                        f"{ppo.num_mini_batches}")  # fmt: skip
+        raise UserError(
+            f"ppo.num_mini_batches ({option_name('num_mini_batches')}) must be at "
+            f"most the rollout's {samples} samples (num_envs {num_envs} x "
+            f"num_steps_per_env {ppo.num_steps_per_env}), got "
+            f"{ppo.num_mini_batches}"
+        )
 
 
 __all__ = [
