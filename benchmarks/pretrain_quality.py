@@ -1,6 +1,6 @@
 """How well the DeLaN base learns in the demo's pretraining, and where it is accurate after.
 
-Runs the pretraining of `make demo` (`oscar.experiments.quick.pretrain_run_config` at
+Runs the pretraining of `make demo` (`oscar.demos.pipeline.pretrain_run_config` at
 `QuickConfig`'s size) and prints the base's errors against MuJoCo over its iterations, as the
 run logs them (`OscarRunner._model_errors`: the envs' states at the end of each iteration's
 rollout, the pretraining arm's own M and g):
@@ -60,8 +60,8 @@ import mujoco
 import numpy as np
 import torch
 
+from oscar.demos.pipeline import QuickConfig, pretrain_run_config
 from oscar.dynamics.model import DynamicsModel, model_variant
-from oscar.experiments.quick import QuickConfig, pretrain_run_config
 from oscar.rl.config import quick_pretrain_dynamics
 from oscar.rl.phases import PRETRAIN_TASK, pretrained_base, run_config
 from oscar.rl.runner import train

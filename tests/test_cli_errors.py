@@ -114,8 +114,8 @@ def test_a_user_error_is_one_line_found_before_any_work_and_writes_nothing(
         raise AssertionError("work started before the error was found")
 
     for target in ("oscar.rl.runner.build_run", "oscar.rl.evaluate.build_run",
-                   "oscar.cli.run_hold_pose", "oscar.experiments.quick.run_quick",
-                   "oscar.experiments.grid.run_grid"):  # fmt: skip
+                   "oscar.cli.run_hold_pose", "oscar.demos.pipeline.run_quick",
+                   "oscar.experiments.scheduler.run.run_grid"):  # fmt: skip
         monkeypatch.setattr(target, work)
     argv, expected = CASES[case]
     before = snapshot(where["tmp"])

@@ -5,7 +5,8 @@ oscar train --task trace --controller oscar --pretrained RUN
 oscar finetune RUN --distribution finetune --num-envs 4
 oscar eval RUN --distribution zero_shot --episodes 40 [--video out.mp4]
 oscar release RUN --out models/NAME [--command "..."]   weights, config and versions of a run
-oscar demo                                              simulator and tracing demos
+oscar demo                                              the simulator demos (make sim-demo)
+oscar quick                                             the procedure at a small size (make demo)
 oscar experiment list|run|status|report                 grids of the above (oscar.experiments)
 
 Every training command (pretrain, train, finetune) and eval takes `--backend cpu|warp` and
@@ -44,11 +45,11 @@ from typing import Any, Literal
 
 import tyro
 
-from oscar.demos.hold_pose import HoldPoseDemoConfig, run_hold_pose
-from oscar.demos.trace import TraceDemoConfig, run_trace_demo
+from oscar.demos.pipeline import QuickConfig
+from oscar.demos.simulator.hold_pose import HoldPoseDemoConfig, run_hold_pose
+from oscar.demos.simulator.trace import TraceDemoConfig, run_trace_demo
 from oscar.errors import UserError
 from oscar.experiments.command import ExperimentArgs
-from oscar.experiments.quick import QuickConfig
 from oscar.options import optional_options
 from oscar.rl.config import PPOConfig
 
@@ -351,7 +352,7 @@ def release(args: ReleaseArgs) -> None:
 
 
 def quick(cfg) -> None:
-    from oscar.experiments.quick import run_quick
+    from oscar.demos.pipeline import run_quick
     from oscar.files import check_dir_path
 
     check_dir_path(cfg.out, "--out")

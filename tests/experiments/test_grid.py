@@ -19,17 +19,13 @@ from pathlib import Path
 
 import pytest
 
-from oscar.experiments.grid import (
-    GridDir,
-    RunOptions,
-    expand,
-    has_checkpoint,
-    prepare,
-    run_grid,
-    select,
-)
+from oscar.experiments.analysis.report import write_report
+from oscar.experiments.scheduler.cells import expand, select
+from oscar.experiments.scheduler.griddir import GridDir, has_checkpoint, prepare
+from oscar.experiments.scheduler.options import RunOptions
+from oscar.experiments.scheduler.run import run_grid
+from oscar.experiments.scheduler.status import cell_statuses, status_text
 from oscar.experiments.specs import get_spec
-from oscar.experiments.status import cell_statuses, status_text
 
 SMOKE = get_spec("smoke")
 ONLY = ("trace/osc_nominal/s1/accuracy-zero_shot",)
@@ -38,11 +34,11 @@ VOLATILE = ("timing", "versions", "command")  # wall times, dates and the --resu
 
 DRIVER = """
 import sys
-from oscar.experiments.grid import RunOptions, run_grid
+from oscar.experiments.scheduler.options import RunOptions
+from oscar.experiments.scheduler.run import run_grid
 from oscar.experiments.specs import get_spec
 if __name__ == "__main__":
-    run_grid(get_spec("smoke"), sys.argv[1], RunOptions(workers=2, only=tuple(sys.argv[2:]),
-                                                        report=False))
+    run_grid(get_spec("smoke"), sys.argv[1], RunOptions(workers=2, only=tuple(sys.argv[2:])))
 """
 
 
@@ -75,7 +71,7 @@ def results(out, cells) -> dict:
 @pytest.fixture(scope="module")
 def straight(tmp_path_factory):
     out = tmp_path_factory.mktemp("straight") / "grid"
-    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))
     assert sorted(outcome["done"]) == sorted(CELLS) and not outcome["failed"]
     return out
 
@@ -88,7 +84,7 @@ def test_straight_run_results_and_a_rerun_skips_everything(straight):
     assert [p["env_steps"] for p in train["curve"]] == [8 * 32 * i for i in (1, 2, 3)]
     acc = found["trace/osc_nominal/s1/accuracy-zero_shot"]["accuracy"]
     assert acc["controller"] == "osc_nominal" and acc["states"] == 20 and acc["H_rel_err"] > 0
-    outcome = run_grid(SMOKE, straight, RunOptions(workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, straight, RunOptions(workers=2, only=ONLY))
     assert outcome["done"] == [] and sorted(outcome["skipped"]) == sorted(CELLS)
     assert "2 done" in status_text(straight)
 
@@ -103,7 +99,7 @@ def test_a_cell_killed_mid_run_resumes_to_the_same_results(straight, tmp_path):
     run = out / "runs" / victim
     outcome = {}
     thread = threading.Thread(target=lambda: outcome.update(
-        run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))))  # fmt: skip
+        run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))))  # fmt: skip
     thread.start()
     killed = False
     while thread.is_alive() and not killed:
@@ -116,7 +112,7 @@ def test_a_cell_killed_mid_run_resumes_to_the_same_results(straight, tmp_path):
     assert killed, "the cell was not caught mid-run"
     assert outcome["failed"] == [victim] and outcome["blocked"] == [CELLS[-1]]
     assert "killed" in grid.state(victim)["error"] and grid.result(victim) is None
-    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))
     assert outcome["done"] == CELLS and not outcome["failed"]
     state = grid.state(victim)
     assert state["resumed"] is True and state["attempt"] == 2  # continued from model_0.pt
@@ -134,11 +130,11 @@ def test_committed_results_without_their_runs_make_again_the_run_a_new_cell_read
     shutil.copytree(straight, out, ignore=shutil.ignore_patterns("runs"))
     train, accuracy = CELLS
     GridDir(out).result_path(accuracy).unlink()
-    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))
     assert outcome["done"] == [train, accuracy] and not outcome["failed"]
     assert has_checkpoint(out / "runs" / train)
     assert results(out, CELLS) == results(straight, CELLS)
-    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))
     assert outcome["done"] == [] and sorted(outcome["skipped"]) == sorted(CELLS)
 
 
@@ -149,7 +145,12 @@ def test_a_failed_cell_is_reported_and_blocks_only_its_dependents(tmp_path):
     broken.mkdir(parents=True)
     (broken / "model_0.pt").write_bytes(b"not a checkpoint")  # the resume will fail on it
     only = ("trace/osc_nominal/s1/finetune-eval", "trace/osc_nominal/s2/train")
-    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=only, report=True))
+    written = []
+
+    def report(root):
+        written.append(write_report(root)[0])
+
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=only), on_finish=report)
     assert outcome["failed"] == ["trace/osc_nominal/s1/train"]
     assert sorted(outcome["blocked"]) == ["trace/osc_nominal/s1/finetune",
                                           "trace/osc_nominal/s1/finetune-eval"]  # fmt: skip
@@ -159,6 +160,7 @@ def test_a_failed_cell_is_reported_and_blocks_only_its_dependents(tmp_path):
     assert (out / state["log"]).is_file()
     text = status_text(out)
     assert "trace/osc_nominal/s1/train: " + state["error"] in text and state["log"] in text
+    assert written == [out.resolve() / "report.md"]  # the scheduler's callback, once at its end
     report = (out / "report.md").read_text()
     assert "## Failed cells" in report and "cells_failed = 1" in report
 
@@ -166,7 +168,7 @@ def test_a_failed_cell_is_reported_and_blocks_only_its_dependents(tmp_path):
 def test_ray_and_local_executors_give_the_same_results(straight, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "grid"
-    outcome = run_grid(SMOKE, out, RunOptions(executor="ray", workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, out, RunOptions(executor="ray", workers=2, only=ONLY))
     assert sorted(outcome["done"]) == sorted(CELLS) and not outcome["failed"]
     assert results(out, CELLS) == results(straight, CELLS)
     sessions = json.loads((out / "grid.json").read_text())["sessions"]
@@ -226,7 +228,8 @@ def test_backend_and_device_reach_the_run_cells_and_bad_ones_stop_before_writing
     """--backend / --device go to the pretrain and train cells' commands (finetunes and evals
     follow the run's config); an unknown backend is one line naming the valid ones, and no
     grid directory is made."""
-    from oscar.experiments.grid import command, placement_args
+    from oscar.experiments.scheduler.kinds import command
+    from oscar.experiments.scheduler.options import placement_args
 
     spec = get_spec("smoke")
     grid = GridDir(tmp_path / "g")
@@ -249,7 +252,8 @@ def test_backend_and_device_reach_the_run_cells_and_bad_ones_stop_before_writing
 def test_ray_cells_ask_for_gpus_the_cluster_must_have(tmp_path):
     """A cell asks Ray for a GPU with --device cuda (or --gpus-per-cell); a local Ray without
     GPUs is refused by name before any cell runs."""
-    from oscar.experiments.grid import GridError, gpus_per_cell
+    from oscar.experiments.scheduler.cells import GridError
+    from oscar.experiments.scheduler.options import gpus_per_cell
 
     assert gpus_per_cell(RunOptions()) == 0.0
     assert gpus_per_cell(RunOptions(device="cuda:1")) == 1.0

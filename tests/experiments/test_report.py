@@ -6,15 +6,15 @@ import math
 
 import pytest
 
-from oscar.experiments.grid import GridDir, expand, prepare
-from oscar.experiments.report import (
-    build_report,
+from oscar.experiments.analysis.report import build_report, write_report
+from oscar.experiments.analysis.stats import (
     delta_over_best,
     mean_curve,
     ratio_to_best,
     steps_to_fraction,
-    write_report,
 )
+from oscar.experiments.scheduler.cells import expand
+from oscar.experiments.scheduler.griddir import GridDir, prepare
 from oscar.experiments.specs import AccuracySpec, EvalSpec, ExperimentSpec, FinetuneSpec, Size
 from oscar.files import write_json
 
@@ -160,7 +160,7 @@ def test_report_of_a_grid_directory_that_is_not_one(tmp_path):
 def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
     """Two one-task grids side by side: each column from its grid, a controller one grid did
     not run shows "–", the best and Δ per column, and the headline ratio per task."""
-    from oscar.experiments.summary import summary
+    from oscar.experiments.analysis.summary import summary
 
     trace = prepare(_spec(name="t", tasks=("trace",), train={"trace": Size(4, 2)},
                           controllers=("osc", "oscar", "osc_nominal")), tmp_path / "t")  # fmt: skip
@@ -188,7 +188,8 @@ def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
 def test_return_table_ranks_controllers_where_the_task_metric_is_zero(tmp_path):
     """Push with nothing completed: the metric ties at 0, the returns (mean ± std over seeds,
     best in bold) still rank the controllers."""
-    from oscar.experiments.report import Results, return_table
+    from oscar.experiments.analysis.results import Results
+    from oscar.experiments.analysis.tables import return_table
 
     spec = _spec(name="r", tasks=("push",), train={"push": Size(4, 2)}, finetune=None,
                  controllers=("osc", "oscar"))  # fmt: skip

@@ -8,8 +8,12 @@ import os
 
 import pytest
 
-from oscar.experiments.grid import GridDir, GridError, RunOptions, expand, prepare, run_grid, select
-from oscar.experiments.reuse import normalized_command, reuse_cells
+from oscar.experiments.analysis.report import write_report
+from oscar.experiments.scheduler.cells import GridError, expand, select
+from oscar.experiments.scheduler.griddir import GridDir, prepare
+from oscar.experiments.scheduler.options import RunOptions
+from oscar.experiments.scheduler.reuse import normalized_command, reuse_cells
+from oscar.experiments.scheduler.run import run_grid
 from oscar.experiments.specs import Size, get_spec
 
 SMOKE = get_spec("smoke")
@@ -21,7 +25,7 @@ OTHER = dataclasses.replace(SMOKE, name="smoke-other", description="another spec
 @pytest.fixture(scope="module")
 def source(tmp_path_factory):
     out = tmp_path_factory.mktemp("source") / "grid"
-    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY, report=False))
+    outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))
     assert sorted(outcome["done"]) == sorted([TRAIN, ACCURACY])
     return out
 
@@ -40,8 +44,8 @@ def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_resul
     source, tmp_path
 ):
     out = tmp_path / "other"
-    outcome = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, report=True,
-                                              reuse=(str(source),)))  # fmt: skip
+    outcome = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, reuse=(str(source),)),
+                       on_finish=write_report)  # fmt: skip
     assert outcome["done"] == [] and sorted(outcome["reused"]) == sorted([TRAIN, ACCURACY])
     mine, theirs = GridDir(out), GridDir(source)
     for cid in (TRAIN, ACCURACY):
@@ -53,7 +57,7 @@ def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_resul
     assert (mine.cell_dir(ACCURACY) / "accuracy.json").is_file()
     assert "cells copied from other grids" in (out / "report.md").read_text()
     # a rerun finds them done: nothing runs, nothing is copied again
-    again = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, report=False,
+    again = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY,
                                             reuse=(str(source),)))  # fmt: skip
     assert again["done"] == [] and sorted(again["skipped"]) == sorted([TRAIN, ACCURACY])
 

@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from oscar.experiments.grid import GridDir, command, expand, select
+from oscar.experiments.scheduler.cells import expand, select
+from oscar.experiments.scheduler.griddir import GridDir
+from oscar.experiments.scheduler.kinds import command
 from oscar.experiments.specs import (
     ABLATIONS,
     PAPER_CONTROLLERS,
@@ -51,7 +53,7 @@ def test_unknown_names_and_fields_are_one_line_naming_the_valid_choices(tmp_path
         spec_from_dict({**data, "seed": 3})
     with pytest.raises(
         SpecError,
-        match=r"unknown field eval.episode; valid: \['distributions', 'episodes', 'num_envs'\]",
+        match=r"unknown field spec.eval.episode; valid: \['distributions', 'episodes', 'num_envs'\]",
     ):
         spec_from_dict({**data, "eval": {"episode": 3}})
     with pytest.raises(SpecError, match="unknown task 'stack'"):
@@ -174,3 +176,35 @@ def test_the_command_line_says_one_line_and_writes_nothing(tmp_path, capsys, pro
     err = capsys.readouterr().err.strip()
     assert err.startswith("oscar: error: " + expected) and "\n" not in err
     assert not out.exists()
+
+
+def test_every_kind_of_cell_is_in_the_kinds_table():
+    """The kinds a cell may have (`Kind`) are the table's, and the cells of the registered specs
+    use every one of them."""
+    import typing
+
+    from oscar.experiments.scheduler.cells import Cell, Kind
+    from oscar.experiments.scheduler.kinds import KINDS, owns_run
+
+    assert set(typing.get_args(Kind)) == set(KINDS)
+    used = {c.kind for name in spec_names() for c in expand(get_spec(name))}
+    assert used == set(KINDS)
+    runs = {k for k in KINDS if owns_run(Cell("x", k, 1))}
+    assert runs == {"pretrain", "train", "finetune"}
+
+
+@pytest.mark.parametrize("name", [n for n, v in VARIANTS.items() if v.model_variant is not None])
+def test_a_variants_train_flags_give_its_model_variant(name):
+    """Parsed by `oscar train` as a user's command line is, a variant's flags give the run the
+    switches of its model variant (`MODEL_VARIANTS`, the one table of them)."""
+    import tyro
+
+    from oscar.cli import TrainArgs
+    from oscar.dynamics.model import MODEL_VARIANTS
+
+    v = VARIANTS[name]
+    args = tyro.cli(TrainArgs, args=["--controller", v.controller, *v.train_args()])
+    want = MODEL_VARIANTS[v.model_variant]
+    assert args.residual == want.residual and args.freeze_base == want.freeze_base
+    if want.residual != "none":  # the latent feeds the residual alone
+        assert args.extrinsics == want.extrinsics

@@ -88,7 +88,7 @@ def test_two_iterations_on_warp_through_the_command_then_eval_on_cpu(tmp_path):
 def test_oscar_quick_places_its_pretraining_and_training_runs(monkeypatch, tmp_path):
     """`oscar quick --backend warp --device cpu`: every run the pipeline trains is built with
     that placement (recorded before any training)."""
-    import oscar.experiments.quick as quick
+    import oscar.demos.pipeline as quick
 
     class Stop(Exception):
         pass

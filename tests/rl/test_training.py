@@ -101,7 +101,7 @@ def test_config_round_trip_through_the_run_directory(tmp_path):
     run = train(cfg)
     assert load_config(run) == dataclasses.replace(cfg, run_dir=str(run))
     assert config_from_dict(config_to_dict(cfg)) == cfg
-    with pytest.raises(ValueError, match="unknown TrainConfig keys"):
+    with pytest.raises(ValueError, match=r"unknown field TrainConfig.num_env; valid: \['task'"):
         config_from_dict({**config_to_dict(cfg), "num_env": 3})
 
 

@@ -1,5 +1,7 @@
-"""`oscar experiment list|run|status|report`: the grids of `oscar.experiments.specs` from the
-command line.
+"""`oscar experiment list|run|status|report|summary`: the grids of `oscar.experiments.specs`
+from the command line; `run` and `status` are the scheduler's (`oscar.experiments.scheduler`),
+`report` and `summary` the analysis' (`oscar.experiments.analysis`), and `run` writes the report
+when the grid's run ends.
 
     oscar experiment list                                      the registered specs
     oscar experiment run SPEC [--out DIR] [--executor local|ray] [--workers K] [--address ADDR]
@@ -77,7 +79,7 @@ def experiment(args: ExperimentArgs) -> None:
     if args.action == "summary":
         from pathlib import Path
 
-        from oscar.experiments.summary import summary
+        from oscar.experiments.analysis.summary import summary
         from oscar.files import atomic_write
 
         text, _ = summary(args.grids)
@@ -91,24 +93,35 @@ def experiment(args: ExperimentArgs) -> None:
             f"oscar experiment {args.action} needs {what}; specs: {specs.spec_names()}"
         )
     if args.action == "run":
-        from oscar.experiments.grid import RunOptions, run_grid
-        from oscar.experiments.status import LiveDisplay
+        from oscar.experiments.analysis.report import write_report
+        from oscar.experiments.scheduler.options import RunOptions
+        from oscar.experiments.scheduler.run import run_grid
+        from oscar.experiments.scheduler.status import LiveDisplay
 
         spec = specs.load_spec(args.target)
         out = args.out or f"outputs/experiments/{spec.name}"
-        opts = RunOptions(executor=args.executor, workers=args.workers, address=args.address,
-                          only=tuple(args.only), launcher=args.launcher, backend=args.backend,
-                          device=args.device, reuse=tuple(args.reuse),
-                          gpus_per_cell=args.gpus_per_cell)  # fmt: skip
-        outcome = run_grid(spec, out, opts, display=LiveDisplay(spec))
+        opts = RunOptions(
+            executor=args.executor,
+            workers=args.workers,
+            address=args.address,
+            only=tuple(args.only),
+            launcher=args.launcher,
+            backend=args.backend,
+            device=args.device,
+            reuse=tuple(args.reuse),
+            gpus_per_cell=args.gpus_per_cell,
+        )
+        outcome = run_grid(spec, out, opts, display=LiveDisplay(spec), on_finish=write_report)
         reused = f" ({len(outcome['reused'])} copied from --reuse)" if args.reuse else ""
-        print(f"grid {out}: {len(outcome['done'])} cells done now, {len(outcome['skipped'])} "
-              f"done before{reused}, {len(outcome['failed'])} failed, {len(outcome['blocked'])} blocked; "
-              f"report: {out}/report.md")  # fmt: skip
+        print(
+            f"grid {out}: {len(outcome['done'])} cells done now, {len(outcome['skipped'])} "
+            f"done before{reused}, {len(outcome['failed'])} failed, {len(outcome['blocked'])} blocked; "
+            f"report: {out}/report.md"
+        )
         if outcome["failed"]:
             raise SystemExit(1)
     elif args.action == "status":
-        from oscar.experiments.status import status_text
+        from oscar.experiments.scheduler.status import status_text
 
         while True:
             text = status_text(args.target)
@@ -117,7 +130,7 @@ def experiment(args: ExperimentArgs) -> None:
                 break
             time.sleep(2.0)
     else:
-        from oscar.experiments.report import write_report
+        from oscar.experiments.analysis.report import write_report
 
         path, heads = write_report(args.target)
         print(f"report: {path}")
@@ -127,21 +140,15 @@ def experiment(args: ExperimentArgs) -> None:
 
 def list_specs() -> str:
     """The registered specs: name, version, sizes, cells and env steps, and what each is for."""
-    from oscar.experiments.grid import expand
+    from oscar.experiments.scheduler.cells import expand
+    from oscar.experiments.scheduler.kinds import env_steps
     from oscar.experiments.specs import SPECS
 
     lines = []
     for name, factory in SPECS.items():
         spec = factory()
         cells = expand(spec)
-        steps = 0
-        for c in cells:
-            if c.kind == "pretrain" and spec.pretrain:
-                steps += spec.pretrain.num_envs * spec.pretrain.iterations * 32
-            elif c.kind == "train" and c.task:
-                steps += spec.train[c.task].num_envs * spec.train[c.task].iterations * 32
-            elif c.kind == "finetune" and spec.finetune:
-                steps += spec.finetune.num_envs * spec.finetune.iterations * 1024
+        steps = sum(env_steps(spec, c) for c in cells)
         sizes = ", ".join(
             f"{t} {s.num_envs} envs x {s.iterations} it" for t, s in spec.train.items()
         )
@@ -150,8 +157,11 @@ def list_specs() -> str:
             if spec.pretrain
             else ""
         )
-        lines += [f"{name} (version {spec.version}): {len(cells)} cells, {steps / 1e6:.3g} M env steps "
-                  f"of training", f"    {len(spec.controllers)} controllers x {len(spec.seeds)} seeds; "
-                  f"{pre}{sizes}; preset {spec.preset}",
-                  "    " + spec.description.strip().split("\n\n")[0].replace("\n", " ")]  # fmt: skip
+        lines += [
+            f"{name} (version {spec.version}): {len(cells)} cells, {steps / 1e6:.3g} M env steps "
+            f"of training",
+            f"    {len(spec.controllers)} controllers x {len(spec.seeds)} seeds; "
+            f"{pre}{sizes}; preset {spec.preset}",
+            "    " + spec.description.strip().split("\n\n")[0].replace("\n", " "),
+        ]
     return "\n".join(lines)

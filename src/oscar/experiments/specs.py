@@ -1,7 +1,7 @@
 """Experiment specs: the named grids of the paper's procedure, typed and versioned.
 
 A spec says which tasks, controllers and seeds a grid runs, how large each phase is, and how it
-is evaluated; `oscar.experiments.grid` expands it into cells (one `oscar` command each) with
+is evaluated; `oscar.experiments.scheduler` expands it into cells (one `oscar` command each) with
 their dependencies:
 
     pretrain   per seed, if a controller starts from a pretrained base  (oscar pretrain)
@@ -12,8 +12,9 @@ their dependencies:
                nominal one) and distribution: the model against MuJoCo on the policy's states
 
 Controllers are named variants (`VARIANTS`): the registered controllers, and OSCAR's Table II
-ablations as the same controller with other model switches. Every controller of a spec gets the
-same PPO settings (the preset's) and the same budget, as in the paper.
+ablations as the same controller with another model variant (`oscar.dynamics.model.
+MODEL_VARIANTS`, the one table of the model switches). Every controller of a spec gets the same
+PPO settings (the preset's) and the same budget, as in the paper.
 
 Specs are built by factory functions registered in `SPECS` (`spec_names()`, `get_spec(name)`);
 a spec can also be read from a JSON file of the same fields (`load_spec`). Unknown names and
@@ -32,9 +33,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from oscar.dataclass_dicts import from_dict
+from oscar.dynamics.model import MODEL_VARIANTS
 from oscar.errors import UserError
-
-Residual = Literal["multiplicative", "additive", "none"]
+from oscar.experiments.analysis.paper import TABLE_I_ROWS, TABLE_II_ROWS
 
 
 class SpecError(UserError):
@@ -44,36 +46,42 @@ class SpecError(UserError):
 # -- controllers as a grid runs them ----------------------------------------------------------
 @dataclass(frozen=True)
 class Variant:
-    """A controller of a grid: a registered controller and, for OSCAR, its model switches (the
-    `oscar train` flags of the paper's ablations)."""
+    """A controller of a grid: a registered controller and, for OSCAR, its model variant (whose
+    switches are the `oscar train` flags of the paper's ablations)."""
 
     controller: str
     """Registered controller (`oscar.controllers.controller_names()`)."""
     label: str
     """Its row name in the report's tables (the paper's name where it has one)."""
     pretrained: bool = False
-    """Start from its seed's pretraining run (`--pretrained`): OSCAR's frozen pretrained base."""
-    residual: Residual = "multiplicative"
-    """OSCAR's residual (`--residual`)."""
-    extrinsics: bool = True
-    """OSCAR's latent extrinsics (`--no-extrinsics` if False)."""
-    freeze_base: bool = True
-    """Keep the pretrained base frozen (`--no-freeze-base` if False)."""
+    """Start from its seed's pretraining run (`--pretrained`): OSCAR's frozen pretrained base.
+    Without one the base trains from scratch, whatever the model variant's freezing says
+    (`oscar.rl.phases.Train`)."""
+    model_variant: str | None = None
+    """OSCAR's model variant (`oscar.dynamics.model.MODEL_VARIANTS`: its residual, extrinsics
+    and base freezing); None for the other controllers."""
     model: Literal["none", "learned", "nominal"] = "none"
     """Which model the controller reads, measured against MuJoCo by the accuracy cells: none (the
     baselines on MuJoCo's true model, and the joint-space controllers), learned (OSCAR),
     nominal (osc_nominal)."""
 
     def train_args(self) -> list[str]:
-        """The `oscar train` flags of the variant beyond --controller (none for baselines)."""
-        if self.controller != "oscar":
+        """The `oscar train` flags of the variant beyond --controller (none for baselines): the
+        model variant's switches that are not the flags' defaults (the extrinsics only with a
+        residual, which they feed)."""
+        if self.model_variant is None:
             return []
-        args = ["--residual", self.residual]
-        if not self.extrinsics:
+        m = MODEL_VARIANTS[self.model_variant]
+        args = ["--residual", m.residual]
+        if not m.extrinsics and m.residual != "none":
             args.append("--no-extrinsics")
-        if not self.freeze_base:
+        if not m.freeze_base:
             args.append("--no-freeze-base")
         return args
+
+
+def _oscar(label: str, model_variant: str, pretrained: bool = True) -> Variant:
+    return Variant("oscar", label, pretrained, model_variant, model="learned")
 
 
 VARIANTS: dict[str, Variant] = {
@@ -84,37 +92,20 @@ VARIANTS: dict[str, Variant] = {
     "osc_fixed": Variant("osc_fixed", "OSC (no VICES)"),
     "osc": Variant("osc", "OSC"),
     "osc_nominal": Variant("osc_nominal", "OSC (nominal model)", model="nominal"),
-    "oscar": Variant("oscar", "OSCAR", pretrained=True, model="learned"),
-    "oscar_additive": Variant(
-        "oscar", "Additive residual", pretrained=True, residual="additive", model="learned"
-    ),
-    "oscar_no_extrinsics": Variant(
-        "oscar", "No extrinsics", pretrained=True, extrinsics=False, model="learned"
-    ),
-    "oscar_base_finetune": Variant(
-        "oscar",
-        "No residual + finetune pretrain",
-        pretrained=True,
-        residual="none",
-        freeze_base=False,
-        model="learned",
-    ),  # fmt: skip
-    "oscar_base_frozen": Variant(
-        "oscar", "No residual + freeze pretrain", pretrained=True, residual="none", model="learned"
-    ),
-    "oscar_base_scratch": Variant(
-        "oscar", "No residual + no pretrain", residual="none", model="learned"
-    ),
+    "oscar": _oscar("OSCAR", "oscar"),
+    "oscar_additive": _oscar("Additive residual", "additive_residual"),
+    "oscar_no_extrinsics": _oscar("No extrinsics", "no_extrinsics"),
+    "oscar_base_finetune": _oscar("No residual + finetune pretrain", "no_residual_finetune"),
+    "oscar_base_frozen": _oscar("No residual + freeze pretrain", "no_residual_freeze"),
+    "oscar_base_scratch": _oscar("No residual + no pretrain", "no_residual_freeze", False),
 }
 """Variant name -> variant. The paper's seven controllers under their registry names,
 osc_nominal (OSC on the Panda's nominal model, not in the paper), and OSCAR's five Table II
 ablations (oscar itself is the sixth row)."""
 
-PAPER_CONTROLLERS = ("joint_position", "joint_velocity", "joint_torque", "ik", "osc_fixed", "osc",
-                     "oscar")  # fmt: skip
-"""Table I's seven controllers, in its row order."""
-ABLATIONS = ("oscar", "oscar_additive", "oscar_no_extrinsics", "oscar_base_finetune",
-             "oscar_base_frozen", "oscar_base_scratch")  # fmt: skip
+PAPER_CONTROLLERS = TABLE_I_ROWS
+"""Table I's seven controllers, in its row order (`oscar.experiments.analysis.paper`)."""
+ABLATIONS = TABLE_II_ROWS
 """Table II's six variants, in its row order."""
 
 
@@ -240,16 +231,21 @@ def validate(spec: ExperimentSpec) -> ExperimentSpec:
     for name in spec.controllers:
         v = variant(name)
         if v.controller not in controller_names():
-            raise SpecError(f"variant {name!r} names controller {v.controller!r}; valid: "
-                            f"{controller_names()}")  # fmt: skip
+            raise SpecError(
+                f"variant {name!r} names controller {v.controller!r}; valid: {controller_names()}"
+            )
     if spec.reference not in spec.controllers:
-        raise SpecError(f"reference {spec.reference!r} is not one of the spec's controllers "
-                        f"{list(spec.controllers)}")  # fmt: skip
+        raise SpecError(
+            f"reference {spec.reference!r} is not one of the spec's controllers "
+            f"{list(spec.controllers)}"
+        )
     missing = [t for t in spec.tasks if t not in spec.train]
     extra = [t for t in spec.train if t not in spec.tasks]
     if missing or extra:
-        raise SpecError(f"train sizes must be given for exactly the spec's tasks {list(spec.tasks)}"
-                        f" (missing {missing}, extra {extra})")  # fmt: skip
+        raise SpecError(
+            f"train sizes must be given for exactly the spec's tasks {list(spec.tasks)}"
+            f" (missing {missing}, extra {extra})"
+        )
     sizes = {f"train.{t}": s for t, s in spec.train.items()}
     if spec.pretrain is not None:
         sizes["pretrain"] = spec.pretrain
@@ -270,16 +266,20 @@ def validate(spec: ExperimentSpec) -> ExperimentSpec:
                 raise SpecError(f"unknown distribution {dist!r} of task {task!r}; valid: {valid}")
     if spec.eval.episodes < 1 or spec.eval.num_envs < 1:
         raise SpecError("eval.episodes and eval.num_envs must be >= 1")
-    if spec.finetune is not None and min(spec.finetune.iterations, spec.finetune.num_envs,
-                                         spec.finetune.episodes) < 1:  # fmt: skip
+    if (
+        spec.finetune is not None
+        and min(spec.finetune.iterations, spec.finetune.num_envs, spec.finetune.episodes) < 1
+    ):
         raise SpecError("finetune.iterations, num_envs and episodes must be >= 1")
     if spec.accuracy is not None and min(spec.accuracy.steps, spec.accuracy.num_envs) < 1:
         raise SpecError("accuracy.steps and accuracy.num_envs must be >= 1")
     if spec.cpus_per_cell < 1:
         raise SpecError(f"cpus_per_cell must be >= 1, got {spec.cpus_per_cell}")
     if spec.preset not in ("quick", "paper") or spec.layout not in ("comparison", "ablation"):
-        raise SpecError(f"preset must be quick or paper and layout comparison or ablation, got "
-                        f"{spec.preset!r}, {spec.layout!r}")  # fmt: skip
+        raise SpecError(
+            f"preset must be quick or paper and layout comparison or ablation, got "
+            f"{spec.preset!r}, {spec.layout!r}"
+        )
     return spec
 
 
@@ -293,51 +293,14 @@ def spec_to_dict(spec: ExperimentSpec) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(spec)))
 
 
-_NESTED: dict[str, type] = {"pretrain": Size, "eval": EvalSpec, "finetune": FinetuneSpec,
-                            "accuracy": AccuracySpec}  # fmt: skip
-
-
 def spec_from_dict(data: Mapping[str, Any], check: bool = True) -> ExperimentSpec:
     """Inverse of `spec_to_dict`, validated (`check`: also its names and sizes, which imports
     the task registry); unknown fields are a `SpecError` naming the valid ones, not silently
     dropped."""
     if not isinstance(data, Mapping):
         raise SpecError(f"a spec must be a JSON object, got {type(data).__name__}")
-    kwargs = dict(_fields(ExperimentSpec, data, "spec"))
-    if "train" in kwargs:
-        if not isinstance(kwargs["train"], Mapping):
-            raise SpecError("train must map each task to {num_envs, iterations}")
-        kwargs["train"] = {
-            t: Size(**_fields(Size, s, f"train.{t}")) for t, s in kwargs["train"].items()
-        }
-    for key, cls in _NESTED.items():
-        if kwargs.get(key) is not None:
-            kwargs[key] = cls(**_fields(cls, kwargs[key], key))
-    for key in ("tasks", "controllers", "seeds"):
-        if key in kwargs:
-            kwargs[key] = tuple(kwargs[key])
-    required = [f.name for f in dataclasses.fields(ExperimentSpec)
-                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]  # fmt: skip
-    absent = [k for k in required if k not in kwargs]
-    if absent:
-        raise SpecError(f"spec is missing the fields {absent}")
-    spec = ExperimentSpec(**kwargs)
+    spec = from_dict(ExperimentSpec, data, "spec", SpecError)
     return validate(spec) if check else spec
-
-
-def _fields(cls: type, data: Any, where: str) -> dict[str, Any]:
-    if not isinstance(data, Mapping):
-        raise SpecError(f"{where} must be an object of {[f.name for f in dataclasses.fields(cls)]}")
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise SpecError(f"unknown field {where}.{unknown[0]}; valid: {names}")
-    out = {}
-    for f in dataclasses.fields(cls):
-        if f.name in data:
-            value = data[f.name]
-            out[f.name] = tuple(value) if isinstance(value, list) and f.name != "train" else value
-    return out
 
 
 def spec_diff(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> list[str]:
@@ -524,8 +487,9 @@ def get_spec(name: str) -> ExperimentSpec:
     try:
         factory = SPECS[name]
     except KeyError:
-        raise SpecError(f"unknown experiment spec {name!r}; valid: {spec_names()} "
-                        "or a spec's JSON file") from None  # fmt: skip
+        raise SpecError(
+            f"unknown experiment spec {name!r}; valid: {spec_names()} or a spec's JSON file"
+        ) from None
     return validate(factory())
 
 

@@ -19,6 +19,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from oscar.dataclass_dicts import from_dict
 from oscar.rl.loggers import rsl_rl_logger
 
 
@@ -323,24 +324,7 @@ default: what those runs were trained with."""
 
 
 def config_from_dict(data: dict[str, Any]) -> TrainConfig:
-    """Inverse of `config_to_dict`; unknown keys are an error, not silently dropped; a field a
-    saved config lacks takes its `LEGACY_VALUES` value where it has one, else its default."""
-    data = {**LEGACY_VALUES, **data}
-    ppo = _build(PPOConfig, data.pop("ppo", {}))
-    dyn = _build(DynamicsTrainConfig, data.pop("dynamics", {}))
-    cfg = _build(TrainConfig, data)
-    return dataclasses.replace(cfg, ppo=ppo, dynamics=dyn)
-
-
-def _build(cls: type, data: dict[str, Any]) -> Any:
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid: {sorted(names)}")
-    kwargs = {}
-    for key, value in data.items():
-        default = getattr(cls(), key) if key in names else None
-        kwargs[key] = (
-            tuple(value) if isinstance(default, tuple) and isinstance(value, list) else value
-        )
-    return cls(**kwargs)
+    """Inverse of `config_to_dict` (`oscar.dataclass_dicts.from_dict`); unknown keys are an
+    error, not silently dropped; a field a saved config lacks takes its `LEGACY_VALUES` value
+    where it has one, else its default."""
+    return from_dict(TrainConfig, {**LEGACY_VALUES, **data})

@@ -28,12 +28,12 @@ import sys
 from collections.abc import Iterator, Sequence
 from typing import Any
 
+from oscar.tasks.registry import task_metrics
+
 TASK_METRICS: dict[str, tuple[str, str]] = {
-    "Metric/tracking_error_mm": ("tracking", "{:.1f} mm"),
-    "Metric/completed": ("completed", "{:.2f}"),
-    "Metric/fill_fraction": ("fill", "{:.2f}"),
+    m.record_key: (m.short, m.fmt) for m in task_metrics().values()
 }
-"""Record key -> (label, format) of each task's headline metric (trace, push, pour)."""
+"""Record key -> (label, format) of each task's headline metric (`oscar.tasks.task_metrics`)."""
 
 _verbose = False
 _every = 1

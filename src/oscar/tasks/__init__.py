@@ -8,7 +8,15 @@ policy for whole episodes and collects their metrics.
 
 from oscar.tasks.base import EnvConfig, Scene, TaskConfig, TaskEnv, env_device
 from oscar.tasks.episodes import Episodes, run_episodes
-from oscar.tasks.registry import distributions, make_env, task_config, task_names
+from oscar.tasks.registry import (
+    TaskMetric,
+    distributions,
+    make_env,
+    task_config,
+    task_metric,
+    task_metrics,
+    task_names,
+)
 
 __all__ = [
     "EnvConfig",
@@ -16,10 +24,13 @@ __all__ = [
     "Scene",
     "TaskConfig",
     "TaskEnv",
+    "TaskMetric",
     "distributions",
     "env_device",
     "make_env",
     "run_episodes",
     "task_config",
+    "task_metric",
+    "task_metrics",
     "task_names",
 ]

@@ -17,6 +17,29 @@ from oscar.tasks.trace.env import TraceEnv
 
 
 @dataclass(frozen=True)
+class TaskMetric:
+    """A task's headline metric: the episode metric the paper's Table I gives for it."""
+
+    key: str
+    """The episode metric's name: in `eval.json`, and `Metric/<key>` in a run's records."""
+    label: str
+    """Its name in the tables, with their unit ("tracking error (mm)")."""
+    scale: float
+    """Factor from the metric's value to the tables' unit (100: a fraction as a percentage)."""
+    higher_is_better: bool
+    """Whether a higher value is better."""
+    short: str
+    """Its name on the one line per training iteration (`oscar.rl.progress`)."""
+    fmt: str
+    """The format of its value on that line."""
+
+    @property
+    def record_key(self) -> str:
+        """Its key in a run's per-iteration records (`metrics.json`)."""
+        return f"Metric/{self.key}"
+
+
+@dataclass(frozen=True)
 class TaskEntry:
     """How to build one task."""
 
@@ -26,14 +49,34 @@ class TaskEntry:
     """Distribution name -> a fresh task config."""
     distributions: tuple[str, ...]
     """The valid distribution names."""
+    metric: TaskMetric | None = None
+    """Its headline metric (None: the pretraining task, whose product is the model)."""
 
 
+_PHASES = ("train", "zero_shot", "finetune")
 TASKS: dict[str, TaskEntry] = {
     "pretrain": TaskEntry(PretrainEnv, pretrain_config, PRETRAIN_DISTRIBUTIONS),
-    "trace": TaskEntry(TraceEnv, trace_config, ("train", "zero_shot", "finetune")),
-    "push": TaskEntry(PushEnv, push_config, ("train", "zero_shot", "finetune")),
-    "pour": TaskEntry(PourEnv, pour_config, ("train", "zero_shot", "finetune")),
+    "trace": TaskEntry(
+        TraceEnv,
+        trace_config,
+        _PHASES,
+        TaskMetric("tracking_error_mm", "tracking error (mm)", 1.0, False, "tracking", "{:.1f} mm"),
+    ),
+    "push": TaskEntry(
+        PushEnv,
+        push_config,
+        _PHASES,
+        TaskMetric("completed", "% completed", 100.0, True, "completed", "{:.2f}"),
+    ),
+    "pour": TaskEntry(
+        PourEnv,
+        pour_config,
+        _PHASES,
+        TaskMetric("fill_fraction", "% filled", 100.0, True, "fill", "{:.2f}"),
+    ),
 }
+"""Task name -> its entry; the headline metrics are the paper's (trace: the mean tracking error
+in mm, push: % of the path completed, pour: % of the cup filled)."""
 
 
 def task_names() -> list[str]:
@@ -46,6 +89,21 @@ def _entry(task: str) -> TaskEntry:
         return TASKS[task]
     except KeyError:
         raise ValueError(f"unknown task {task!r}; valid: {task_names()}") from None
+
+
+def task_metric(task: str) -> TaskMetric:
+    """A task's headline metric (a ValueError for the pretraining task or an unknown name)."""
+    metric = _entry(task).metric
+    if metric is None:
+        raise ValueError(
+            f"task {task!r} has no headline metric; tasks with one: {list(task_metrics())}"
+        )
+    return metric
+
+
+def task_metrics() -> dict[str, TaskMetric]:
+    """Task -> headline metric, for the tasks that have one (in the registry's order)."""
+    return {name: e.metric for name, e in TASKS.items() if e.metric is not None}
 
 
 def distributions(task: str) -> tuple[str, ...]:

@@ -84,7 +84,7 @@ def gains_on_run(run: str | Path, distribution: str, steps: int = 300, num_envs:
 def grid_runs(grid_dir: str | Path, task: str) -> dict[str, dict[int, Path]]:
     """{variant: {seed: run dir}} of the grid's finished train runs of variable-impedance
     controllers on `task`."""
-    from oscar.experiments.grid import open_grid
+    from oscar.experiments.scheduler.griddir import open_grid
 
     spec, cells, grid = open_grid(grid_dir)
     variants = spec.variants()

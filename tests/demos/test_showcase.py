@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 import oscar.rl.runner
-from oscar.experiments.report import PAPER_TABLE_I
-from oscar.experiments.showcase import (
+from oscar.demos.showcase import (
     evaluate_models,
     heaviest_ball,
     paper_comparison_table,
     side_by_side_video,
 )
+from oscar.experiments.analysis.paper import TABLE_I
 from oscar.rl.config import PPOConfig, TrainConfig
 from oscar.rl.release import release_run
 from oscar.rl.runner import train
@@ -187,7 +187,7 @@ def test_models_evaluate_into_the_eval_dir_and_the_table_sits_beside_the_papers(
     assert (runs["released"] / "config.json").read_text() == before
     table = paper_comparison_table(results)
     for name, label in (("osc", "OSC"), ("oscar", "OSCAR")):
-        paper = PAPER_TABLE_I["trace"][name]
+        paper = TABLE_I["trace"][name]
         ours = results[name]["zero_shot"]["tracking_error_mm"]
         row = next(line for line in table.splitlines() if line.startswith(label + " "))
         assert f"{ours['mean']:.1f} ± {ours['std']:.1f}" in row

@@ -77,8 +77,10 @@ def run_hold_pose(cfg: HoldPoseDemoConfig) -> dict[str, float]:
     substeps, dt = 4, 4 * be.timestep
     steps = int(round(cfg.seconds / dt))
     kick = torch.zeros(cfg.num_envs, 7, dtype=torch.float64)
-    print(f"{'t [s]':>6} {'kick [N m]':>10} {'ee dev mean [mm]':>16} {'ee dev max [mm]':>15} "
-          f"{'joint err max [deg]':>19}")  # fmt: skip
+    print(
+        f"{'t [s]':>6} {'kick [N m]':>10} {'ee dev mean [mm]':>16} {'ee dev max [mm]':>15} "
+        f"{'joint err max [deg]':>19}"
+    )
     worst, final, diverged, wall = 0.0, 0.0, 0, time.perf_counter()
     for k in range(steps):
         t = k * dt
@@ -99,8 +101,10 @@ def run_hold_pose(cfg: HoldPoseDemoConfig) -> dict[str, float]:
             recorder.capture()
         if k % int(round(0.25 / dt)) == 0:
             err = np.degrees((be.q - start).abs().max().item())
-            print(f"{t + dt:6.2f} {kick.abs().max().item():10.2f} {dev.mean().item():16.3f} "
-                  f"{dev.max().item():15.3f} {err:19.3f}")  # fmt: skip
+            print(
+                f"{t + dt:6.2f} {kick.abs().max().item():10.2f} {dev.mean().item():16.3f} "
+                f"{dev.max().item():15.3f} {err:19.3f}"
+            )
     wall = time.perf_counter() - wall
     result = {
         "max_ee_deviation_mm": worst,

@@ -1,4 +1,5 @@
-"""The quick end-to-end run of the paper's procedure on path tracing, sized for a laptop CPU.
+"""`make demo` (`oscar quick`): the paper's procedure end to end on path tracing, sized for a
+laptop CPU.
 
 1. `pretrain`: the DeLaN base from scratch on the pretraining task (bare arm, random segments).
 2. `train` OSCAR on trace from that base (frozen base, residual + extrinsics), and OSC (VICES)
@@ -28,8 +29,8 @@ from typing import Literal
 
 import torch
 
-from oscar.experiments.plots import learning_curves
-from oscar.experiments.showcase import evaluate_models, paper_comparison_table, side_by_side_video
+from oscar.demos.showcase import evaluate_models, paper_comparison_table, side_by_side_video
+from oscar.experiments.analysis.figures import learning_curves
 from oscar.files import write_json
 from oscar.rl.config import TrainConfig
 from oscar.rl.evaluate import evaluate
@@ -83,9 +84,16 @@ def placement(cfg: QuickConfig) -> dict[str, str]:
 
 def pretrain_run_config(cfg: QuickConfig, run_dir: str | Path) -> TrainConfig:
     """The pipeline's pretraining run: the quick preset's pretraining at the pipeline's size."""
-    return run_config("quick", PRETRAIN_TASK, iterations=cfg.pretrain_iterations,
-                      num_envs=cfg.num_envs, seed=cfg.seed, run_dir=str(run_dir),
-                      logger=cfg.logger, **placement(cfg))  # fmt: skip
+    return run_config(
+        "quick",
+        PRETRAIN_TASK,
+        iterations=cfg.pretrain_iterations,
+        num_envs=cfg.num_envs,
+        seed=cfg.seed,
+        run_dir=str(run_dir),
+        logger=cfg.logger,
+        **placement(cfg),
+    )
 
 
 def run_quick(cfg: QuickConfig) -> dict:
@@ -112,7 +120,7 @@ def _run_quick(cfg: QuickConfig) -> dict:
                 run_dir=str(out / "trace_oscar"),
                 **base,
             )
-        ),  # fmt: skip
+        ),
         "osc": train_run(
             run_config(
                 "quick",
@@ -122,13 +130,14 @@ def _run_quick(cfg: QuickConfig) -> dict:
                 run_dir=str(out / "trace_osc"),
                 **base,
             )
-        ),  # fmt: skip
+        ),
     }
     table: dict[str, dict] = {}
     for name, run in runs.items():
         for dist in ("train", "zero_shot"):
-            res = evaluate(run, dist, episodes=cfg.eval_episodes,
-                           num_envs=min(4, cfg.eval_episodes))  # fmt: skip
+            res = evaluate(
+                run, dist, episodes=cfg.eval_episodes, num_envs=min(4, cfg.eval_episodes)
+            )
             table.setdefault(name, {})[dist] = {
                 "tracking_error_mm": res["tracking_error_mm"]["mean"],
                 "tracking_error_mm_std": res["tracking_error_mm"]["std"],
@@ -156,17 +165,22 @@ def _run_quick(cfg: QuickConfig) -> dict:
         f"   (trained here: {cfg.num_envs} envs x {cfg.train_iterations} iterations)"
     )
     for name, row in table.items():
-        print(f"{name:>10} {row['train']['tracking_error_mm']:>13.1f} {row['zero_shot']['tracking_error_mm']:>17.1f}"
-              f" {row['train']['return']:>13.1f}")  # fmt: skip
+        print(
+            f"{name:>10} {row['train']['tracking_error_mm']:>13.1f} {row['zero_shot']['tracking_error_mm']:>17.1f}"
+            f" {row['train']['return']:>13.1f}"
+        )
     released = released_models(cfg.models)
     video = out / "osc_vs_oscar_zero_shot.mp4"
     result = dataclasses.asdict(cfg) | {"table": table}
     if released:
         print(f"\nreleased policies ({cfg.models}), {cfg.released_episodes} episodes each:")
-        evaluated = evaluate_models(released, ("train", "zero_shot"),
-                                    episodes=cfg.released_episodes,
-                                    num_envs=min(4, cfg.released_episodes),
-                                    eval_dir=out / "released")  # fmt: skip
+        evaluated = evaluate_models(
+            released,
+            ("train", "zero_shot"),
+            episodes=cfg.released_episodes,
+            num_envs=min(4, cfg.released_episodes),
+            eval_dir=out / "released",
+        )
         write_json(out / "released.json", evaluated)
         print(paper_comparison_table(evaluated))
         result["released"] = evaluated
@@ -174,8 +188,14 @@ def _run_quick(cfg: QuickConfig) -> dict:
     else:
         print(f"\nno released policies under {cfg.models}/: the video shows this run's policies")
         left, right = runs["osc"], runs["oscar"]
-    side_by_side_video(left, right, video, distribution="zero_shot", seed=cfg.seed,
-                       frame_every=cfg.video_frame_every)  # fmt: skip
+    side_by_side_video(
+        left,
+        right,
+        video,
+        distribution="zero_shot",
+        seed=cfg.seed,
+        frame_every=cfg.video_frame_every,
+    )
     print(f"plots: {plot}, {out / 'pretrain_model_error.png'}; video: {video}")
     print(f"quick pipeline done in {(time.time() - start) / 60:.1f} min")
     return result

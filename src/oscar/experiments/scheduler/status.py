@@ -3,8 +3,8 @@ cells' iteration and metric, and an ETA; one screen, refreshed in place while a 
 (`LiveDisplay`) or printed once for a grid that runs elsewhere or has stopped
 (`oscar experiment status DIR`).
 
-Everything is read from the grid directory (`oscar.experiments.grid`): result and state files,
-and the `metrics.json` a running run rewrites every iteration. A cell recorded as running on
+Everything is read from the grid directory (`oscar.experiments.scheduler.griddir`): result and
+state files, and the `metrics.json` a running run rewrites every iteration. A cell recorded as running on
 this host whose process is gone is shown as interrupted (the next run resumes it).
 
 ETA: each unfinished cell's remaining seconds, summed and divided by the workers (the
@@ -28,12 +28,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-from oscar.experiments.grid import Cell, GridDir, open_grid, pid_alive
+from oscar.experiments.scheduler.cells import Cell
+from oscar.experiments.scheduler.griddir import GridDir, open_grid
+from oscar.experiments.scheduler.kinds import owns_run, run_size
+from oscar.experiments.scheduler.launch import pid_alive
 from oscar.experiments.specs import ExperimentSpec
+from oscar.tasks.registry import task_metrics
 
-TASK_METRIC = {"trace": "Metric/tracking_error_mm", "pour": "Metric/fill_fraction",
-               "push": "Metric/completed", "pretrain": "model/H_rel_err"}  # fmt: skip
-"""The metric a running cell shows, by task."""
+PRETRAIN_METRIC = "model/H_rel_err"
+"""The metric a running pretraining cell shows (its product is the model); a task's cells show
+its headline metric (`oscar.tasks.task_metrics`), else the mean return."""
 
 
 @dataclass
@@ -63,13 +67,8 @@ class CellStatus:
 
 
 def _iterations(spec: ExperimentSpec, cell: Cell) -> int | None:
-    if cell.kind == "pretrain" and spec.pretrain is not None:
-        return spec.pretrain.iterations
-    if cell.kind == "train" and cell.task is not None:
-        return spec.train[cell.task].iterations
-    if cell.kind == "finetune" and spec.finetune is not None:
-        return spec.finetune.iterations
-    return None
+    size = run_size(spec, cell)
+    return None if size is None else size.iterations
 
 
 def _progress(
@@ -83,11 +82,12 @@ def _progress(
     if not records:
         return 0, None, None
     its = sorted(r.get("collect_s", 0.0) + r.get("learn_s", 0.0) for r in records)
-    key = TASK_METRIC.get("pretrain" if cell.kind == "pretrain" else str(cell.task), "mean_return")
+    headline = task_metrics().get(str(cell.task))
+    key = PRETRAIN_METRIC if cell.kind == "pretrain" else headline.record_key if headline else None
     metric = None
     for r in reversed(records):
         for k in (key, "mean_return"):
-            if k in r:
+            if k is not None and k in r:
                 metric = (k.split("/")[-1], float(r[k]))
                 break
         if metric:
@@ -121,7 +121,7 @@ def cell_statuses(spec: ExperimentSpec, cells: Sequence[Cell], grid: GridDir) ->
                     st.status = "blocked"
                 elif all(d.status == "done" for d in deps):
                     st.status = "queued"
-            if cell.owns_run and st.status in ("running", "interrupted", "queued", "waiting"):
+            if owns_run(cell) and st.status in ("running", "interrupted", "queued", "waiting"):
                 st.iteration, st.iteration_s, st.metric = _progress(grid, cell)
         out[cell.id] = st
     _estimate(list(out.values()))
@@ -142,14 +142,14 @@ def _estimate(statuses: list[CellStatus]) -> None:
         if s.iteration_s is not None:
             for key in ((c.kind, c.task, c.variant), (c.kind, c.task), (c.kind,)):
                 per_it.setdefault(key, []).append(s.iteration_s)
-        if s.status == "done" and not c.owns_run and s.elapsed_s is not None:
+        if s.status == "done" and not owns_run(c) and s.elapsed_s is not None:
             for key in ((c.kind, c.task), (c.kind,)):
                 walls.setdefault(key, []).append(s.elapsed_s)
     for s in statuses:
         c = s.cell
         if s.status in ("done", "failed", "blocked"):
             continue
-        if c.owns_run and s.iterations is not None:
+        if owns_run(c) and s.iterations is not None:
             rate = s.iteration_s
             for key in ((c.kind, c.task, c.variant), (c.kind, c.task), (c.kind,)):
                 if rate is None and key in per_it:
@@ -178,15 +178,21 @@ def _duration(seconds: float | None) -> str:
 
 def summarize(statuses: Sequence[CellStatus]) -> dict[str, int]:
     """Cells by status."""
-    counts = {k: 0 for k in ("done", "running", "queued", "waiting", "interrupted", "blocked",
-                             "failed")}  # fmt: skip
+    counts = {
+        k: 0 for k in ("done", "running", "queued", "waiting", "interrupted", "blocked", "failed")
+    }
     for s in statuses:
         counts[s.status] += 1
     return counts
 
 
-def render(spec: ExperimentSpec, grid: GridDir, statuses: Sequence[CellStatus],
-           info: dict[str, Any] | None = None, height: int | None = None) -> str:  # fmt: skip
+def render(
+    spec: ExperimentSpec,
+    grid: GridDir,
+    statuses: Sequence[CellStatus],
+    info: dict[str, Any] | None = None,
+    height: int | None = None,
+) -> str:
     """The status screen as text (at most `height` lines)."""
     info = info or {}
     counts = summarize(statuses)
@@ -208,9 +214,10 @@ def render(spec: ExperimentSpec, grid: GridDir, statuses: Sequence[CellStatus],
         f"cells {len(statuses)}: {counts['done']} done, {counts['running']} running, "
         f"{counts['queued'] + counts['waiting']} queued, {counts['interrupted']} interrupted, "
         f"{counts['blocked']} blocked, {counts['failed']} failed",
-        f"ETA {_duration(eta)}" + (f" + {unknown} cells not estimated yet" if unknown and left else "")
+        f"ETA {_duration(eta)}"
+        + (f" + {unknown} cells not estimated yet" if unknown and left else "")
         + ("" if left else " (nothing left)"),
-    ]  # fmt: skip
+    ]
     running = [s for s in statuses if s.status in ("running", "interrupted")]
     if running:
         lines.append("running:")
@@ -218,8 +225,10 @@ def render(spec: ExperimentSpec, grid: GridDir, statuses: Sequence[CellStatus],
             its = f"it {s.iteration or 0}/{s.iterations}" if s.iterations else ""
             metric = f"{s.metric[0]} {s.metric[1]:.4g}" if s.metric else ""
             tag = " INTERRUPTED" if s.status == "interrupted" else ""
-            lines.append(f"  {s.cell.id:<42} {its:<12} {metric:<28} {_duration(s.elapsed_s):>8}"
-                         f"  left {_duration(s.remaining_s)}{tag}")  # fmt: skip
+            lines.append(
+                f"  {s.cell.id:<42} {its:<12} {metric:<28} {_duration(s.elapsed_s):>8}"
+                f"  left {_duration(s.remaining_s)}{tag}"
+            )
     failed = [s for s in statuses if s.status == "failed"]
     if failed:
         lines.append("failed:")

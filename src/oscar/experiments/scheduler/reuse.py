@@ -28,16 +28,15 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-from oscar.experiments.grid import (
+from oscar.experiments.scheduler.cells import Cell, GridError
+from oscar.experiments.scheduler.griddir import (
     LOG_FILE,
     RESULT_FILE,
     STATE_FILE,
-    Cell,
     GridDir,
-    GridError,
-    command,
     has_checkpoint,
 )
+from oscar.experiments.scheduler.kinds import command, owns_run
 from oscar.experiments.specs import ExperimentSpec
 from oscar.files import write_json
 
@@ -61,9 +60,13 @@ def normalized_command(shell: str, root: Path) -> tuple[str, ...]:
     return tuple(out)
 
 
-def reuse_cells(cells: Sequence[Cell], spec: ExperimentSpec, grid: GridDir,
-                sources: Sequence[str | os.PathLike],
-                placement: tuple[str, ...] = ()) -> dict[str, str]:  # fmt: skip
+def reuse_cells(
+    cells: Sequence[Cell],
+    spec: ExperimentSpec,
+    grid: GridDir,
+    sources: Sequence[str | os.PathLike],
+    placement: tuple[str, ...] = (),
+) -> dict[str, str]:
     """Copy into `grid` every cell of `cells` (in dependency order) that a source grid has done
     with the same command (module docstring). Returns {cell id: source directory}."""
     srcs = []
@@ -90,19 +93,22 @@ def reuse_cells(cells: Sequence[Cell], spec: ExperimentSpec, grid: GridDir,
                 continue
             if normalized_command(str(theirs.get("command", "")), src.root) != wanted:
                 continue
-            if cell.owns_run and not has_checkpoint(src.run_dir(cell)):
+            if owns_run(cell) and not has_checkpoint(src.run_dir(cell)):
                 continue
             _copy_cell(cell, src, grid, theirs)
             origin[cell.id] = str(src.root)
             break
-    return {cid: src for cid, src in origin.items()
-            if (grid.result(cid) or {}).get("reused_from") is not None}  # fmt: skip
+    return {
+        cid: src
+        for cid, src in origin.items()
+        if (grid.result(cid) or {}).get("reused_from") is not None
+    }
 
 
 def _copy_cell(cell: Cell, src: GridDir, grid: GridDir, result: dict) -> None:
     """Copy a finished cell (its run directory first, the result file last, so that a crash
     leaves the cell not done)."""
-    if cell.owns_run:
+    if owns_run(cell):
         dest = grid.run_dir(cell)
         if dest.exists():
             shutil.rmtree(dest)

@@ -2,11 +2,12 @@
 
 The `-cpu` specs run one task each (trace-cpu, pour-cpu, push-cpu), so each report has one
 column of the paper's Table I. `oscar experiment summary --grids A B C [--out FILE]` puts them
-side by side: a row per controller of the grids that give a column (the paper's order, then the others; "–" where a
-grid did not run a controller), the zero-shot and the train distribution, the paper's numbers
-beside ours, the best in bold and the "Δ over the best baseline" row, as `oscar.experiments.report`
-computes them for one grid. A task run by several grids is read from the first comparison grid
-given (an ablation grid only where no comparison grid has the task).
+side by side: a row per controller of the grids that give a column (the paper's order, then the
+others; "–" where a grid did not run a controller), the zero-shot and the train distribution,
+the paper's numbers beside ours, the best in bold and the "Δ over the best baseline" row, as
+`oscar.experiments.analysis.tables.table_i` computes them for one grid. A task run by several
+grids is read from the first comparison grid given (an ablation grid only where no comparison
+grid has the task).
 
 It ends with `T_oscar_vs_best_baseline_zero_shot = value` per task (below 1: OSCAR is better).
 """
@@ -17,9 +18,12 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
-from oscar.experiments.grid import GridError
-from oscar.experiments.report import TASK_METRICS, Results, reference_ratio, table_i
-from oscar.experiments.specs import PAPER_CONTROLLERS
+from oscar.experiments.analysis.paper import TABLE_I_ROWS
+from oscar.experiments.analysis.results import Results
+from oscar.experiments.analysis.stats import reference_ratio
+from oscar.experiments.analysis.tables import table_i
+from oscar.experiments.scheduler.cells import GridError
+from oscar.tasks.registry import task_metric
 
 
 def columns(grids: Sequence[Results]) -> dict[str, Results]:
@@ -41,21 +45,27 @@ def summary(dirs: Sequence[str | os.PathLike]) -> tuple[str, dict[str, Any]]:
     cols = columns(grids)
     reference = grids[0].spec.reference
     seen = [v for res in cols.values() for v in res.spec.controllers]  # grids with a column
-    controllers = [v for v in PAPER_CONTROLLERS if v in seen]
+    controllers = [v for v in TABLE_I_ROWS if v in seen]
     controllers += [v for v in dict.fromkeys(seen) if v not in controllers]
-    lines = ["# Table I across grids", "",
-             "Each task's column comes from one grid (mean ± std over its seeds, the seed count "
-             "where fewer are done); the paper's numbers are its Table I (zero-shot).", ""]  # fmt: skip
-    lines += [f"- {t}: `{os.path.relpath(res.grid.root)}` ({res.spec.name}, version "
-              f"{res.spec.version}, {len(res.results)} of {len(res.cells)} cells done)"
-              for t, res in cols.items()]  # fmt: skip
+    lines = [
+        "# Table I across grids",
+        "",
+        "Each task's column comes from one grid (mean ± std over its seeds, the seed count "
+        "where fewer are done); the paper's numbers are its Table I (zero-shot).",
+        "",
+    ]
+    lines += [
+        f"- {t}: `{os.path.relpath(res.grid.root)}` ({res.spec.name}, version "
+        f"{res.spec.version}, {len(res.results)} of {len(res.cells)} cells done)"
+        for t, res in cols.items()
+    ]
     heads: dict[str, Any] = {}
     for phase, title in (("zero_shot", "zero-shot"), ("train", "the train distribution")):
         table, stats = table_i(cols, controllers, reference, phase)
         lines += ["", f"## {title}", "", *table]
         if phase == "zero_shot":
             for t, by in stats.items():
-                ratio = reference_ratio(by, reference, TASK_METRICS[t].higher_is_better)
+                ratio = reference_ratio(by, reference, task_metric(t).higher_is_better)
                 heads[f"{t}_{reference}_vs_best_baseline_zero_shot"] = round(ratio, 3)
     lines += ["", "```", *[f"{k} = {v}" for k, v in heads.items()], "```", ""]
     return "\n".join(lines), heads

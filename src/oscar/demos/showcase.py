@@ -16,7 +16,7 @@ and the pair is streamed into an mp4 (`oscar.sim.render.write_mp4`), left run on
 
 `evaluate_models` evaluates released models on the train and zero-shot distributions
 (`oscar.rl.evaluate.evaluate`), and `paper_comparison_table` prints those errors beside the
-paper's Table I trace numbers (`oscar.experiments.report.PAPER_TABLE_I`), which are zero-shot
+paper's Table I trace numbers (`oscar.experiments.analysis.paper.TABLE_I`), which are zero-shot
 only.
 """
 
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from oscar.experiments.report import PAPER_TABLE_I
+from oscar.experiments.analysis.paper import TABLE_I
 from oscar.files import check_file_path
 from oscar.rl.config import TrainConfig
 from oscar.rl.evaluate import evaluate, inference_policy
@@ -55,8 +55,11 @@ from oscar.tasks.trace.config import TraceTaskConfig, trace_config
 
 LABELS = {"osc": "OSC", "oscar": "OSCAR"}
 """Caption and table labels by controller (others: the controller's name)."""
-DISTRIBUTION_LABELS = {"train": "train circle", "zero_shot": "zero-shot square",
-                       "finetune": "finetune cursive"}  # fmt: skip
+DISTRIBUTION_LABELS = {
+    "train": "train circle",
+    "zero_shot": "zero-shot square",
+    "finetune": "finetune cursive",
+}
 """How the captions name a trace distribution's path."""
 PATH_TOLERANCE = 0.002
 """m: the drawn path keeps every goal position within this of it (`simplify_polyline`)."""
@@ -90,21 +93,31 @@ def _check_run(run: str | os.PathLike, distribution: str) -> tuple[TrainConfig, 
     if cfg.task != "trace":
         raise RunError(f"{run} is a {cfg.task} run; the side-by-side video shows trace runs")
     if distribution not in task_distributions(cfg.task):
-        raise RunError(f"unknown distribution {distribution!r} of task trace; valid: "
-                       f"{list(task_distributions(cfg.task))}")  # fmt: skip
+        raise RunError(
+            f"unknown distribution {distribution!r} of task trace; valid: "
+            f"{list(task_distributions(cfg.task))}"
+        )
     return cfg, latest_checkpoint(run)
 
 
-def _build_side(cfg: TrainConfig, checkpoint: Path, label: str, task: TraceTaskConfig, seed: int,
-                backend: str, device: str | None) -> _Side:  # fmt: skip
+def _build_side(
+    cfg: TrainConfig,
+    checkpoint: Path,
+    label: str,
+    task: TraceTaskConfig,
+    seed: int,
+    backend: str,
+    device: str | None,
+) -> _Side:
     """A run's policy in a one-env trace env of `task` and `seed`, built as `build_run` builds a
     run's (the model first, after seeding torch with the run's seed)."""
     cfg = dataclasses.replace(cfg, backend=backend, device=device)
     dev = backend_device(cfg.backend, cfg.device)
     torch.manual_seed(cfg.seed)
     model, learner = build_dynamics(cfg, dev)
-    env_cfg = EnvConfig(num_envs=1, controller=cfg.controller, seed=seed, backend=cfg.backend,
-                        device=str(dev))  # fmt: skip
+    env_cfg = EnvConfig(
+        num_envs=1, controller=cfg.controller, seed=seed, backend=cfg.backend, device=str(dev)
+    )
     env = make_env("trace", task.distribution, env_cfg, dynamics=model, task_cfg=task)
     policy = inference_policy(RunSetup(env, model, learner), cfg, checkpoint)
     return _Side(label, cfg, env, policy)
@@ -153,14 +166,18 @@ def side_by_side_video(
     if max_steps is not None and max_steps < 1:
         raise RunError(f"max_steps must be at least 1 or None, got {max_steps}")
     if frame_every < 1 or width < 16 or height < 16:
-        raise RunError(f"frame_every must be >= 1 and width, height >= 16, got {frame_every}, "
-                       f"{width}, {height}")  # fmt: skip
+        raise RunError(
+            f"frame_every must be >= 1 and width, height >= 16, got {frame_every}, "
+            f"{width}, {height}"
+        )
     check_file_path(out_path, "the video")
     runs = [_check_run(run, distribution) for run in (left_run, right_run)]
     names = labels or tuple(LABELS.get(cfg.controller, cfg.controller) for cfg, _ in runs)
     task = heaviest_ball(trace_config(distribution))
-    sides = [_build_side(cfg, path, name, task, seed, backend, device)
-             for (cfg, path), name in zip(runs, names, strict=True)]  # fmt: skip
+    sides = [
+        _build_side(cfg, path, name, task, seed, backend, device)
+        for (cfg, path), name in zip(runs, names, strict=True)
+    ]
     envs = [s.env for s in sides]
     if not all(torch.equal(e.path_pos, envs[0].path_pos) for e in envs):
         raise RuntimeError("the two envs drew different paths from one seed")  # a defect
@@ -172,8 +189,10 @@ def side_by_side_video(
     limit = task.episode_length if max_steps is None else min(max_steps, task.episode_length)
     ball_kg = float(envs[0].ball_mass[0])
 
-    recorders = [VideoRecorder(e.backend, env=0, width=width, height=height,
-                               fps=50.0 / frame_every) for e in envs]  # fmt: skip
+    recorders = [
+        VideoRecorder(e.backend, env=0, width=width, height=height, fps=50.0 / frame_every)
+        for e in envs
+    ]
     overlay = (lambda scene: add_polyline(scene, vertices)) if draw_path else None
     what = f"{DISTRIBUTION_LABELS.get(distribution, distribution)}, ball {ball_kg:.2f} kg"
     steps = frames = 0
@@ -184,8 +203,9 @@ def side_by_side_video(
             error = f"{side.error_sum_mm / steps:.1f} mm" if steps else "-"
             image = recorder.render(overlay)
             image = caption(image, [side.label, f"tracking error {error}"], size=20)
-            image = caption(image, [f"{what}, t = {steps / 50.0:.2f} s"], size=13,
-                            corner="bottom-left")  # fmt: skip
+            image = caption(
+                image, [f"{what}, t = {steps / 50.0:.2f} s"], size=13, corner="bottom-left"
+            )
             halves.append(image)
         return side_by_side(halves)
 
@@ -275,18 +295,29 @@ def paper_comparison_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     evaluate's summary, or a number in mm}}) on the train and zero-shot distributions, beside
     the paper's Table I trace numbers of the same controller (the summary's "controller", or
     the name), as printable text."""
-    paper = PAPER_TABLE_I["trace"]
+    paper = TABLE_I["trace"]
     header = ("controller", "ours: train", "ours: zero-shot", "paper: zero-shot (Table I)")
     rows = [header]
     episodes: set[int] = set()
     for name, by_dist in results.items():
-        controller = next((s["controller"] for s in by_dist.values()
-                           if isinstance(s, Mapping) and "controller" in s), name)  # fmt: skip
+        controller = next(
+            (
+                s["controller"]
+                for s in by_dist.values()
+                if isinstance(s, Mapping) and "controller" in s
+            ),
+            name,
+        )
         episodes |= {s["episodes"] for s in by_dist.values() if isinstance(s, Mapping)}
         ref = paper.get(controller)
-        rows.append((LABELS.get(name, name), _cell(by_dist.get("train")),
-                     _cell(by_dist.get("zero_shot")),
-                     f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "-"))  # fmt: skip
+        rows.append(
+            (
+                LABELS.get(name, name),
+                _cell(by_dist.get("train")),
+                _cell(by_dist.get("zero_shot")),
+                f"{ref[0]:.1f} ± {ref[1]:.1f}" if ref else "-",
+            )
+        )
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
     lines = ["trace: tracking error (mm), lower is better"]
     for i, row in enumerate(rows):

@@ -1,0 +1,104 @@
+"""A grid's results as the analysis reads them: its spec, cells and the small result files of
+the cells that are done (nothing else: no run directory, no checkpoint)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+from oscar.experiments.analysis.stats import Curve, Stat, mean_curve, steps_to_fraction
+from oscar.experiments.scheduler.cells import Cell
+from oscar.experiments.scheduler.griddir import open_grid
+from oscar.experiments.specs import VARIANTS
+from oscar.tasks.registry import task_metric
+
+PHASES = {
+    "train": "the train distribution",
+    "zero_shot": "the zero-shot distribution",
+    "finetune": "the finetune distribution, after finetuning",
+}
+"""The evaluation phases a grid's tables show: the train and zero-shot distributions of the
+trained runs, and the finetune distribution of the finetuned runs."""
+
+
+class Results:
+    """A grid's spec, cells and the results of its finished cells."""
+
+    def __init__(self, out: str | os.PathLike):
+        self.spec, self.cells, self.grid = open_grid(out)
+        self.by_id = {c.id: c for c in self.cells}
+        self.results = {c.id: r for c in self.cells if (r := self.grid.result(c)) is not None}
+        self.states = {c.id: s for c in self.cells if (s := self.grid.state(c)) is not None}
+        self.data = self.grid.read_grid()
+
+    def cell(self, task: str, variant: str, seed: int, name: str) -> Cell | None:
+        return self.by_id.get(f"{task}/{variant}/s{seed}/{name}")
+
+    def phase_cells(self, task: str, variant: str, phase: str) -> list[tuple[Cell, dict]]:
+        """The finished evaluation cells of a phase (train, zero_shot, finetune), by seed."""
+        name = "finetune-eval" if phase == "finetune" else f"eval-{phase}"
+        out = []
+        for seed in self.spec.seeds:
+            c = self.cell(task, variant, seed, name)
+            if c is not None and c.id in self.results:
+                out.append((c, self.results[c.id]))
+        return out
+
+    def metric(self, task: str, variant: str, phase: str) -> tuple[Stat | None, list[str]]:
+        """The task metric of a phase over seeds, and the run directories it came from."""
+        m = task_metric(task)
+        values, runs = [], []
+        for c, r in self.phase_cells(task, variant, phase):
+            entry = r.get("eval", {}).get(m.key)
+            if isinstance(entry, Mapping) and "mean" in entry:
+                values.append(m.scale * float(entry["mean"]))
+                runs.append(c.run)
+        return Stat.of(values), runs
+
+    def returns(self, task: str, variant: str, phase: str) -> dict[int, float]:
+        """Seed -> the deterministic policy's mean return on a phase's distribution."""
+        out = {}
+        for c, r in self.phase_cells(task, variant, phase):
+            entry = r.get("eval", {}).get("return")
+            if isinstance(entry, Mapping) and "mean" in entry:
+                out[c.seed] = float(entry["mean"])
+        return out
+
+    def curve(self, task: str, variant: str, kind: str, key: str) -> Curve:
+        """Mean +- std over seeds of a record key of the train or finetune runs (x: env steps;
+        the task metric in the tables' unit)."""
+        m = task_metric(task)
+        scale = m.scale if key == m.record_key else 1.0
+        curves = []
+        for seed in self.spec.seeds:
+            c = self.cell(task, variant, seed, kind)
+            r = self.results.get(c.id) if c is not None else None
+            if r is None:
+                continue
+            pts = [(p["env_steps"], p[key]) for p in r.get("curve", []) if key in p]
+            if pts:
+                x, y = zip(*pts, strict=True)
+                curves.append((x, [scale * v for v in y]))
+        return mean_curve(curves)
+
+    def finetune_steps_to_90(self, task: str, variant: str) -> float | None:
+        """Env steps the finetuning needed to reach 90 % of its final level (the mean curve over
+        seeds of the task metric)."""
+        m = task_metric(task)
+        x, y, _ = self.curve(task, variant, "finetune", m.record_key)
+        if not len(x):
+            return None
+        return steps_to_fraction(x, y, m.higher_is_better)
+
+    def wall_minutes(self) -> float:
+        """Wall time of the sessions that ran the grid (the cells' span if none recorded)."""
+        sessions = self.data.get("sessions", [])
+        if sessions:
+            return sum(float(s.get("wall_s", 0.0)) for s in sessions) / 60.0
+        walls = [r.get("timing", {}).get("wall_s", 0.0) for r in self.results.values()]
+        return sum(walls) / 60.0
+
+
+def variant_label(variant: str) -> str:
+    """A variant's row name in the tables (the paper's where it has one)."""
+    return VARIANTS[variant].label if variant in VARIANTS else variant
