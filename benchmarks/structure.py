@@ -11,7 +11,8 @@
    printed with its members and one shortest circle through them. A third count adds the
    `if TYPE_CHECKING:` imports (circles for a type checker only).
 2. Files of the package over `--max-lines` lines (600).
-3. Lines carrying `# fmt: skip` under src/, tests/ and benchmarks/ of the repository.
+3. Lines that end in a `# fmt: skip` comment under src/, tests/ and benchmarks/ of the
+   repository (the formatter leaves those statements as written).
 
     python benchmarks/structure.py [--root REPO] [--package src/oscar] [--max-lines 600]
 
@@ -183,10 +184,10 @@ def line_counts(package_dir: Path) -> dict[Path, int]:
 
 
 def fmt_skip_lines(root: Path) -> dict[str, int]:
-    """Lines with `# fmt: skip` per top folder (src, tests, benchmarks)."""
+    """Lines ending in `# fmt: skip` per top folder (src, tests, benchmarks)."""
     return {
         name: sum(
-            sum(FMT_SKIP in line for line in p.read_text().splitlines())
+            sum(line.rstrip().endswith(FMT_SKIP) for line in p.read_text().splitlines())
             for p in (root / name).rglob("*.py")
         )
         for name in FMT_SKIP_ROOTS

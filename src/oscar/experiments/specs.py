@@ -375,40 +375,32 @@ def trace_cpu() -> ExperimentSpec:
 
 
 def pour_cpu() -> ExperimentSpec:
-    """Cup pouring, where the paper's zero-shot margin is largest (73.8 % filled against 1.9 %
-    for joint position): OSCAR against OSC, joint position (the paper's next best on pour) and
-    osc_nominal, 3 seeds; sized for two hours on the 2-core CPU machine."""
-    return ExperimentSpec(
+    """Cup pouring, where the paper's zero-shot margin is largest (its Table I,
+    `oscar.experiments.analysis.paper`): OSCAR against OSC, joint position (the paper's next
+    best on pour) and osc_nominal, 3 seeds, at trace-cpu's sizes but 150 training iterations;
+    sized for two hours on the 2-core CPU machine."""
+    return dataclasses.replace(
+        trace_cpu(),
         name="pour-cpu",
         description=_doc(pour_cpu) + _CPU_SIZING,
-        version=2,
         tasks=("pour",),
         controllers=("joint_position", "osc", "osc_nominal", "oscar"),
-        seeds=(1, 2, 3),
-        pretrain=Size(128, 80),
         train={"pour": Size(128, 150)},
-        eval=EvalSpec(episodes=8, num_envs=4),
-        finetune=FinetuneSpec(iterations=8, episodes=8),
         accuracy=AccuracySpec(steps=150, num_envs=4),
     )
 
 
 def push_cpu() -> ExperimentSpec:
-    """Puck pushing (the paper: 76.0 % completed zero-shot against 46.5 % for OSC): OSCAR
-    against OSC, IK (the paper's next best on push after OSC) and osc_nominal, 3 seeds; sized
-    for two hours on the 2-core CPU machine."""
-    return ExperimentSpec(
+    """Puck pushing (the paper's Table I: OSCAR ahead of OSC zero-shot): OSCAR against OSC, IK
+    (the paper's next best on push after OSC) and osc_nominal, 3 seeds, at trace-cpu's sizes
+    but 150 training iterations; sized for two hours on the 2-core CPU machine."""
+    return dataclasses.replace(
+        trace_cpu(),
         name="push-cpu",
         description=_doc(push_cpu) + _CPU_SIZING,
-        version=2,
         tasks=("push",),
         controllers=("ik", "osc", "osc_nominal", "oscar"),
-        seeds=(1, 2, 3),
-        pretrain=Size(128, 80),
         train={"push": Size(128, 150)},
-        eval=EvalSpec(episodes=8, num_envs=4),
-        finetune=FinetuneSpec(iterations=8, episodes=8),
-        accuracy=AccuracySpec(steps=300, num_envs=4),
     )
 
 

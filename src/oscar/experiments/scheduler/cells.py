@@ -7,6 +7,7 @@ What each kind of cell runs and leaves is the table `oscar.experiments.scheduler
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -56,54 +57,36 @@ def expand(spec: ExperimentSpec) -> list[Cell]:
         for seed in spec.seeds:
             for name, v in variants.items():
                 base = f"{task}/{name}/s{seed}"
-                meta = dict(seed=seed, task=task, variant=name)
                 needs = (f"pretrain/s{seed}",) if v.pretrained else ()
-                train = Cell(f"{base}/train", "train", deps=needs, run=f"runs/{base}/train", **meta)
+                train = Cell(
+                    f"{base}/train", "train", seed, task, name, None, needs, f"runs/{base}/train"
+                )
                 cells.append(train)
-                for dist in spec.eval.distributions:
-                    cells.append(
-                        Cell(
-                            f"{base}/eval-{dist}",
-                            "eval",
-                            distribution=dist,
-                            deps=(train.id,),
-                            run=train.run,
-                            **meta,
-                        )
-                    )
+                cells += [_after(train, f"eval-{d}", "eval", d) for d in spec.eval.distributions]
                 if spec.accuracy is not None and v.model != "none":
-                    for dist in spec.accuracy.distributions:
-                        cells.append(
-                            Cell(
-                                f"{base}/accuracy-{dist}",
-                                "accuracy",
-                                distribution=dist,
-                                deps=(train.id,),
-                                run=train.run,
-                                **meta,
-                            )
-                        )
+                    cells += [
+                        _after(train, f"accuracy-{d}", "accuracy", d)
+                        for d in spec.accuracy.distributions
+                    ]
                 if spec.finetune is not None:
-                    ft = Cell(
-                        f"{base}/finetune",
-                        "finetune",
-                        distribution=spec.finetune.distribution,
-                        deps=(train.id,),
-                        run=f"runs/{base}/finetune",
-                        **meta,
-                    )
-                    cells.append(ft)
-                    cells.append(
-                        Cell(
-                            f"{base}/finetune-eval",
-                            "eval",
-                            distribution=ft.distribution,
-                            deps=(ft.id,),
-                            run=ft.run,
-                            **meta,
-                        )
-                    )
+                    dist = spec.finetune.distribution
+                    ft = _after(train, "finetune", "finetune", dist, f"runs/{base}/finetune")
+                    cells += [ft, _after(ft, "finetune-eval", "eval", dist)]
     return cells
+
+
+def _after(dep: Cell, job: str, kind: Kind, distribution: str | None, run: str = "") -> Cell:
+    """The cell `job` of `dep`'s task, variant and seed, after `dep`; it reads `dep`'s run
+    unless it makes its own (`run`)."""
+    prefix = dep.id.rsplit("/", 1)[0]
+    return dataclasses.replace(
+        dep,
+        id=f"{prefix}/{job}",
+        kind=kind,
+        distribution=distribution,
+        deps=(dep.id,),
+        run=run or dep.run,
+    )
 
 
 def select(cells: Sequence[Cell], patterns: Sequence[str]) -> list[Cell]:

@@ -8,28 +8,17 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any
 
-from oscar.experiments.scheduler.cells import Cell, GridError
+from oscar.experiments.scheduler.cells import GridError
 from oscar.experiments.scheduler.execute import execute, lost
-from oscar.experiments.scheduler.griddir import GridDir
 from oscar.experiments.scheduler.launch import stop_running
-from oscar.experiments.scheduler.options import Display, RunOptions, placement_args, record_event
-from oscar.experiments.specs import ExperimentSpec
+from oscar.experiments.scheduler.options import Work, placement_args, record_event
 
 
-def run_local(
-    todo: list[Cell],
-    spec: ExperimentSpec,
-    grid: GridDir,
-    workers: int,
-    cpus: int,
-    opts: RunOptions,
-    info: dict[str, Any],
-    all_cells: list[Cell],
-    display: Display,
-) -> dict[str, Any]:
-    """Run `todo` (in dependency order) with `workers` cells at once of `cpus` cores each;
+def run_local(work: Work, workers: int, cpus: int) -> dict[str, Any]:
+    """Run `work.todo` (in dependency order) with `workers` cells at once of `cpus` cores each;
     returns {"done", "failed", "blocked"} lists of ids. A failed cell blocks the cells that
     need it, the others go on; an interrupt stops every cell process."""
+    todo, spec, grid, opts, info = work.todo, work.spec, work.grid, work.opts, work.info
     pending = {c.id: c for c in todo}
     todo_ids = set(pending)
     done: list[str] = []
@@ -74,7 +63,7 @@ def run_local(
                         bad.add(cid)
                     record_event(info, outcome)
                 if finished or time.time() - last >= opts.refresh_s:
-                    display(grid, all_cells, info)
+                    work.display(grid, work.all_cells, info)
                     last = time.time()
         except BaseException:
             pending.clear()

@@ -109,6 +109,27 @@ Display = Callable[[GridDir, list[Cell], dict[str, Any]], None]
 status.LiveDisplay`); `info` holds the executor, workers, start time and the events so far."""
 
 
+@dataclass
+class Work:
+    """What an executor runs (`local.run_local`, `ray_executor.run_ray`)."""
+
+    todo: list[Cell]
+    """The cells to run, every cell after its dependencies."""
+    spec: ExperimentSpec
+    """The grid's spec."""
+    grid: GridDir
+    """The grid directory."""
+    opts: RunOptions
+    """How the grid is run."""
+    info: dict[str, Any]
+    """What the display shows: the executor, the workers and cores per cell, the start time,
+    the events so far (`record_event`)."""
+    all_cells: list[Cell]
+    """Every cell of the grid (the display shows them all)."""
+    display: Display
+    """Called with the grid's status every `opts.refresh_s` seconds and when a cell ends."""
+
+
 def record_event(info: dict[str, Any], outcome: dict[str, Any]) -> None:
     """Add a finished, failed or blocked cell's line to `info["events"]`."""
     if outcome["status"] == "done":

@@ -13,14 +13,13 @@ from oscar.experiments.scheduler.cells import Cell, GridError
 from oscar.experiments.scheduler.execute import execute, lost
 from oscar.experiments.scheduler.griddir import GridDir
 from oscar.experiments.scheduler.options import (
-    Display,
-    RunOptions,
+    Work,
     cores_per_cell,
     gpus_per_cell,
     placement_args,
     record_event,
 )
-from oscar.experiments.specs import ExperimentSpec, spec_from_dict, spec_to_dict
+from oscar.experiments.specs import spec_from_dict, spec_to_dict
 
 
 def _ray_cell(
@@ -42,16 +41,9 @@ def _ray_cell(
     )
 
 
-def run_ray(
-    todo: list[Cell],
-    spec: ExperimentSpec,
-    grid: GridDir,
-    opts: RunOptions,
-    info: dict[str, Any],
-    all_cells: list[Cell],
-    display: Display,
-) -> dict[str, Any]:
-    """Run `todo` as Ray tasks; returns {"done", "failed", "blocked"} lists of ids."""
+def run_ray(work: Work) -> dict[str, Any]:
+    """Run `work.todo` as Ray tasks; returns {"done", "failed", "blocked"} lists of ids."""
+    todo, spec, grid, opts, info = work.todo, work.spec, work.grid, work.opts, work.info
     try:
         import ray
     except ImportError:
@@ -105,7 +97,7 @@ def run_ray(
                 status = outcome["status"]
                 out[status if status in out else "failed"].append(cid)
                 record_event(info, outcome)
-            display(grid, all_cells, info)
+            work.display(grid, work.all_cells, info)
     except BaseException:
         for ref in waiting:
             with contextlib.suppress(Exception):

@@ -42,6 +42,7 @@ from oscar.experiments.scheduler.local import run_local
 from oscar.experiments.scheduler.options import (
     Display,
     RunOptions,
+    Work,
     check_options,
     cores_per_cell,
     placement_args,
@@ -116,10 +117,11 @@ def run_grid(
                 display(grid, cells, info)
 
         try:
+            work = Work(todo, spec, grid, opts, info, all_cells, tick)
             if opts.executor == "local":
-                outcome = run_local(todo, spec, grid, workers, cpus, opts, info, all_cells, tick)
+                outcome = run_local(work, workers, cpus)
             else:
-                outcome = run_ray(todo, spec, grid, opts, info, all_cells, tick)
+                outcome = run_ray(work)
         finally:
             _update_session(grid, index, {"finished": now(), "wall_s": time.time() - t0})
         outcome["skipped"] = skipped
