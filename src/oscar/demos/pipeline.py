@@ -37,6 +37,7 @@ from oscar.rl.evaluate import evaluate
 from oscar.rl.phases import PRETRAIN_TASK, run_config
 from oscar.rl.progress import console
 from oscar.rl.runner import train as train_run
+from oscar.tasks.registry import task_metric
 
 
 @dataclass
@@ -132,6 +133,7 @@ def _run_quick(cfg: QuickConfig) -> dict:
             )
         ),
     }
+    error = task_metric("trace")  # the tracking error, in mm
     table: dict[str, dict] = {}
     for name, run in runs.items():
         for dist in ("train", "zero_shot"):
@@ -139,15 +141,15 @@ def _run_quick(cfg: QuickConfig) -> dict:
                 run, dist, episodes=cfg.eval_episodes, num_envs=min(4, cfg.eval_episodes)
             )
             table.setdefault(name, {})[dist] = {
-                "tracking_error_mm": res["tracking_error_mm"]["mean"],
-                "tracking_error_mm_std": res["tracking_error_mm"]["std"],
+                error.key: res[error.key]["mean"],
+                f"{error.key}_std": res[error.key]["std"],
                 "return": res["return"]["mean"],
             }
     plot = learning_curves(
         {"oscar": runs["oscar"], "osc": runs["osc"]},
-        ["Metric/tracking_error_mm", "mean_return"],
+        [error.record_key, "mean_return"],
         out / "learning_curves.png",
-        labels={"Metric/tracking_error_mm": "tracking error (mm)", "mean_return": "episode return"},
+        labels={error.record_key: error.label, "mean_return": "episode return"},
         title=f"trace, {cfg.num_envs} envs, {cfg.train_iterations} iterations",
     )
     learning_curves(
@@ -165,9 +167,10 @@ def _run_quick(cfg: QuickConfig) -> dict:
         f"   (trained here: {cfg.num_envs} envs x {cfg.train_iterations} iterations)"
     )
     for name, row in table.items():
+        train, zero_shot = row["train"], row["zero_shot"]
         print(
-            f"{name:>10} {row['train']['tracking_error_mm']:>13.1f} {row['zero_shot']['tracking_error_mm']:>17.1f}"
-            f" {row['train']['return']:>13.1f}"
+            f"{name:>10} {train[error.key]:>13.1f} {zero_shot[error.key]:>17.1f}"
+            f" {train['return']:>13.1f}"
         )
     released = released_models(cfg.models)
     video = out / "osc_vs_oscar_zero_shot.mp4"

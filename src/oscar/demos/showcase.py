@@ -51,6 +51,7 @@ from oscar.sim.render import (
 )
 from oscar.tasks import EnvConfig, TaskEnv, make_env
 from oscar.tasks import distributions as task_distributions
+from oscar.tasks.registry import task_metric
 from oscar.tasks.trace.config import TraceTaskConfig, trace_config
 
 LABELS = {"osc": "OSC", "oscar": "OSCAR"}
@@ -286,7 +287,7 @@ def _cell(summary: Any) -> str:
         return "-"
     if isinstance(summary, int | float):
         return f"{summary:.1f}"
-    error = summary["tracking_error_mm"]
+    error = summary[task_metric("trace").key]
     return f"{error['mean']:.1f} ± {error['std']:.1f}"
 
 
