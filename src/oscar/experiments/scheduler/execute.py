@@ -22,6 +22,9 @@ from oscar.experiments.scheduler.launch import CellProcess
 from oscar.experiments.specs import ExperimentSpec
 from oscar.files import write_json
 
+RECORDED = ("kind", "task", "variant", "seed", "distribution", "run")
+"""The cell's fields its result records (with its id as "cell", its command and timing)."""
+
 
 def execute(
     cell: Cell,
@@ -85,22 +88,12 @@ def execute(
         except Exception as err:  # noqa: BLE001 - a cell's files, not the grid, are broken
             code, error = -1, f"the command succeeded but its results cannot be read: {err}"
         else:
+            timing = {"wall_s": wall, "host": state["host"], "cores": len(cores), "finished": now()}
             result.update(
                 cell=cell.id,
-                kind=cell.kind,
-                task=cell.task,
-                variant=cell.variant,
-                seed=cell.seed,
-                distribution=cell.distribution,
-                run=cell.run,
+                **{k: getattr(cell, k) for k in RECORDED},
                 command=cmd.shell(),
-                timing={
-                    **result.get("timing", {}),
-                    "wall_s": wall,
-                    "host": state["host"],
-                    "cores": len(cores),
-                    "finished": now(),
-                },
+                timing={**result.get("timing", {}), **timing},
             )
             write_json(grid.result_path(cell), result)
             write_json(grid.state_path(cell), {**state, "status": "done", "wall_s": wall})
