@@ -105,13 +105,13 @@ HEADLINES = {
 
 def headline_metric(task: str) -> tuple[str, bool, str]:
     """A task's headline metric: its key in eval.json (and `Metric/<key>` in metrics.json),
-    whether higher is better, and its label; read from the Table I report's table (one place to
-    switch when the task registry holds it)."""
-    from oscar.experiments.report import TASK_METRICS
+    whether higher is better, and its label; the task registry's (`oscar.tasks.task_metrics`)."""
+    from oscar.tasks import task_metrics
 
-    if task not in TASK_METRICS:
-        raise SystemExit(f"task {task!r} has no headline metric; valid: {list(TASK_METRICS)}")
-    m = TASK_METRICS[task]
+    metrics = task_metrics()
+    if task not in metrics:
+        raise SystemExit(f"task {task!r} has no headline metric; valid: {list(metrics)}")
+    m = metrics[task]
     return m.key, m.higher_is_better, m.label.replace("% ", "fraction ")
 
 
