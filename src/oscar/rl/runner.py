@@ -77,7 +77,7 @@ from oscar.rl.runs import (
     versions,
 )
 from oscar.sim.registry import backend_device
-from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config
+from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config, task_metrics
 
 
 # -- logging --------------------------------------------------------------------------------------
@@ -569,8 +569,9 @@ def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, A
     lines = [
         f"run {run_dir}: {runner.iterations_done} iterations, {seconds / 60:.1f} min this session"
     ]
-    for key in ("env_steps", "mean_return", "Metric/tracking_error_mm", "Metric/fill_fraction",
-                "Metric/completed", "model/H_rel_err", "model/gravity_err_nm", "steps_per_s"):  # fmt: skip
+    metrics = [m.record_key for m in task_metrics().values()]  # every task's headline metric
+    for key in ("env_steps", "mean_return", *metrics, "model/H_rel_err", "model/gravity_err_nm",
+                "steps_per_s"):  # fmt: skip
         if key in last:
             lines.append(f"  {key:>28}: {last[key]:.4g}")
     saved = checkpoints(run_dir)
