@@ -92,12 +92,24 @@ HOOK = textwrap.dedent("""
 
 
 def command(run: Path, controller: str) -> list[str]:
-    return ["train", "--controller", controller, "--num-envs", str(ENVS), "--iterations",
-            str(ITERATIONS), "--save-interval", str(SAVE_INTERVAL), "--run-dir", str(run)]  # fmt: skip
+    return [
+        "train",
+        "--controller",
+        controller,
+        "--num-envs",
+        str(ENVS),
+        "--iterations",
+        str(ITERATIONS),
+        "--save-interval",
+        str(SAVE_INTERVAL),
+        "--run-dir",
+        str(run),
+    ]
 
 
-def oscar(argv: list[str], fault: str | None = None, mark: Path | None = None,
-          log: Path | None = None) -> subprocess.Popen:  # fmt: skip
+def oscar(
+    argv: list[str], fault: str | None = None, mark: Path | None = None, log: Path | None = None
+) -> subprocess.Popen:
     """The `oscar` command in a subprocess; with `fault` ("kind:a:b"), held at that moment."""
     env = dict(os.environ)
     if fault is not None:
@@ -131,15 +143,20 @@ def equal(a: Any, b: Any) -> bool:
 
 
 def records(run: Path) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in TIMINGS}
-            for r in json.loads((run / "metrics.json").read_text())]  # fmt: skip
+    return [
+        {k: v for k, v in r.items() if k not in TIMINGS}
+        for r in json.loads((run / "metrics.json").read_text())
+    ]
 
 
 def leftovers(run: Path, ref: Path) -> list[str]:
     """Files in `run` that the uninterrupted `ref` does not have (event files aside)."""
     names = {p.name for p in ref.iterdir()}
-    return sorted(p.name for p in run.iterdir()
-                  if p.name not in names and not p.name.startswith("events.out.tfevents."))  # fmt: skip
+    return sorted(
+        p.name
+        for p in run.iterdir()
+        if p.name not in names and not p.name.startswith("events.out.tfevents.")
+    )
 
 
 # -- one faulted run -------------------------------------------------------------------------------
@@ -165,8 +182,9 @@ def faulted(kind: str, controller: str, ref: Path, work: Path, rng: random.Rando
     while not mark.exists():
         if proc.poll() is not None or time.time() > deadline:
             proc.kill()
-            raise RuntimeError(f"{kind} run never reached {moment}: "
-                               f"{(work / 'killed.log').read_text()[-2000:]}")  # fmt: skip
+            raise RuntimeError(
+                f"{kind} run never reached {moment}: {(work / 'killed.log').read_text()[-2000:]}"
+            )
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -180,8 +198,14 @@ def faulted(kind: str, controller: str, ref: Path, work: Path, rng: random.Rando
     out, _ = resumed.communicate(timeout=TIMEOUT)
     line = next((s for s in out.splitlines() if s.startswith("resuming")), "")
     source = line.rsplit("from ", 1)[-1] if "from model" in line else "its beginning"
-    row = {"kind": kind, "controller": controller, "moment": moment, "from": source,
-           "rc": resumed.returncode, "seconds": time.time() - start}  # fmt: skip
+    row = {
+        "kind": kind,
+        "controller": controller,
+        "moment": moment,
+        "from": source,
+        "rc": resumed.returncode,
+        "seconds": time.time() - start,
+    }
     if resumed.returncode != 0:
         row.update(bit=False, metrics=False, left=["(resume failed)"])
         return row
@@ -209,11 +233,17 @@ def bad_inputs(root: Path) -> list[dict]:
         "config.json does not parse": ["eval", "{d}/broken"],
         "eval.json does not parse": ["eval", "{d}/evaluated"],
         "resume without a run": ["train", "--resume", "--run-dir", "{d}/new"],
-        "resume with another --task": ["train", "--resume", "--run-dir", "{d}/run", "--task",
-                                       "push"],
+        "resume with another --task": [
+            "train",
+            "--resume",
+            "--run-dir",
+            "{d}/run",
+            "--task",
+            "push",
+        ],
         "pretrain --resume of a train run": ["pretrain", "--resume", "--run-dir", "{d}/run"],
         "finetune of a run without checkpoints": ["finetune", "{d}/run", "--num-envs", "1"],
-    }  # fmt: skip
+    }
     rows = []
     for i, (name, argv) in enumerate(cases.items()):
         d = root / f"case{i}"
@@ -237,8 +267,12 @@ def bad_inputs(root: Path) -> list[dict]:
                 code = type(exc).__name__
         text = err.getvalue()
         lines = text.strip().splitlines()
-        one_line = (code == 2 and len(lines) == 1 and lines[0].startswith("oscar: error: ")
-                    and {p: p.stat().st_mtime_ns for p in d.rglob("*")} == before)  # fmt: skip
+        one_line = (
+            code == 2
+            and len(lines) == 1
+            and lines[0].startswith("oscar: error: ")
+            and {p: p.stat().st_mtime_ns for p in d.rglob("*")} == before
+        )
         rows.append(
             {"case": name, "code": code, "ok": one_line, "line": lines[-1] if lines else ""}
         )
@@ -264,18 +298,23 @@ def main() -> None:
             if proc.returncode != 0:
                 raise RuntimeError(f"the uninterrupted {controller} run failed")
         rows = []
-        print(f"{'run':>3} {'kill':<11} {'ctrl':<6} {'moment':<52} resumed from      "
-              "bit-identical, metrics identical, files left, seconds")  # fmt: skip
+        print(
+            f"{'run':>3} {'kill':<11} {'ctrl':<6} {'moment':<52} resumed from      "
+            "bit-identical, metrics identical, files left, seconds"
+        )
         for i in range(n):
             kind, controller = KINDS[i % len(KINDS)], controllers[(i // len(KINDS) + i) % 2]
             work = root / f"fault{i}"
             work.mkdir()
             rows.append(faulted(kind, controller, refs[controller], work, rng))
             r = rows[-1]
-            print(f"{i:>3} {r['kind']:<11} {r['controller']:<6} {r['moment']:<52} from "
-                  f"{r['from']:<14} bit {'yes' if r['bit'] else 'NO':<4}metrics "
-                  f"{'yes' if r['metrics'] else 'NO':<4}left {len(r['left'])} "
-                  f"{r['seconds']:5.1f}s", flush=True)  # fmt: skip
+            print(
+                f"{i:>3} {r['kind']:<11} {r['controller']:<6} {r['moment']:<52} from "
+                f"{r['from']:<14} bit {'yes' if r['bit'] else 'NO':<4}metrics "
+                f"{'yes' if r['metrics'] else 'NO':<4}left {len(r['left'])} "
+                f"{r['seconds']:5.1f}s",
+                flush=True,
+            )
         errors = bad_inputs(root / "bad")
     finally:
         shutil.rmtree(root, ignore_errors=True)

@@ -188,11 +188,15 @@ def main() -> None:
     repeats = 5 if args.quick else 20
     num_envs = 2048
 
-    print(f"OSC tracking, Panda, {SUBSTEPS} x 5 ms substeps per 20 ms policy step "
-          f"({'quick' if args.quick else 'full'} run)\n")  # fmt: skip
-    header = (f"{'controller':34s} {'step<10mm s':>11s} {'step<1mm s':>10s} {'e@0.25s mm':>10s} "
-              f"{'e@0.5s mm':>9s} {'e@1s mm':>8s} {'ori max deg':>11s} "
-              f"{'circle .25Hz rms/max mm':>24s} {'circle .5Hz rms/max mm':>23s}")  # fmt: skip
+    print(
+        f"OSC tracking, Panda, {SUBSTEPS} x 5 ms substeps per 20 ms policy step "
+        f"({'quick' if args.quick else 'full'} run)\n"
+    )
+    header = (
+        f"{'controller':34s} {'step<10mm s':>11s} {'step<1mm s':>10s} {'e@0.25s mm':>10s} "
+        f"{'e@0.5s mm':>9s} {'e@1s mm':>8s} {'ori max deg':>11s} "
+        f"{'circle .25Hz rms/max mm':>24s} {'circle .5Hz rms/max mm':>23s}"
+    )
     print(header)
     print("-" * len(header))
     results = {}
@@ -202,22 +206,28 @@ def main() -> None:
         c05 = circle_rms(variant, 0.5, periods)
         results[variant.label] = (step, c025, c05)
         ori = max(step["ori_deg"], c025["ori_deg"], c05["ori_deg"])
-        print(f"{variant.label:34s} {step['t10']:11.2f} {step['t1']:10.2f} {step['err_025']:10.1f} "
-              f"{step['err_05']:9.2f} {step['err_1']:8.3f} {ori:11.2f} "
-              f"{c025['rms_mm']:13.1f} / {c025['max_mm']:6.1f} "
-              f"{c05['rms_mm']:12.1f} / {c05['max_mm']:6.1f}")  # fmt: skip
+        print(
+            f"{variant.label:34s} {step['t10']:11.2f} {step['t1']:10.2f} {step['err_025']:10.1f} "
+            f"{step['err_05']:9.2f} {step['err_1']:8.3f} {ori:11.2f} "
+            f"{c025['rms_mm']:13.1f} / {c025['max_mm']:6.1f} "
+            f"{c05['rms_mm']:12.1f} / {c05['max_mm']:6.1f}"
+        )
     rs = ROBOSUITE
-    print(f"{'robosuite 1.5.2 OSC (kp 150, 500 Hz)':34s} {rs['step_10mm_s']:11.2f} "
-          f"{rs['step_1mm_s']:10.2f} {28.5:10.1f} {4.0:9.2f} {2.0:8.3f} {1.7:11.2f} "
-          f"{rs['circle_rms_mm_025hz']:13.1f} / {12.8:6.1f} "
-          f"{rs['circle_rms_mm_05hz']:12.1f} / {32.0:6.1f}")  # fmt: skip
+    print(
+        f"{'robosuite 1.5.2 OSC (kp 150, 500 Hz)':34s} {rs['step_10mm_s']:11.2f} "
+        f"{rs['step_1mm_s']:10.2f} {28.5:10.1f} {4.0:9.2f} {2.0:8.3f} {1.7:11.2f} "
+        f"{rs['circle_rms_mm_025hz']:13.1f} / {12.8:6.1f} "
+        f"{rs['circle_rms_mm_05hz']:12.1f} / {32.0:6.1f}"
+    )
     print("(step: worst of the +-x, +-y, +-z steps; circle: RMS after the first period)\n")
 
     default_threads = torch.get_num_threads()
     multi = not args.quick and default_threads > 1
     columns = "1 torch thread" + (f" | {default_threads} threads" if multi else "")
-    print(f"controller cost, one set_command + torques, {num_envs} envs, float64, "
-          f"median of {repeats}: {columns}")  # fmt: skip
+    print(
+        f"controller cost, one set_command + torques, {num_envs} envs, float64, "
+        f"median of {repeats}: {columns}"
+    )
     costs = {}
     for name in ("osc_fixed", "osc", "oscar", "ik", "joint_velocity", "joint_torque"):
         costs[name] = call_cost_us_per_env(name, num_envs, repeats, 1)

@@ -84,8 +84,10 @@ def replay(envs: int, sigmas: list[float], seed: int, squash: bool) -> None:
             print(f"{'dim':>7} {'max |u|':>8} {'|u| > 1':>8} {'|u| >= 0.99':>12}")
             for i, name in enumerate(dims):
                 x = u[..., i]
-                print(f"{name:>7} {x.max():8.3f} {(x > 1).double().mean():8.4f}"
-                      f" {(x >= 0.99).double().mean():12.4f}")  # fmt: skip
+                print(
+                    f"{name:>7} {x.max():8.3f} {(x > 1).double().mean():8.4f}"
+                    f" {(x >= 0.99).double().mean():12.4f}"
+                )
             beyond = (u[..., :3] > 1).double().mean().item()
             print(f"push_expert_position_beyond_bounds = {beyond:.4f}")
             print(f"push_expert_rotation_beyond_bounds = {(u[..., 3:6] > 1).double().mean():.4f}")
@@ -94,8 +96,10 @@ def replay(envs: int, sigmas: list[float], seed: int, squash: bool) -> None:
     print(f"\nthe pusher with Gaussian noise on its normalized commands, {how}, {envs} episodes")
     print(f"{'sigma':>6} {'completed':>10} {'std':>6} {'goal':>6} {'fell':>6} {'return':>7}")
     for sigma, completed, goal, fell, ret in rows:
-        print(f"{sigma:6.2f} {completed.mean():10.3f} {completed.std():6.3f} {goal.mean():6.3f}"
-              f" {fell.mean():6.3f} {ret.mean():7.1f}")  # fmt: skip
+        print(
+            f"{sigma:6.2f} {completed.mean():10.3f} {completed.std():6.3f} {goal.mean():6.3f}"
+            f" {fell.mean():6.3f} {ret.mean():7.1f}"
+        )
     tag = "_tanh" if squash else ""
     for sigma, completed, _, fell, ret in rows:
         print(f"push_expert{tag}_completed_sigma_{sigma:g} = {completed.mean():.3f}")
@@ -136,8 +140,10 @@ def curves(runs: list[str], out: Path) -> None:
             a, b = first.get(key, float("nan")), last.get(key, float("nan"))
             tail = np.mean([r.get(key, float("nan")) for r in records[-10:]])
             print(f"  {key:>18}: first {a:8.4f}  last {b:8.4f}  mean of the last 10 {tail:8.4f}")
-        print(f"  {'action std':>18}: first {action_std(first['loss/entropy']):.3f}"
-              f"  last {action_std(last['loss/entropy']):.3f}")  # fmt: skip
+        print(
+            f"  {'action std':>18}: first {action_std(first['loss/entropy']):.3f}"
+            f"  last {action_std(last['loss/entropy']):.3f}"
+        )
     for ax, key in zip(axes.flat, panels, strict=True):
         ax.set_title(key, fontsize=10)
         ax.grid(alpha=0.3)
@@ -168,10 +174,21 @@ def rollout(run: str, envs: int, frames: Path | None, frame_steps: list[int]) ->
     if frames is not None:
         recorder = VideoRecorder(be, env=0, camera="path", width=400, height=300)
     start = be.body_pos("puck").clone()
-    rec: dict[str, list[torch.Tensor]] = {k: [] for k in (
-        "on_puck", "on_anything", "arm", "dist_xy", "height", "behind", "moved", "col_offset",
-        "reach_dist_half", "reach_height_half",
-    )}  # fmt: skip
+    rec: dict[str, list[torch.Tensor]] = {
+        k: []
+        for k in (
+            "on_puck",
+            "on_anything",
+            "arm",
+            "dist_xy",
+            "height",
+            "behind",
+            "moved",
+            "col_offset",
+            "reach_dist_half",
+            "reach_height_half",
+        )
+    }
     shots = []
     for step in range(env.max_episode_length):
         action = policy(env.get_observations())

@@ -189,8 +189,13 @@ def scene_speedup(task: str, num_envs: int, steps: int, rounds: int) -> dict[str
     old_cfg = LEGACY[task](task_config(task, "train"))
 
     def env(cfg: Any) -> Any:
-        return make_env(task, "train", EnvConfig(num_envs=num_envs, controller="osc", seed=0),
-                        dynamics="oracle", task_cfg=cfg)  # fmt: skip
+        return make_env(
+            task,
+            "train",
+            EnvConfig(num_envs=num_envs, controller="osc", seed=0),
+            dynamics="oracle",
+            task_cfg=cfg,
+        )
 
     old, new = env(old_cfg), env(new_cfg)
     batches = {"legacy": old.backend._batch, "new": new.backend._batch}
@@ -263,8 +268,7 @@ def main() -> None:
             if controller == "oscar":
                 overrides = {**overrides, "pretrained": args.pretrained}
             shards = overrides.pop("dynamics_shards", None)
-            cfg = preset("quick", task=task, controller=controller, num_envs=n, seed=1,
-                         **overrides)  # fmt: skip
+            cfg = preset("quick", task=task, controller=controller, num_envs=n, seed=1, **overrides)
             if shards is not None:
                 cfg.dynamics.shards = shards
             if cfg.torch_threads:
@@ -284,12 +288,16 @@ def main() -> None:
     load_after = _load()
 
     samples = {name: run.cfg.ppo.num_steps_per_env * n for name, run in runs.items()}
-    med = {name: {k: statistics.median(r[k] for r in recs) for k in (*COLUMNS, "iteration")}
-           for name, recs in rows.items()}  # fmt: skip
+    med = {
+        name: {k: statistics.median(r[k] for r in recs) for k in (*COLUMNS, "iteration")}
+        for name, recs in rows.items()
+    }
     arm_rate = statistics.median(arm_rates)
-    print(f"quick preset, {n} envs, medians of {rounds} interleaved iterations, torch threads"
-          f" {torch.get_num_threads()}, CPUs {os.cpu_count()}; {load_before} (start),"
-          f" {load_after} (end)")  # fmt: skip
+    print(
+        f"quick preset, {n} envs, medians of {rounds} interleaved iterations, torch threads"
+        f" {torch.get_num_threads()}, CPUs {os.cpu_count()}; {load_before} (start),"
+        f" {load_after} (end)"
+    )
     head = "".join(f"{c:>9}" for c in (*COLUMNS, "iter s"))
     print(f"{'run':>12}{head}{'steps/s':>10}{'vs arm':>8}")
     for name, m in med.items():
@@ -304,8 +312,10 @@ def main() -> None:
     print(f"scene stepping, {n} envs, the same states and controls:")
     print(f"{'task':>12}{'legacy/s':>10}{'new/s':>10}{'speedup':>9}{'contacts old/new':>18}")
     for task, s in speedups.items():
-        print(f"{task:>12}{s['legacy_steps_per_s']:>10,.0f}{s['new_steps_per_s']:>10,.0f}"
-              f"{s['speedup']:>9.2f}{s['legacy_contacts']:>10.2f} / {s['new_contacts']:.2f}")  # fmt: skip
+        print(
+            f"{task:>12}{s['legacy_steps_per_s']:>10,.0f}{s['new_steps_per_s']:>10,.0f}"
+            f"{s['speedup']:>9.2f}{s['legacy_contacts']:>10.2f} / {s['new_contacts']:.2f}"
+        )
 
     def rate(name: str) -> float:
         return samples[name] / med[name]["iteration"]

@@ -62,8 +62,12 @@ def test_links_gravity_leaves_out_exactly_the_pitcher(controller):
         command = 0.2 * torch.randn(N, 18, generator=torch.Generator().manual_seed(1)).double()
     pitcher = _pitcher_gravity(links)
     assert np.abs(pitcher).max() > 0.5  # the pitcher's weight matters at these poses
-    torch.testing.assert_close(links.backend.gravity - links.dynamics.gravity(links.backend.q),
-                               torch.from_numpy(pitcher), rtol=0, atol=1e-9)  # fmt: skip
+    torch.testing.assert_close(
+        links.backend.gravity - links.dynamics.gravity(links.backend.q),
+        torch.from_numpy(pitcher),
+        rtol=0,
+        atol=1e-9,
+    )
     diff = _torques(exact, command) - _torques(links, command)
     torch.testing.assert_close(diff, torch.from_numpy(pitcher), rtol=0, atol=1e-8)
     if controller == "joint_torque":  # a zero command is the compensation alone
@@ -104,14 +108,36 @@ def test_oscar_train_takes_baseline_gravity_and_a_resume_keeps_it(tmp_path, caps
 
     for flags, expected in (([], "links"), (["--baseline-gravity", "exact"], "exact")):
         run = tmp_path / expected
-        main(["train", "--controller", "joint_torque", "--num-envs", "2", "--iterations", "1",
-              "--run-dir", str(run), *flags])  # fmt: skip
+        main(
+            [
+                "train",
+                "--controller",
+                "joint_torque",
+                "--num-envs",
+                "2",
+                "--iterations",
+                "1",
+                "--run-dir",
+                str(run),
+                *flags,
+            ]
+        )
         cfg = load_config(run)
         assert cfg.baseline_gravity == expected
         assert build_run(cfg, num_envs=2).env.controller.config.gravity == expected
     with pytest.raises(SystemExit):
-        main(["train", "--resume", "--run-dir", str(tmp_path / "exact"), "--iterations", "2",
-              "--baseline-gravity", "links"])  # fmt: skip
+        main(
+            [
+                "train",
+                "--resume",
+                "--run-dir",
+                str(tmp_path / "exact"),
+                "--iterations",
+                "2",
+                "--baseline-gravity",
+                "links",
+            ]
+        )
     assert "not --baseline-gravity links (the run's baseline_gravity is 'exact')" in (
         capsys.readouterr().err
     )

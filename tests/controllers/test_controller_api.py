@@ -24,13 +24,28 @@ EXPECTED = {  # name: (command dim, output, gravcomp, physical low, physical hig
     "joint_torque": (7, "torque", False, [-50.0] * 4 + [-12.0] * 3, [50.0] * 4 + [12.0] * 3),
     "ik": (6, "position", True, [-0.1] * 3 + [-0.5] * 3, [0.1] * 3 + [0.5] * 3),
     "osc_fixed": (6, "torque", False, [-0.1] * 3 + [-0.5] * 3, [0.1] * 3 + [0.5] * 3),
-    "osc": (18, "torque", False, [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
-            [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6),
-    "oscar": (18, "torque", False, [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
-              [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6),
-    "osc_nominal": (18, "torque", False, [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
-                    [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6),
-}  # fmt: skip
+    "osc": (
+        18,
+        "torque",
+        False,
+        [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
+        [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6,
+    ),
+    "oscar": (
+        18,
+        "torque",
+        False,
+        [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
+        [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6,
+    ),
+    "osc_nominal": (
+        18,
+        "torque",
+        False,
+        [-0.1] * 3 + [-0.5] * 3 + [10.0] * 6 + [0.0] * 6,
+        [0.1] * 3 + [0.5] * 3 + [300.0] * 6 + [2.0] * 6,
+    ),
+}
 
 
 def test_registry_names_and_unknown_name_lists_the_valid_ones():
@@ -51,8 +66,15 @@ def test_command_scaling_at_the_bounds(name):
     assert ctrl.name == name and ctrl.command_dim == dim
     assert ctrl.output == output and ctrl.gravcomp == gravcomp
     low, high = torch.tensor(np.asarray(low, float)), torch.tensor(np.asarray(high, float))
-    u = torch.stack([-torch.ones(dim), torch.ones(dim), torch.zeros(dim), 3 * torch.ones(dim),
-                     torch.full((dim,), float("nan"))]).double()  # fmt: skip
+    u = torch.stack(
+        [
+            -torch.ones(dim),
+            torch.ones(dim),
+            torch.zeros(dim),
+            3 * torch.ones(dim),
+            torch.full((dim,), float("nan")),
+        ]
+    ).double()
     x = ctrl.scale_command(u)
     torch.testing.assert_close(x[0], low)
     torch.testing.assert_close(x[1], high)
@@ -127,8 +149,9 @@ def test_true_dynamics_serves_mujoco_values_and_refuses_other_states(sim):
         oracle.mass_matrix(state.q), ref.mass_matrix(state.q), atol=1e-12, rtol=0
     )
     torch.testing.assert_close(oracle.gravity(state.q), ref.gravity(state.q), atol=1e-10, rtol=0)
-    torch.testing.assert_close(oracle.coriolis(state.q, state.qd), ref.coriolis(state.q, state.qd),
-                               atol=1e-10, rtol=0)  # fmt: skip
+    torch.testing.assert_close(
+        oracle.coriolis(state.q, state.qd), ref.coriolis(state.q, state.qd), atol=1e-10, rtol=0
+    )
     assert oracle.coriolis(state.q, state.qd).abs().max() > 1e-3  # a real velocity term
     with pytest.raises(ValueError, match="current q"):
         oracle.mass_matrix(state.q + 0.1)
@@ -169,10 +192,16 @@ def test_reset_holds_the_current_state(sim, name):
     elif name == "joint_torque":
         torch.testing.assert_close(out, state.gravity)
     else:  # OSC at its own pose and at rest: posture term plus compensation only
-        lam_free = make_controller(name, OSCConfig(impedance=ctrl.config.impedance,
-                                                   model=ctrl.config.model,
-                                                   compensation=ctrl.config.compensation,
-                                                   nullspace=False), num_envs=2)  # fmt: skip
+        lam_free = make_controller(
+            name,
+            OSCConfig(
+                impedance=ctrl.config.impedance,
+                model=ctrl.config.model,
+                compensation=ctrl.config.compensation,
+                nullspace=False,
+            ),
+            num_envs=2,
+        )
         lam_free.reset(state=state)
         comp = state.bias if ctrl.config.compensation == "bias" else state.gravity
         torch.testing.assert_close(lam_free.control(state, TrueDynamics(state)), comp)

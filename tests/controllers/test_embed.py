@@ -57,18 +57,35 @@ HOLD_ERROR = 0.5e-3
 def workbench_spec(payload_mass: float = 1.0, rename: bool = True) -> mujoco.MjSpec:
     """The Panda (joints `panda_joint1..7` if `rename`) on a 1.4 x 1.0 m bench top at 0.72 m,
     a capsule of `payload_mass` kg 3 cm off the flange's axis, its tip site `tool_tip`."""
-    spec = build_panda(PandaConfig(base_pos=(0.2, -0.3, 0.72), joint_damping=0.02,
-                                   joint_armature=0.001, joint_frictionloss=0.002))  # fmt: skip
+    spec = build_panda(
+        PandaConfig(
+            base_pos=(0.2, -0.3, 0.72),
+            joint_damping=0.02,
+            joint_armature=0.001,
+            joint_frictionloss=0.002,
+        )
+    )
     if rename:
         for i, name in enumerate(JOINTS):
             spec.joint(JOINT_NAMES[i]).name = name
             spec.actuator(f"act{i + 1}").target = name
-    spec.worldbody.add_geom(name="bench", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.7, 0.5, 0.02],
-                            pos=[0.5, -0.3, 0.70], contype=ENV_CONTYPE,
-                            conaffinity=ENV_CONAFFINITY)  # fmt: skip
+    spec.worldbody.add_geom(
+        name="bench",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.7, 0.5, 0.02],
+        pos=[0.5, -0.3, 0.70],
+        contype=ENV_CONTYPE,
+        conaffinity=ENV_CONAFFINITY,
+    )
     payload = spec.body("flange").add_body(name="payload", pos=[0.03, 0.0, 0.05])
-    payload.add_geom(name="payload_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                     size=[0.03, 0.04, 0.0], mass=payload_mass, contype=0, conaffinity=0)  # fmt: skip
+    payload.add_geom(
+        name="payload_geom",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[0.03, 0.04, 0.0],
+        mass=payload_mass,
+        contype=0,
+        conaffinity=0,
+    )
     payload.add_site(name=SITE, pos=[0.0, 0.0, 0.07])
     return spec
 
@@ -138,10 +155,20 @@ def test_the_state_is_the_cpu_backends_and_gravity_is_mujocos_at_rest():
     for data, qi, qdi in zip(datas, q, qd, strict=True):
         data.qpos[:7], data.qvel[:7] = qi, qdi
     state, reference = arm.state(datas), RobotState.from_backend(backend)
-    for name in ("q", "qd", "ee_pos", "ee_quat", "ee_vel", "jacobian", "mass_matrix", "gravity",
-                 "bias"):  # fmt: skip
-        torch.testing.assert_close(getattr(state, name), getattr(reference, name), rtol=1e-9,
-                                   atol=1e-10, msg=name)  # fmt: skip
+    for name in (
+        "q",
+        "qd",
+        "ee_pos",
+        "ee_quat",
+        "ee_vel",
+        "jacobian",
+        "mass_matrix",
+        "gravity",
+        "bias",
+    ):
+        torch.testing.assert_close(
+            getattr(state, name), getattr(reference, name), rtol=1e-9, atol=1e-10, msg=name
+        )
     for data in datas:  # MuJoCo's own gravity torques: its bias at rest
         data.qvel[:] = 0.0
         mujoco.mj_forward(model, data)
@@ -160,15 +187,19 @@ def test_a_batch_of_scenes_with_their_own_payloads_is_each_scene_on_its_own(arm)
     goal = batch.ee_pos + torch.tensor([[0.02, 0.0, 0.0], [0.0, -0.03, 0.01]], dtype=torch.float64)
     tau = controller.torques(batch, goal, batch.ee_quat, kp=[100.0] * 3 + [50.0] * 3)
     for i, single in enumerate(singles):
-        one = PoseController("osc").torques(single, goal[i], single.ee_quat[0],
-                                            kp=[100.0] * 3 + [50.0] * 3)  # fmt: skip
+        one = PoseController("osc").torques(
+            single, goal[i], single.ee_quat[0], kp=[100.0] * 3 + [50.0] * 3
+        )
         torch.testing.assert_close(tau[i : i + 1], one, rtol=0, atol=1e-12)
 
 
 # -- names and errors -------------------------------------------------------------------------------
 def test_what_the_scene_lacks_is_named_with_what_was_expected(model, arm):
-    with pytest.raises(ValueError, match=r"no joint named \['joint1'.*Panda's 7 hinges were expected"
-                                         r".*panda_joint1"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"no joint named \['joint1'.*Panda's 7 hinges were expected"
+        r".*panda_joint1",
+    ):
         PandaArm(model, ee_site=SITE)  # the default names, which this scene renamed
     with pytest.raises(ValueError, match=r"no site named 'ee_tip'.*scene's sites: \['ee', 'tool_"):
         PandaArm(model, joints=JOINTS, ee_site="ee_tip")
@@ -330,8 +361,12 @@ def test_oscar_gives_the_torques_of_the_projects_own_env(released):
     from oscar.tasks import EnvConfig, make_env
     from oscar.tasks.scripted import random_policy
 
-    env = make_env("trace", "train", EnvConfig(num_envs=2, controller="oscar", seed=3, nthread=1),
-                   dynamics=released.model)  # fmt: skip
+    env = make_env(
+        "trace",
+        "train",
+        EnvConfig(num_envs=2, controller="oscar", seed=3, nthread=1),
+        dynamics=released.model,
+    )
     controller = PoseController("oscar", num_envs=2, dynamics=released.model)
     for _ in range(30):
         state = RobotState.from_backend(env.backend)

@@ -51,11 +51,21 @@ def runs(tmp_path_factory):
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(oscar.rl.runner, "task_config", short_episodes)
         base = dict(num_envs=4, iterations=1, ppo=TINY)
-        pre = train(TrainConfig(task="pretrain", controller="oscar", phase="pretrain",
-                                run_dir=str(root / "pre"), **base))  # fmt: skip
+        pre = train(
+            TrainConfig(
+                task="pretrain",
+                controller="oscar",
+                phase="pretrain",
+                run_dir=str(root / "pre"),
+                **base,
+            )
+        )
         osc = train(TrainConfig(controller="osc", run_dir=str(root / "osc"), **base))
-        osr = train(TrainConfig(controller="oscar", pretrained=str(pre),
-                                run_dir=str(root / "oscar"), **base))  # fmt: skip
+        osr = train(
+            TrainConfig(
+                controller="oscar", pretrained=str(pre), run_dir=str(root / "oscar"), **base
+            )
+        )
     released = release_run(osr, root / "models" / "trace_oscar")
     return {"pre": pre, "osc": osc, "oscar": osr, "released": released}
 
@@ -63,8 +73,9 @@ def runs(tmp_path_factory):
 # -- the video ------------------------------------------------------------------------------------
 def test_the_video_shows_both_runs_side_by_side_on_the_same_heavy_ball_episode(runs, tmp_path):
     out = tmp_path / "side.mp4"
-    result = side_by_side_video(runs["osc"], runs["released"], out, max_steps=12, width=160,
-                                height=120)  # fmt: skip
+    result = side_by_side_video(
+        runs["osc"], runs["released"], out, max_steps=12, width=160, height=120
+    )
     frames = iio.imread(out)
     assert frames.shape == (13, 120, 2 * 160, 3)  # the reset, then one frame per step
     assert (result["steps"], result["frames"]) == (12, 13)
@@ -77,14 +88,14 @@ def test_one_run_on_both_sides_gives_two_equal_halves(runs, tmp_path):
     """Same seed, same policy: the same episode on both halves (up to the mp4's compression),
     the same error."""
     out = tmp_path / "same.mp4"
-    result = side_by_side_video(runs["osc"], runs["osc"], out, max_steps=6, width=160,
-                                height=120)  # fmt: skip
+    result = side_by_side_video(runs["osc"], runs["osc"], out, max_steps=6, width=160, height=120)
     a, b = result["sides"]
     assert a["tracking_error_mm"] == b["tracking_error_mm"]
     frames = iio.imread(out).astype(int)
     assert np.abs(frames[:, :, :160] - frames[:, :, 160:]).mean() < 2.0
-    other = side_by_side_video(runs["osc"], runs["osc"], tmp_path / "seed.mp4", seed=5,
-                               max_steps=6, width=160, height=120)  # fmt: skip
+    other = side_by_side_video(
+        runs["osc"], runs["osc"], tmp_path / "seed.mp4", seed=5, max_steps=6, width=160, height=120
+    )
     assert other["sides"][0]["tracking_error_mm"] != a["tracking_error_mm"]
 
 
@@ -130,9 +141,14 @@ def test_the_path_overlay_draws_the_path_in_blue_and_nothing_else():
 def test_simplify_polyline_keeps_every_point_within_the_tolerance():
     # a square sampled with its corners on samples: its corners are the vertices
     side = np.linspace(0.0, 1.0, 11)
-    ring = np.concatenate([np.stack([side, 0 * side], 1), np.stack([1 + 0 * side, side], 1)[1:],
-                           np.stack([side[::-1], 1 + 0 * side], 1)[1:],
-                           np.stack([0 * side, side[::-1]], 1)[1:]])  # fmt: skip
+    ring = np.concatenate(
+        [
+            np.stack([side, 0 * side], 1),
+            np.stack([1 + 0 * side, side], 1)[1:],
+            np.stack([side[::-1], 1 + 0 * side], 1)[1:],
+            np.stack([0 * side, side[::-1]], 1)[1:],
+        ]
+    )
     points = np.concatenate([ring, np.zeros((len(ring), 1))], 1)
     corners = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 0]], dtype=float)
     assert np.allclose(simplify_polyline(points, 1e-6), corners)

@@ -28,16 +28,25 @@ def quiet():
 
 
 def record(it: int, **extra) -> dict:
-    return {"iteration": it, "env_steps": (it + 1) * 6144, "collect_s": 2.0, "learn_s": 1.0,
-            "steps_per_s": 2048.4, **extra}  # fmt: skip
+    return {
+        "iteration": it,
+        "env_steps": (it + 1) * 6144,
+        "collect_s": 2.0,
+        "learn_s": 1.0,
+        "steps_per_s": 2048.4,
+        **extra,
+    }
 
 
 def test_the_line_of_an_oscar_trace_iteration():
-    rec = record(11, mean_return=-12.345, **{"Metric/tracking_error_mm": 45.23,
-                                             "model/H_rel_err": 0.7123})  # fmt: skip
+    rec = record(
+        11, mean_return=-12.345, **{"Metric/tracking_error_mm": 45.23, "model/H_rel_err": 0.7123}
+    )
     line = progress_line(rec, total=60, eta_s=252.0, name="trace_oscar_1")
-    assert line == ("trace_oscar_1  it 12/60  73,728 steps  2,048 steps/s  return -12.35  "
-                    "tracking 45.2 mm  H err 0.712  ETA 4m12s")  # fmt: skip
+    assert line == (
+        "trace_oscar_1  it 12/60  73,728 steps  2,048 steps/s  return -12.35  "
+        "tracking 45.2 mm  H err 0.712  ETA 4m12s"
+    )
     assert "\n" not in line
 
 
@@ -73,8 +82,14 @@ def test_rsl_rls_block_is_swallowed_unless_verbose(capsys):
 @pytest.mark.parametrize("verbose", [False, True])
 def test_a_run_prints_one_line_per_iteration_or_rsl_rls_block(tmp_path, capsys, verbose):
     progress.set_verbose(verbose)
-    cfg = TrainConfig(task="trace", controller="oscar", num_envs=4, iterations=2, ppo=TINY,
-                      run_dir=str(tmp_path / "run"))  # fmt: skip
+    cfg = TrainConfig(
+        task="trace",
+        controller="oscar",
+        num_envs=4,
+        iterations=2,
+        ppo=TINY,
+        run_dir=str(tmp_path / "run"),
+    )
     run = train(cfg)
     out = capsys.readouterr().out
     lines = [line for line in out.splitlines() if line.startswith("run  it ")]

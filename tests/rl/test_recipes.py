@@ -13,6 +13,8 @@ from oscar.errors import UserError
 from oscar.options import field_docstrings
 from oscar.rl.config import PPOConfig, preset, to_rsl_rl_dict
 from oscar.rl.recipes import (
+    CPU,
+    CPU_NUM_ENVS,
     PLAYGROUND,
     PPO_VALID,
     apply_recipe,
@@ -43,6 +45,18 @@ def test_quick_is_the_quick_preset_and_playground_differs_from_the_original_in_i
     ) == (8, 8, 5e-4, 5e-3)
     with pytest.raises(UserError, match=r"unknown recipe 'fast'; valid: \['quick', 'playground'"):
         get_recipe("fast")
+
+
+def test_cpu_differs_from_the_original_in_its_fields_alone():
+    cpu = get_recipe("cpu")
+    changed = {
+        f.name
+        for f in dataclasses.fields(PPOConfig)
+        if getattr(cpu.ppo, f.name) != getattr(PPOConfig(), f.name)
+    }
+    assert changed == {k for k, v in CPU.items() if v != getattr(PPOConfig(), k)}
+    assert all(getattr(cpu.ppo, k) == v for k, v in CPU.items())
+    assert cpu.num_envs == CPU_NUM_ENVS
 
 
 @pytest.mark.parametrize("name", recipe_names())

@@ -95,8 +95,9 @@ class PandaArm:
                 f"scene's joints: {have}"
             )
         ids = [model.joint(name).id for name in self.joints]
-        not_hinge = [name for name, j in zip(self.joints, ids, strict=True)
-                     if model.jnt_type[j] != _HINGE]  # fmt: skip
+        not_hinge = [
+            name for name, j in zip(self.joints, ids, strict=True) if model.jnt_type[j] != _HINGE
+        ]
         if not_hinge:
             raise ValueError(f"joints {not_hinge} are not hinges: the Panda's 7 joints are")
         self.joint_ids = np.array(ids)
@@ -158,12 +159,20 @@ class PandaArm:
             return None, None, None
         for name, acts in zip(self.joints, found, strict=True):
             if len(acts) != 1:
-                return None, None, (f"joint {name!r} has {len(acts)} actuators; torques are "
-                                    "written to one torque motor per joint")  # fmt: skip
+                return (
+                    None,
+                    None,
+                    (
+                        f"joint {name!r} has {len(acts)} actuators; torques are "
+                        "written to one torque motor per joint"
+                    ),
+                )
             a = acts[0]
-            motor = (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
-                     and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
-                     and m.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE)  # fmt: skip
+            motor = (
+                m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+                and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
+                and m.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+            )
             if not motor:
                 return (
                     None,
@@ -211,8 +220,12 @@ class PandaArm:
         for i, d in enumerate(datas):
             m = d.model
             if m is not ref and (m.nq, m.nv, m.nbody, m.njnt, m.nsite) != (
-                ref.nq, ref.nv, ref.nbody, ref.njnt, ref.nsite
-            ):  # fmt: skip
+                ref.nq,
+                ref.nv,
+                ref.nbody,
+                ref.njnt,
+                ref.nsite,
+            ):
                 raise ValueError(f"data {i} is of a model with another structure than the arm's")
         return datas
 
@@ -230,9 +243,19 @@ class PandaArm:
         """
         datas = self._datas(datas)
         n, nv = len(datas), self.model.nv
-        out = {k: np.zeros((n, *s)) for k, s in (
-            ("q", (7,)), ("qd", (7,)), ("ee_pos", (3,)), ("ee_quat", (4,)), ("jacobian", (6, 7)),
-            ("mass_matrix", (7, 7)), ("gravity", (7,)), ("bias", (7,)))}  # fmt: skip
+        out = {
+            k: np.zeros((n, *s))
+            for k, s in (
+                ("q", (7,)),
+                ("qd", (7,)),
+                ("ee_pos", (3,)),
+                ("ee_quat", (4,)),
+                ("jacobian", (6, 7)),
+                ("mass_matrix", (7, 7)),
+                ("gravity", (7,)),
+                ("bias", (7,)),
+            )
+        }
         jac, full, com = np.zeros((6, nv)), np.zeros((nv, nv)), np.zeros((3, nv))
         dofs = self.dof_ids
         for i, d in enumerate(datas):
@@ -262,5 +285,7 @@ class PandaArm:
         return RobotState(ee_vel=ee_vel, **t)
 
     def __repr__(self) -> str:
-        return (f"PandaArm(joints={list(self.joints)}, ee_{self.ee_kind}={self.ee_name!r}, "
-                f"torques_to={'ctrl' if self.motors is not None else 'qfrc_applied'})")  # fmt: skip
+        return (
+            f"PandaArm(joints={list(self.joints)}, ee_{self.ee_kind}={self.ee_name!r}, "
+            f"torques_to={'ctrl' if self.motors is not None else 'qfrc_applied'})"
+        )

@@ -77,16 +77,19 @@ class PoseController:
         if controller not in POSE_CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r}; valid: {list(POSE_CONTROLLERS)}")
         if controller == "oscar" and dynamics is None:
-            raise ValueError("oscar needs its dynamics: a learned model "
-                             "(oscar.embed.load_released_dynamics(path).model) or 'true'")  # fmt: skip
+            raise ValueError(
+                "oscar needs its dynamics: a learned model "
+                "(oscar.embed.load_released_dynamics(path).model) or 'true'"
+            )
         if controller != "oscar" and dynamics is not None:
             raise ValueError(f"{controller} reads no dynamics model; only oscar does")
         if isinstance(dynamics, str) and dynamics != "true":
             raise ValueError(f"unknown dynamics {dynamics!r}; valid: a model, or 'true'")
         variant = default_config(controller)
         cfg = config or variant
-        overrides: dict[str, Any] = {k: getattr(variant, k)
-                                     for k in ("impedance", "model", "compensation")}  # fmt: skip
+        overrides: dict[str, Any] = {
+            k: getattr(variant, k) for k in ("impedance", "model", "compensation")
+        }
         if rest_qpos is not None:
             overrides["rest_qpos"] = tuple(float(x) for x in rest_qpos)
         cfg = dataclasses.replace(cfg, **overrides)
@@ -122,8 +125,9 @@ class PoseController:
         if t.ndim == 0 or t.shape == (6,):
             t = t.expand(self.num_envs, 6)
         if t.shape != (self.num_envs, 6):
-            raise ValueError(f"{what} must be a scalar, (6,) or ({self.num_envs}, 6), "
-                             f"got shape {tuple(t.shape)}")  # fmt: skip
+            raise ValueError(
+                f"{what} must be a scalar, (6,) or ({self.num_envs}, 6), got shape {tuple(t.shape)}"
+            )
         if (t < 0).any():
             raise ValueError(f"{what} must be >= 0")
         return t.clone()
@@ -133,8 +137,9 @@ class PoseController:
         if t.shape == (size,):
             t = t.expand(self.num_envs, size)
         if t.shape != (self.num_envs, size):
-            raise ValueError(f"{what} must be ({size},) or ({self.num_envs}, {size}), "
-                             f"got shape {tuple(t.shape)}")  # fmt: skip
+            raise ValueError(
+                f"{what} must be ({size},) or ({self.num_envs}, {size}), got shape {tuple(t.shape)}"
+            )
         return t.clone()
 
     def torques(
@@ -193,13 +198,16 @@ class PoseController:
         if self.history_length is None:
             return None
         if history is None:
-            raise ValueError("this learned model reads the state-action history (extrinsics): "
-                             "pass history= (a HistoryBuffer, e.g. controller.new_history())")  # fmt: skip
+            raise ValueError(
+                "this learned model reads the state-action history (extrinsics): "
+                "pass history= (a HistoryBuffer, e.g. controller.new_history())"
+            )
         window = history.window if isinstance(history, HistoryBuffer) else history
         check_history_length(self._learned.model.encoder, window.shape[1], "the history given")
         if window.shape[0] != self.num_envs:
-            raise ValueError(f"the history has {window.shape[0]} envs, the controller "
-                             f"{self.num_envs}")  # fmt: skip
+            raise ValueError(
+                f"the history has {window.shape[0]} envs, the controller {self.num_envs}"
+            )
         return window
 
     def __repr__(self) -> str:

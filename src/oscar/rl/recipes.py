@@ -12,6 +12,10 @@ line takes `oscar train --recipe NAME` and every PPO setting as `--ppo.<field>`
     playground   the original's PPO with MuJoCo Playground's data reuse (its
                  PandaPickCubeCartesian): 16 steps per env, 8 epochs x 8 minibatches, lr 5e-4,
                  entropy 5e-3, discount 0.97; 256 envs (module constant `PLAYGROUND`)
+    cpu          the CPU recipe: the settings the recipe sweep selects on the baselines (OSC
+                 and OSC with fixed gains, trace, train distribution) from `playground`, for
+                 the `-cpu` experiment specs (module constant `CPU`; the sweep is in
+                 docs/results/recipe-sweep/)
 
 `check_ppo` is the one place that says which PPO settings a run may have (`PPO_VALID`: a range
 or a set of choices per field); `oscar.rl.runner.check_config` calls it before anything is
@@ -76,7 +80,25 @@ def playground_recipe() -> Recipe:
     return Recipe(num_envs=256, ppo=PPOConfig(**PLAYGROUND))
 
 
-RECIPES: dict[str, Callable[[], Recipe]] = {"quick": quick_recipe, "playground": playground_recipe}
+CPU = {**PLAYGROUND}
+"""The PPO fields the `cpu` recipe changes from the original's (`PPOConfig`'s defaults): the
+recipe sweep's choice (docs/results/recipe-sweep/), searched one setting at a time from
+`PLAYGROUND` on the baselines' train tracking error and wall time."""
+
+CPU_NUM_ENVS = 256
+"""The `cpu` recipe's env count."""
+
+
+def cpu_recipe() -> Recipe:
+    """The CPU recipe: the original's PPO with `CPU`'s fields changed, on `CPU_NUM_ENVS` envs."""
+    return Recipe(num_envs=CPU_NUM_ENVS, ppo=PPOConfig(**CPU))
+
+
+RECIPES: dict[str, Callable[[], Recipe]] = {
+    "quick": quick_recipe,
+    "playground": playground_recipe,
+    "cpu": cpu_recipe,
+}
 """Recipe name -> the function that returns it."""
 
 
@@ -223,6 +245,8 @@ def check_ppo(ppo: PPOConfig, num_envs: int) -> None:
 
 
 __all__ = [
+    "CPU",
+    "CPU_NUM_ENVS",
     "PLAYGROUND",
     "PPO_VALID",
     "RECIPES",
@@ -231,6 +255,7 @@ __all__ = [
     "apply_recipe",
     "check_ppo",
     "check_ppo_value",
+    "cpu_recipe",
     "get_recipe",
     "option_name",
     "playground_recipe",

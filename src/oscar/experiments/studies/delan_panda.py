@@ -112,8 +112,13 @@ class Trajectories:
 
     def batch(self, idx: torch.Tensor, target: str, history: bool) -> dict[str, torch.Tensor]:
         qdd = {"ema": self.qdd_ema, "true": self.qdd}[target]
-        b = {"q": self.q[idx], "qd": self.qd[idx], "qdd": qdd[idx], "tau": self.tau[idx],
-             "mask": self.valid[idx]}  # fmt: skip
+        b = {
+            "q": self.q[idx],
+            "qd": self.qd[idx],
+            "qdd": qdd[idx],
+            "tau": self.tau[idx],
+            "mask": self.valid[idx],
+        }
         if history:
             b["history"] = self.windows(idx)
         return b
@@ -173,8 +178,14 @@ def collect(envs: int, steps: int, seed: int, payload: bool) -> tuple[Trajectori
     if payload:
         attach_weight(spec, shape="box", size=(0.0275, 0.0275, 0.02), mass=0.5)
         bodies.append("weight")
-    be = MujocoCpuBackend(spec, envs, ee_site="ee", contact_bodies=bodies,
-                          home_qpos=DEFAULT_QPOS["pretrain"], nthread=1)  # fmt: skip
+    be = MujocoCpuBackend(
+        spec,
+        envs,
+        ee_site="ee",
+        contact_bodies=bodies,
+        home_qpos=DEFAULT_QPOS["pretrain"],
+        nthread=1,
+    )
     ids = torch.arange(envs)
     mass = torch.zeros(envs, dtype=torch.float64)
     if payload:
@@ -213,8 +224,14 @@ def collect(envs: int, steps: int, seed: int, payload: bool) -> tuple[Trajectori
         inside = ((be.q > lower + 1e-3) & (be.q < upper - 1e-3)).all(-1)
         settled += 1
         rec["valid"].append((contact == 0) & inside & (settled >= 2) & (est.steps >= 2))
-        for k, v in (("q", be.q), ("qd", qd), ("tau", tau), ("H", be.mass_matrix),
-                     ("g", be.gravity), ("bias", be.bias)):  # fmt: skip
+        for k, v in (
+            ("q", be.q),
+            ("qd", qd),
+            ("tau", tau),
+            ("H", be.mass_matrix),
+            ("g", be.gravity),
+            ("bias", be.bias),
+        ):
             rec[k].append(v.clone())
     elapsed = time.perf_counter() - start
     # the acceleration identity against MuJoCo's own forward dynamics, at the final states
@@ -228,15 +245,23 @@ def collect(envs: int, steps: int, seed: int, payload: bool) -> tuple[Trajectori
     data = {k: torch.stack(v, 1) for k, v in rec.items()}  # (E, S, ...)
     flat = {k: v.flatten(0, 1) for k, v in data.items() if k != "features"}
     env, step = torch.meshgrid(torch.arange(envs), torch.arange(steps), indexing="ij")
-    traj = Trajectories(**{k: v.float() if v.is_floating_point() else v for k, v in flat.items()},
-                        features=data["features"], env=env.flatten(), step=step.flatten(),
-                        mass=mass)  # fmt: skip
+    traj = Trajectories(
+        **{k: v.float() if v.is_floating_point() else v for k, v in flat.items()},
+        features=data["features"],
+        env=env.flatten(),
+        step=step.flatten(),
+        mass=mass,
+    )
     # the gathered windows equal what the buffer held at that step
     for s, snap in snapshots.items():
         idx = torch.arange(envs) * steps + s
         assert torch.equal(traj.windows(idx), snap), "history window gather mismatch"
-    info = {"seconds": elapsed, "identity_err": identity, "diverged": be.num_diverged_total,
-            "valid": float(traj.valid.float().mean())}  # fmt: skip
+    info = {
+        "seconds": elapsed,
+        "identity_err": identity,
+        "diverged": be.num_diverged_total,
+        "valid": float(traj.valid.float().mean()),
+    }
     return traj, info
 
 
@@ -262,8 +287,10 @@ def train(model, learner_cfg, data, seconds, target, batch_size, seed, eval_fn=N
 
     def report(steps: int, elapsed: float, out: dict[str, float]) -> None:
         if eval_fn is not None and elapsed > next_log[0]:
-            log(f"  {label} {elapsed:5.0f}s step {steps:6d} loss {out['loss']:.3g} "
-                f"held-out torque nMSE {eval_fn(model)['torque_nmse']:.2e}")  # fmt: skip
+            log(
+                f"  {label} {elapsed:5.0f}s step {steps:6d} loss {out['loss']:.3g} "
+                f"held-out torque nMSE {eval_fn(model)['torque_nmse']:.2e}"
+            )
             next_log[0] += 60.0
 
     dataset = ValidSamples(data, target, model.uses_extrinsics)
@@ -306,8 +333,12 @@ def two_link(steps: int, seed: int) -> dict[str, float]:
     model = DynamicsModel(DynamicsModelConfig(num_joints=2, base=DelanConfig()))
     start = time.perf_counter()
     # the cosine from 2e-3 to 2e-5 over the steps, no gradient clipping
-    fit(model, train_set, FitConfig(steps=steps, batch_size=512, seed=seed),
-        LearnerConfig(lr=2e-3, max_grad_norm=0))  # fmt: skip
+    fit(
+        model,
+        train_set,
+        FitConfig(steps=steps, batch_size=512, seed=seed),
+        LearnerConfig(lr=2e-3, max_grad_norm=0),
+    )
     q, qd, qdd = test["q"], test["qd"], test["qdd"]
     with torch.no_grad():
         terms = model.dynamics(q, qd)
@@ -426,36 +457,64 @@ def main() -> None:
     log(f"== Panda data: {envs} x {steps} train steps, {test_envs} x {test_steps} held-out")
     train_set, info = collect(envs, steps, args.seed, payload=False)
     test_set, _ = collect(test_envs, test_steps, args.seed + 100, payload=False)
-    log(f"  collected in {info['seconds']:.1f} s, valid {info['valid']:.3f}, diverged "
-        f"{info['diverged']}, |qacc - mj_forward| max {info['identity_err']:.1e}")  # fmt: skip
+    log(
+        f"  collected in {info['seconds']:.1f} s, valid {info['valid']:.3f}, diverged "
+        f"{info['diverged']}, |qacc - mj_forward| max {info['identity_err']:.1e}"
+    )
     acc = acceleration_report(test_set)
     results["acceleration"] = acc
-    table("acceleration estimate vs MuJoCo's qacc (held-out, valid samples)",
-          [("EMA (alpha 1/2)", {k[4:]: v for k, v in acc.items() if k.startswith("ema")}),
-           ("finite difference", {k[3:]: v for k, v in acc.items() if k.startswith("fd_")})],
-          ["rms", "nmse", "torque_nmse"])  # fmt: skip
-    log(f"  (rms of the true qacc {acc['true_rms']:.2f} rad/s^2; torque_nmse: the exact model "
-        f"fed the estimate)")  # fmt: skip
+    table(
+        "acceleration estimate vs MuJoCo's qacc (held-out, valid samples)",
+        [
+            ("EMA (alpha 1/2)", {k[4:]: v for k, v in acc.items() if k.startswith("ema")}),
+            ("finite difference", {k[3:]: v for k, v in acc.items() if k.startswith("fd_")}),
+        ],
+        ["rms", "nmse", "torque_nmse"],
+    )
+    log(
+        f"  (rms of the true qacc {acc['true_rms']:.2f} rad/s^2; torque_nmse: the exact model "
+        f"fed the estimate)"
+    )
 
     base_seconds = 60 * minutes
     log(f"== Panda base: training {base_seconds / 60:.1f} min on target '{args.target}'")
     torch.manual_seed(args.seed)
     base = DynamicsModel(model_variant("base"))
     cfg = pretrain_learner_config(velocity_limit=PANDA_LIMIT)
-    n_steps = train(base, cfg, train_set, base_seconds, args.target, 512, args.seed,
-                    lambda m: evaluate(m, test_set, 4000), "base")  # fmt: skip
+    n_steps = train(
+        base,
+        cfg,
+        train_set,
+        base_seconds,
+        args.target,
+        512,
+        args.seed,
+        lambda m: evaluate(m, test_set, 4000),
+        "base",
+    )
     panda = evaluate(base, test_set)
     panda["steps"] = n_steps
     results["panda_base"] = panda
-    keys = ["torque_nmse", "torque_nmse_ema", "H_rel_err", "gravity_rms_nm", "gravity_max_nm",
-            "coriolis_nmse", "forward_nmse", "forward_rms", "steps"]  # fmt: skip
+    keys = [
+        "torque_nmse",
+        "torque_nmse_ema",
+        "H_rel_err",
+        "gravity_rms_nm",
+        "gravity_max_nm",
+        "coriolis_nmse",
+        "forward_nmse",
+        "forward_rms",
+        "steps",
+    ]
     table("Panda, no payload, held-out (errors vs MuJoCo)", [("DeLaN base", panda)], keys)
 
     log("== Panda with randomized payload (0.1-2 kg)")
     pay_train, _ = collect(envs, steps, args.seed + 1, payload=True)
     pay_test, _ = collect(test_envs, test_steps, args.seed + 101, payload=True)
-    log(f"  payload masses train {pay_train.mass.numpy().round(2)}, held-out "
-        f"{pay_test.mass.numpy().round(2)}")  # fmt: skip
+    log(
+        f"  payload masses train {pay_train.mass.numpy().round(2)}, held-out "
+        f"{pay_test.mass.numpy().round(2)}"
+    )
     rows = [("frozen base alone", {**evaluate(base, pay_test), "steps": 0})]
     res_seconds = 60 * minutes * 0.5 / len(res_variants)
     factories = {
@@ -492,9 +551,10 @@ def main() -> None:
     oscar_row = dict(rows)["oscar (mult free + z)"]
     best = {
         "forward_ms_2048": min(sp["forward_ms_2048 tangent t1"], sp["forward_ms_2048 tangent t2"]),
-        "train_step_ms_16384": min(sp["train_step_ms_16384 tangent t1"],
-                                   sp["train_step_ms_16384 tangent t2"]),
-    }  # fmt: skip
+        "train_step_ms_16384": min(
+            sp["train_step_ms_16384 tangent t1"], sp["train_step_ms_16384 tangent t2"]
+        ),
+    }
     headline = {
         "twolink_torque_nmse": tl["torque_nmse"],
         "twolink_H_rel_err": tl["H_rel_err"],

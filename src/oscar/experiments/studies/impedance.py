@@ -42,8 +42,9 @@ TOP = 0.05
 """Fraction of the kp range below its top counted as "at max"."""
 
 
-def gains_on_run(run: str | Path, distribution: str, steps: int = 300, num_envs: int = 4,
-                 seed: int = 0) -> dict[str, float]:  # fmt: skip
+def gains_on_run(
+    run: str | Path, distribution: str, steps: int = 300, num_envs: int = 4, seed: int = 0
+) -> dict[str, float]:
     """The gains the run's deterministic policy holds over `steps` x `num_envs` policy steps
     of `distribution` (module docstring's keys)."""
     from oscar.rl.evaluate import inference_policy
@@ -108,15 +109,20 @@ def _stat(values: Sequence[float]) -> tuple[float, float]:
 def table(results: dict[str, dict[str, dict[int, dict[str, float]]]]) -> list[str]:
     """Markdown rows: controller x distribution, mean +- std over seeds of every key."""
     keys = ("kp_pos", "kp_pos_spread", "kp_rot", "zeta_pos", "zeta_rot", "kp_pos_at_max")
-    lines = ["| controller | distribution | seeds | " + " | ".join(keys) + " |",
-             "|---|---|---|" + "---|" * len(keys)]  # fmt: skip
+    lines = [
+        "| controller | distribution | seeds | " + " | ".join(keys) + " |",
+        "|---|---|---|" + "---|" * len(keys),
+    ]
     for variant, by_dist in results.items():
         for dist, by_seed in by_dist.items():
             cols = []
             for k in keys:
                 m, s = _stat([r[k] for r in by_seed.values()])
-                cols.append(f"{m:.2f} ± {s:.2f}" if k.startswith(("zeta", "kp_pos_at")) else
-                            f"{m:.0f} ± {s:.0f}")  # fmt: skip
+                cols.append(
+                    f"{m:.2f} ± {s:.2f}"
+                    if k.startswith(("zeta", "kp_pos_at"))
+                    else f"{m:.0f} ± {s:.0f}"
+                )
             lines.append(f"| {variant} | {dist} | {len(by_seed)} | " + " | ".join(cols) + " |")
     return lines
 
@@ -145,8 +151,10 @@ def main(argv: list[str] | None = None) -> None:
         if (path / "grid.json").is_file():
             found = grid_runs(path, args.task)
             if not found:
-                parser.error(f"{path} has no finished {args.task} train run of {list(VARIABLE)} "
-                             "with its run directory")  # fmt: skip
+                parser.error(
+                    f"{path} has no finished {args.task} train run of {list(VARIABLE)} "
+                    "with its run directory"
+                )
             for variant, seeds in found.items():
                 runs.setdefault(variant, {}).update(seeds)
         elif (path / "config.json").is_file():
@@ -160,8 +168,10 @@ def main(argv: list[str] | None = None) -> None:
             for seed, run in sorted(seeds.items())[: 1 if args.quick else None]:
                 r = gains_on_run(run, dist, steps, args.num_envs)
                 results.setdefault(variant, {}).setdefault(dist, {})[seed] = r
-                print(f"{variant} s{seed} {dist}: " + ", ".join(f"{k} {v:.3g}" for k, v in r.items()),
-                      flush=True)  # fmt: skip
+                print(
+                    f"{variant} s{seed} {dist}: " + ", ".join(f"{k} {v:.3g}" for k, v in r.items()),
+                    flush=True,
+                )
     lines = table(results)
     print("\n".join(lines))
     if args.json:

@@ -52,8 +52,16 @@ def main() -> None:
     setup = build_run(cfg, num_envs=envs, distribution=args.distribution)
     env, model = setup.env, setup.model
     runner = setup.runner(cfg, log_dir=None)
-    runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                     "iteration": False, "dynamics": True})  # fmt: skip
+    runner.load(
+        str(path),
+        load_cfg={
+            "actor": True,
+            "critic": True,
+            "optimizer": False,
+            "iteration": False,
+            "dynamics": True,
+        },
+    )
     policy = runner.get_inference_policy()
     if model.residual is None:
         raise SystemExit(f"{run} trains no residual: nothing to compare with the base")
@@ -78,8 +86,10 @@ def main() -> None:
             "base+residual": (model.inverse(q, qd, qdd, z), model(q, qd, tau, z)),
         }
 
-    print(f"{run} {path.name}, {args.distribution}: {int(keep.sum())} valid samples of "
-          f"{envs} envs x {steps - 30} steps")  # fmt: skip
+    print(
+        f"{run} {path.name}, {args.distribution}: {int(keep.sum())} valid samples of "
+        f"{envs} envs x {steps - 30} steps"
+    )
     print(f"{'model':>14} {'torque loss':>12} {'fwd loss':>10}  torque RMS per joint (N m)")
     losses = {}
     for name, (tau_hat, qdd_hat) in pred.items():
