@@ -75,7 +75,7 @@ from typing import Any
 
 import numpy as np
 
-from oscar.rl.recipes import apply_recipe, get_recipe, recipe_names
+from oscar.rl.recipes import Recipe, apply_recipe, get_recipe, recipe_names
 
 SMOOTHING = 0.10
 """Width of the centred moving mean over the training log's curve, as a fraction of the run's
@@ -157,9 +157,12 @@ def interpolate(x: float, xs: np.ndarray, ys: np.ndarray) -> float:
 
 
 # -- one run --------------------------------------------------------------------------------------
-def train_budgets(args: argparse.Namespace, recipe: str, seed: int, runs: Path) -> dict[str, Any]:
+def train_budgets(
+    args: argparse.Namespace, recipe: str, seed: int, runs: Path, settings: Recipe | None = None
+) -> dict[str, Any]:
     """Train one run of `recipe` and `seed` budget by budget, evaluating each budget's
-    checkpoint; its budgets, training-log curve and summary (module docstring)."""
+    checkpoint; its budgets, training-log curve and summary (module docstring). `settings`, if
+    given, are the run's in place of the registered recipe's (`recipe` then only names it)."""
     from oscar.rl.evaluate import evaluate
     from oscar.rl.phases import run_config
     from oscar.rl.runner import resume_run, train
@@ -167,7 +170,7 @@ def train_budgets(args: argparse.Namespace, recipe: str, seed: int, runs: Path) 
 
     key, higher, _ = headline_metric(args.task)
     cfg = run_config("quick", args.task, controller=args.controller, seed=seed, logger="none")
-    cfg = apply_recipe(cfg, get_recipe(recipe))
+    cfg = apply_recipe(cfg, settings or get_recipe(recipe))
     if args.num_envs is not None:
         cfg = dataclasses.replace(cfg, num_envs=args.num_envs)
     per_iteration = cfg.num_envs * cfg.ppo.num_steps_per_env
