@@ -40,6 +40,20 @@ def test_normalized_command_drops_the_grid_directory_threads_and_resume(tmp_path
     assert normalized_command(c, tmp_path / "b") != normalized_command(b, tmp_path / "b")
 
 
+def test_a_baselines_train_command_recorded_without_its_gravity_reads_as_exact(tmp_path):
+    """Recorded before the scheduler passed --baseline-gravity, a torque baseline's command
+    ran with exact gravity: it is the pinned spec's command, not a links one's; a controller
+    that reads no baseline gravity keeps its command as it is."""
+    old = f"oscar train --controller osc --run-dir {tmp_path}/runs/x --seed 1"
+    exact = f"oscar train --controller osc --run-dir {tmp_path}/runs/x --seed 1 --baseline-gravity exact"
+    links = exact.replace("exact", "links")
+    norm = [normalized_command(c, tmp_path) for c in (old, exact, links)]
+    assert norm[0] == norm[1] != norm[2] and norm[0][-2:] == ("--baseline-gravity", "exact")
+    nominal = f"oscar train --controller osc_nominal --run-dir {tmp_path}/runs/x --seed 1"
+    assert normalized_command(nominal, tmp_path) == (
+        "oscar", "train", "--controller", "osc_nominal", "--run-dir", "<grid>/runs/x", "--seed", "1")  # fmt: skip
+
+
 def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_results(
     source, tmp_path
 ):

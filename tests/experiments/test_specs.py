@@ -11,9 +11,13 @@ from oscar.experiments.scheduler.griddir import GridDir
 from oscar.experiments.scheduler.kinds import command
 from oscar.experiments.specs import (
     ABLATIONS,
+    EXACT_GRAVITY_ROWS,
     PAPER_CONTROLLERS,
+    PROVISIONAL_TRAIN_ENV_STEPS,
+    TABLE_I_CONTROLLERS,
     VARIANTS,
     SpecError,
+    Variant,
     get_spec,
     load_spec,
     spec_from_dict,
@@ -208,3 +212,75 @@ def test_a_variants_train_flags_give_its_model_variant(name):
     assert args.residual == want.residual and args.freeze_base == want.freeze_base
     if want.residual != "none":  # the latent feeds the residual alone
         assert args.extrinsics == want.extrinsics
+
+
+def test_the_v2_specs_are_the_issues():
+    """trace: every controller, 5 seeds; pour and push: OSCAR, OSC, osc_nominal, fixed-gain OSC,
+    the old grid's best other baseline and the exact-gravity rows of theirs, 3 seeds; the `cpu`
+    recipe at budgets of at least the provisional env steps, 32 episodes, finetuning on 4 envs."""
+    from oscar.rl.recipes import get_recipe
+
+    trace, pour, push = (get_spec(f"{t}-cpu-v2") for t in ("trace", "pour", "push"))
+    assert trace.controllers == TABLE_I_CONTROLLERS + EXACT_GRAVITY_ROWS and len(trace.seeds) == 5
+    common = {"oscar", "osc", "osc_nominal", "osc_fixed", "osc_fixed_exact_gravity",
+              "osc_exact_gravity"}  # fmt: skip
+    assert set(pour.controllers) == common | {"joint_position"} and pour.seeds == (1, 2, 3)
+    assert set(push.controllers) == common | {"ik"} and push.seeds == (1, 2, 3)
+    recipe = get_recipe("cpu")
+    per_iteration = recipe.num_envs * recipe.ppo.num_steps_per_env
+    for spec in (trace, pour, push):
+        (task,) = spec.tasks
+        size = spec.train[task]
+        assert spec.recipe == "cpu" and spec.provisional and spec.baseline_gravity == "links"
+        assert size.num_envs == recipe.num_envs
+        steps = PROVISIONAL_TRAIN_ENV_STEPS[task]
+        assert (size.iterations - 1) * per_iteration < steps <= size.iterations * per_iteration
+        assert spec.eval.episodes >= 32 and "zero_shot" in spec.eval.distributions
+        assert spec.finetune.num_envs == 4 and spec.finetune.episodes >= 32
+        assert spec.pretrain == get_spec("trace-cpu").pretrain  # the same pretraining per seed
+
+
+def _train_args(spec_name: str, variant: str, tmp_path):
+    import tyro
+
+    from oscar.cli import TrainArgs
+
+    spec = get_spec(spec_name)
+    cell = {c.id: c for c in expand(spec)}[f"{spec.tasks[0]}/{variant}/s1/train"]
+    argv = command(cell, spec, GridDir(tmp_path), threads=1, resume=False).argv
+    assert argv[0] == "train"
+    return tyro.cli(TrainArgs, args=list(argv[1:]))
+
+
+@pytest.mark.parametrize(
+    ("spec", "variant", "gravity"),
+    [("trace-cpu-v2", "osc", "links"), ("trace-cpu-v2", "joint_torque", "links"),
+     ("trace-cpu-v2", "osc_fixed", "links"), ("trace-cpu-v2", "osc_exact_gravity", "exact"),
+     ("trace-cpu-v2", "joint_torque_exact_gravity", "exact"), ("trace-cpu-v2", "oscar", None),
+     ("trace-cpu-v2", "osc_nominal", None), ("trace-cpu-v2", "ik", None),
+     ("trace-cpu", "osc", "exact"), ("pour-cpu", "osc", "exact"), ("push-cpu", "osc", "exact"),
+     ("paper", "osc", "links")],
+)  # fmt: skip
+def test_train_commands_give_the_torque_baselines_their_gravity(spec, variant, gravity, tmp_path):
+    """As `oscar train` parses them: the paper's gravity for the Table I baselines of the new
+    specs, exact for their extra rows and for the committed -cpu grids' baselines (what their
+    cells ran with), no flag for controllers that read their model's gravity."""
+    args = _train_args(spec, variant, tmp_path)
+    assert args.controller == VARIANTS[variant].controller
+    assert args.baseline_gravity == gravity
+    assert args.recipe == ("cpu" if spec.endswith("-v2") else None)
+
+
+def test_gravity_recipe_and_legacy_fields_are_checked(monkeypatch):
+    data = spec_to_dict(get_spec("trace-cpu"))
+    with pytest.raises(SpecError, match=r"unknown recipe 'gpu'; valid: \['quick', "):
+        spec_from_dict({**data, "recipe": "gpu"})
+    with pytest.raises(SpecError, match=r"unknown baseline_gravity 'mass'; valid: \['links'"):
+        spec_from_dict({**data, "baseline_gravity": "mass"})
+    monkeypatch.setitem(VARIANTS, "oscar_exact", Variant("oscar", "x", gravity="exact"))
+    with pytest.raises(SpecError, match="variant 'oscar_exact': gravity 'exact' needs a torque"):
+        spec_from_dict({**data, "controllers": [*data["controllers"], "oscar_exact"]})
+    # a grid saved before the field ran its baselines with exact gravity; a new spec file does not
+    old = {k: v for k, v in data.items() if k != "baseline_gravity"}
+    assert spec_from_dict(old, saved=True).baseline_gravity == "exact"
+    assert spec_from_dict(old).baseline_gravity == "links"

@@ -64,6 +64,10 @@ class Variant:
     """Which model the controller reads, measured against MuJoCo by the accuracy cells: none (the
     baselines on MuJoCo's true model, and the joint-space controllers), learned (OSCAR),
     nominal (osc_nominal)."""
+    gravity: Literal["links", "exact"] | None = None
+    """For a torque baseline (`reads_baseline_gravity`), the gravity it compensates whatever the
+    spec's `baseline_gravity` (`oscar.controllers.GravityModel`): the exact-gravity rows; None:
+    the spec's."""
 
     def train_args(self) -> list[str]:
         """The `oscar train` flags of the variant beyond --controller (none for baselines): the
@@ -80,6 +84,20 @@ class Variant:
         return args
 
 
+def reads_baseline_gravity(controller: str) -> bool:
+    """Whether a registered controller compensates gravity on MuJoCo's true model, so that
+    `oscar train --baseline-gravity` decides whose (the torque baselines: joint_torque,
+    osc_fixed, osc); OSCAR and osc_nominal read their model's."""
+    from oscar.controllers.registry import default_config
+
+    cfg = default_config(controller)
+    return (
+        hasattr(cfg, "gravity")
+        and getattr(cfg, "model", "true") == "true"
+        and getattr(cfg, "compensation", "none") != "none"
+    )
+
+
 def _oscar(label: str, model_variant: str, pretrained: bool = True) -> Variant:
     return Variant("oscar", label, pretrained, model_variant, model="learned")
 
@@ -92,6 +110,13 @@ VARIANTS: dict[str, Variant] = {
     "osc_fixed": Variant("osc_fixed", "OSC (no VICES)"),
     "osc": Variant("osc", "OSC"),
     "osc_nominal": Variant("osc_nominal", "OSC (nominal model)", model="nominal"),
+    "joint_torque_exact_gravity": Variant(
+        "joint_torque", "Joint Torque (exact gravity)", gravity="exact"
+    ),
+    "osc_fixed_exact_gravity": Variant(
+        "osc_fixed", "OSC (no VICES, exact gravity)", gravity="exact"
+    ),
+    "osc_exact_gravity": Variant("osc", "OSC (exact gravity)", gravity="exact"),
     "oscar": _oscar("OSCAR", "oscar"),
     "oscar_additive": _oscar("Additive residual", "additive_residual"),
     "oscar_no_extrinsics": _oscar("No extrinsics", "no_extrinsics"),
@@ -99,14 +124,18 @@ VARIANTS: dict[str, Variant] = {
     "oscar_base_frozen": _oscar("No residual + freeze pretrain", "no_residual_freeze"),
     "oscar_base_scratch": _oscar("No residual + no pretrain", "no_residual_freeze", False),
 }
-"""Variant name -> variant. The paper's seven controllers under their registry names,
-osc_nominal (OSC on the Panda's nominal model, not in the paper), and OSCAR's five Table II
-ablations (oscar itself is the sixth row)."""
+"""Variant name -> variant. The paper's seven controllers under their registry names (the
+torque baselines at the spec's `baseline_gravity`), osc_nominal (OSC on the Panda's nominal
+model, not in the paper), the torque baselines with MuJoCo's exact gravity (`*_exact_gravity`,
+not in the paper: a stronger baseline than its), and OSCAR's five Table II ablations (oscar
+itself is the sixth row)."""
 
 PAPER_CONTROLLERS = TABLE_I_ROWS
 """Table I's seven controllers, in its row order (`oscar.experiments.analysis.paper`)."""
 ABLATIONS = TABLE_II_ROWS
 """Table II's six variants, in its row order."""
+EXACT_GRAVITY_ROWS = ("joint_torque_exact_gravity", "osc_fixed_exact_gravity", "osc_exact_gravity")
+"""The torque baselines with MuJoCo's exact gravity, in Table I's order of their controllers."""
 
 
 def variant(name: str) -> Variant:
@@ -206,10 +235,31 @@ class ExperimentSpec:
     cpus_per_cell: int = 1
     """Cores each cell gets (its torch and MuJoCo threads); the local executor runs
     cores // cpus_per_cell cells at once unless told otherwise."""
+    baseline_gravity: Literal["links", "exact"] = "links"
+    """The gravity the torque baselines compensate where their variant names none
+    (`Variant.gravity`): "links", the arm's own links as the paper gives its baselines, or
+    "exact", MuJoCo's (`oscar.controllers.GravityModel`); passed as `oscar train
+    --baseline-gravity`. A saved spec without the field (a grid made before it) reads "exact",
+    what its cells ran with (`LEGACY_VALUES`)."""
+    recipe: str | None = None
+    """The `--recipe` of every train run (`oscar.rl.recipes`: its PPO settings; the train
+    sizes' num_envs are passed too and replace its env count); None: the preset's PPO. The
+    pretraining keeps the preset's."""
+    provisional: bool = False
+    """The train and finetune sizes are placeholders, not yet the budget measured for the
+    grid's question (the report's header says so)."""
 
     def variants(self) -> dict[str, Variant]:
         """The spec's controllers by name."""
         return {name: VARIANTS[name] for name in self.controllers}
+
+    def gravity(self, name: str) -> str | None:
+        """The `--baseline-gravity` of a variant's train runs: its own, else the spec's, for a
+        torque baseline (`reads_baseline_gravity`); None for the other controllers."""
+        v = variant(name)
+        if not reads_baseline_gravity(v.controller):
+            return None
+        return v.gravity or self.baseline_gravity
 
 
 # -- validation and (de)serialization ---------------------------------------------------------
@@ -217,6 +267,8 @@ def validate(spec: ExperimentSpec) -> ExperimentSpec:
     """Check every name and size of a spec; returns it. Raises `SpecError` with the first
     problem, naming the valid choices."""
     from oscar.controllers import controller_names
+    from oscar.controllers.base import GRAVITY_MODELS
+    from oscar.rl.recipes import recipe_names
     from oscar.tasks import distributions, task_names
 
     tasks = [t for t in task_names() if t != "pretrain"]
@@ -228,12 +280,24 @@ def validate(spec: ExperimentSpec) -> ExperimentSpec:
     for task in spec.tasks:
         if task not in tasks:
             raise SpecError(f"unknown task {task!r}; valid: {tasks}")
+    gravities = list(GRAVITY_MODELS)
+    if spec.baseline_gravity not in gravities:
+        raise SpecError(f"unknown baseline_gravity {spec.baseline_gravity!r}; valid: {gravities}")
     for name in spec.controllers:
         v = variant(name)
         if v.controller not in controller_names():
             raise SpecError(
                 f"variant {name!r} names controller {v.controller!r}; valid: {controller_names()}"
             )
+        if v.gravity is not None and (
+            v.gravity not in gravities or not reads_baseline_gravity(v.controller)
+        ):
+            raise SpecError(
+                f"variant {name!r}: gravity {v.gravity!r} needs a torque baseline "
+                f"(joint_torque, osc_fixed, osc) and one of {gravities}"
+            )
+    if spec.recipe is not None and spec.recipe not in recipe_names():
+        raise SpecError(f"unknown recipe {spec.recipe!r}; valid: {recipe_names()} or none")
     if spec.reference not in spec.controllers:
         raise SpecError(
             f"reference {spec.reference!r} is not one of the spec's controllers "
@@ -293,12 +357,22 @@ def spec_to_dict(spec: ExperimentSpec) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(spec)))
 
 
-def spec_from_dict(data: Mapping[str, Any], check: bool = True) -> ExperimentSpec:
+LEGACY_VALUES: dict[str, Any] = {"baseline_gravity": "exact"}
+"""`ExperimentSpec` fields whose value in a spec saved before the field existed (a grid's
+grid.json) is not today's default: what that grid's cells ran with."""
+
+
+def spec_from_dict(
+    data: Mapping[str, Any], check: bool = True, saved: bool = False
+) -> ExperimentSpec:
     """Inverse of `spec_to_dict`, validated (`check`: also its names and sizes, which imports
     the task registry); unknown fields are a `SpecError` naming the valid ones, not silently
-    dropped."""
+    dropped. `saved`: the spec a grid directory saved, whose missing fields take their
+    `LEGACY_VALUES` value where they have one (else their default, as for any spec)."""
     if not isinstance(data, Mapping):
         raise SpecError(f"a spec must be a JSON object, got {type(data).__name__}")
+    if saved:
+        data = {**LEGACY_VALUES, **data}
     spec = from_dict(ExperimentSpec, data, "spec", SpecError)
     return validate(spec) if check else spec
 
@@ -371,6 +445,7 @@ def trace_cpu() -> ExperimentSpec:
         eval=EvalSpec(episodes=8, num_envs=4),
         finetune=FinetuneSpec(iterations=8, episodes=8),
         accuracy=AccuracySpec(steps=300, num_envs=4),
+        baseline_gravity="exact",  # its committed cells ran before "links" existed
     )
 
 
@@ -421,13 +496,14 @@ def ablation_trace_cpu() -> ExperimentSpec:
 
 def paper() -> ExperimentSpec:
     """The paper's grid at the original's sizes, for a GPU or a cluster: the three tasks, the
-    seven controllers and osc_nominal, 3 seeds; pretraining 4000 iterations at 2048 envs,
-    training 4000 (trace) or 8000 (pour, push) iterations at 2048 envs, finetuning 1000
-    iterations with 4 envs, evaluation of 40 episodes with 4 envs."""
+    seven controllers (the torque baselines with the paper's gravity) and osc_nominal, 3 seeds;
+    pretraining 4000 iterations at 2048 envs, training 4000 (trace) or 8000 (pour, push)
+    iterations at 2048 envs, finetuning 1000 iterations with 4 envs, evaluation of 40 episodes
+    with 4 envs."""
     return ExperimentSpec(
         name="paper",
         description=_doc(paper),
-        version=1,
+        version=2,
         tasks=("trace", "pour", "push"),
         controllers=TABLE_I_CONTROLLERS,
         seeds=(1, 2, 3),
@@ -457,12 +533,115 @@ def ablation_pour_paper() -> ExperimentSpec:
     )
 
 
+PROVISIONAL_TRAIN_ENV_STEPS = {"trace": 1_000_000, "pour": 1_500_000, "push": 2_000_000}
+"""Task -> env steps of each train run of the -cpu-v2 specs: provisional, until OSC's steps
+to 90 % of its final train level on the `cpu` recipe (`benchmarks/sample_efficiency.py`,
+rounded up) decide them; the specs' version is bumped then."""
+PROVISIONAL_FINETUNE_ITERATIONS = 24
+"""Finetune iterations (each 1024 steps per env, 4 envs) of the -cpu-v2 specs: provisional, as
+the train budgets are."""
+V2_RECIPE = "cpu"
+"""The recipe the -cpu-v2 specs train with (`oscar.rl.recipes`)."""
+
+
+def recipe_size(recipe: str, env_steps: int) -> Size:
+    """A train run's size on a recipe: the recipe's env count and the iterations that make at
+    least `env_steps` env steps (each the recipe's `num_steps_per_env` steps per env)."""
+    from oscar.rl.recipes import get_recipe
+
+    r = get_recipe(recipe)
+    per_iteration = r.num_envs * r.ppo.num_steps_per_env
+    return Size(r.num_envs, -(-env_steps // per_iteration))
+
+
+_V2 = """
+
+The comparison at convergence (issue 28): trained on the `cpu` recipe, the torque baselines
+with the paper's gravity (the arm's links alone) and, as extra rows, MuJoCo's exact gravity;
+32 evaluation episodes per cell and distribution, each recording its drawn parameters;
+finetuning as the paper has it, with 4 envs. The train budgets (`PROVISIONAL_TRAIN_ENV_STEPS`)
+and the finetune iterations are provisional (`provisional`): OSC's steps to 90 % of its final
+train level on the recipe decide them."""
+
+
+def trace_cpu_v2() -> ExperimentSpec:
+    """Path tracing at convergence: the seven controllers, osc_nominal and the torque baselines
+    with exact gravity, 5 seeds; pretraining per seed as trace-cpu's, training on the `cpu`
+    recipe, evaluation on the train and zero-shot distributions, finetuning and its
+    evaluation."""
+    return ExperimentSpec(
+        name="trace-cpu-v2",
+        description=_doc(trace_cpu_v2) + _V2,
+        version=1,
+        tasks=("trace",),
+        controllers=TABLE_I_CONTROLLERS + EXACT_GRAVITY_ROWS,
+        seeds=(1, 2, 3, 4, 5),
+        pretrain=Size(128, 80),
+        train={"trace": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["trace"])},
+        eval=EvalSpec(episodes=32, num_envs=8),
+        finetune=FinetuneSpec(iterations=PROVISIONAL_FINETUNE_ITERATIONS, num_envs=4, episodes=32),
+        accuracy=AccuracySpec(steps=300, num_envs=4),
+        recipe=V2_RECIPE,
+        provisional=True,
+    )
+
+
+def pour_cpu_v2() -> ExperimentSpec:
+    """Cup pouring at convergence: OSCAR against OSC, OSC with fixed gains, joint position (the
+    best other baseline of pour-cpu), osc_nominal and the OSC baselines with exact gravity, 3
+    seeds, as trace-cpu-v2 otherwise."""
+    return dataclasses.replace(
+        trace_cpu_v2(),
+        name="pour-cpu-v2",
+        description=_doc(pour_cpu_v2) + _V2,
+        tasks=("pour",),
+        controllers=(
+            "joint_position",
+            "osc_fixed",
+            "osc",
+            "oscar",
+            "osc_nominal",
+            "osc_fixed_exact_gravity",
+            "osc_exact_gravity",
+        ),  # fmt: skip
+        seeds=(1, 2, 3),
+        train={"pour": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["pour"])},
+        accuracy=AccuracySpec(steps=150, num_envs=4),
+    )
+
+
+def push_cpu_v2() -> ExperimentSpec:
+    """Puck pushing at convergence: OSCAR against OSC, OSC with fixed gains, IK (the best other
+    baseline of push-cpu), osc_nominal and the OSC baselines with exact gravity, 3 seeds, as
+    trace-cpu-v2 otherwise."""
+    return dataclasses.replace(
+        trace_cpu_v2(),
+        name="push-cpu-v2",
+        description=_doc(push_cpu_v2) + _V2,
+        tasks=("push",),
+        controllers=(
+            "ik",
+            "osc_fixed",
+            "osc",
+            "oscar",
+            "osc_nominal",
+            "osc_fixed_exact_gravity",
+            "osc_exact_gravity",
+        ),  # fmt: skip
+        seeds=(1, 2, 3),
+        train={"push": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["push"])},
+    )
+
+
 SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "smoke": smoke,
     "trace-cpu": trace_cpu,
     "pour-cpu": pour_cpu,
     "push-cpu": push_cpu,
     "ablation-trace-cpu": ablation_trace_cpu,
+    "trace-cpu-v2": trace_cpu_v2,
+    "pour-cpu-v2": pour_cpu_v2,
+    "push-cpu-v2": push_cpu_v2,
     "paper": paper,
     "ablation-pour-paper": ablation_pour_paper,
 }

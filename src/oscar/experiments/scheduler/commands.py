@@ -109,6 +109,11 @@ def train_command(c: CommandInput) -> Command:
         str(size.iterations),
         *v.train_args(),
     ]
+    gravity = c.spec.gravity(cell.variant)
+    if gravity is not None:
+        args += ["--baseline-gravity", gravity]
+    if c.spec.recipe is not None:
+        args += ["--recipe", c.spec.recipe]
     if v.pretrained:
         args += ["--pretrained", str(c.grid.root / f"runs/pretrain/s{cell.seed}")]
     return Command(CLI_ENTRY, (*args, *c.resumed()))

@@ -95,7 +95,7 @@ def open_grid(out: str | os.PathLike) -> tuple[ExperimentSpec, list[Cell], GridD
     """The spec, cells and files of an existing grid directory."""
     grid = GridDir(out)
     data = grid.read_grid()
-    spec = spec_from_dict(data["spec"])
+    spec = spec_from_dict(data["spec"], saved=True)
     return spec, expand(spec), grid
 
 
@@ -107,7 +107,9 @@ def prepare(spec: ExperimentSpec, out: str | os.PathLike) -> GridDir:
     mine = spec_to_dict(spec)
     path = grid.root / GRID_FILE
     if path.is_file():
-        theirs = json.loads(path.read_text()).get("spec", {})
+        saved = json.loads(path.read_text()).get("spec", {})
+        # its fields as this version reads them: a field added since takes its legacy value
+        theirs = spec_to_dict(spec_from_dict(saved, check=False, saved=True))
         diff = [k for k in spec_diff(theirs, mine) if k != "description"]  # words may change
         if diff:
             raise GridError(

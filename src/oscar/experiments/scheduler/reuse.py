@@ -10,7 +10,9 @@ A cell of this grid is taken from a source grid when
 - the source has a result for the cell with the same id;
 - the source ran the same command: the two command lines are equal once each grid's directory
   is replaced by a placeholder and the options that do not change what is computed are dropped
-  (`--torch-threads N`, `--resume`);
+  (`--torch-threads N`, `--resume`); a torque baseline's train command recorded without
+  `--baseline-gravity` (before the scheduler passed it) ran with MuJoCo's exact gravity and
+  reads as `--baseline-gravity exact`;
 - every dependency of the cell is done here and was itself taken from that source (an eval of a
   train run is only taken with that train run);
 - for a cell that owns a run (pretrain, train, finetune), the source still has the run directory
@@ -28,6 +30,7 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
+from oscar.controllers.registry import controller_names
 from oscar.experiments.scheduler.cells import Cell, GridError
 from oscar.experiments.scheduler.griddir import (
     LOG_FILE,
@@ -37,26 +40,40 @@ from oscar.experiments.scheduler.griddir import (
     has_checkpoint,
 )
 from oscar.experiments.scheduler.kinds import command, owns_run
-from oscar.experiments.specs import ExperimentSpec
+from oscar.experiments.specs import ExperimentSpec, reads_baseline_gravity
 from oscar.files import write_json
 
 _IGNORED_FLAGS = {"--torch-threads": 1, "--resume": 0}
 """Flags that do not change what a cell computes, with the number of values each takes."""
 
 
+_GRAVITY_FLAG, _LEGACY_GRAVITY = "--baseline-gravity", "exact"
+"""A torque baseline's train command without the flag ran before the default became "links"."""
+
+
 def normalized_command(shell: str, root: Path) -> tuple[str, ...]:
     """A cell's command line with the grid directory `root` replaced by `<grid>` and the flags
-    of `_IGNORED_FLAGS` dropped."""
+    of `_IGNORED_FLAGS` dropped; a torque baseline's `train` command with its
+    `--baseline-gravity` last (`_LEGACY_GRAVITY` where it has none)."""
     words = shlex.split(shell.replace(str(root), "<grid>"))
     out: list[str] = []
     skip = 0
-    for w in words:
+    gravity = None
+    for i, w in enumerate(words):
         if skip:
             skip -= 1
         elif w in _IGNORED_FLAGS:
             skip = _IGNORED_FLAGS[w]
+        elif w == _GRAVITY_FLAG and i + 1 < len(words):
+            gravity, skip = words[i + 1], 1
         else:
             out.append(w)
+    if out[1:2] == ["train"] and "--controller" in out[:-1]:
+        controller = out[out.index("--controller") + 1]
+        if controller in controller_names() and reads_baseline_gravity(controller):
+            out += [_GRAVITY_FLAG, gravity or _LEGACY_GRAVITY]
+    elif gravity is not None:
+        out += [_GRAVITY_FLAG, gravity]
     return tuple(out)
 
 
