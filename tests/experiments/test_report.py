@@ -113,7 +113,9 @@ def test_finetune_accuracy_failed_cells_and_headlines(comparison):
     assert heads["cells_failed"] == 1 and heads["grid_wall_minutes"] == 15.0
     tail = text.rstrip().split("\n")[-len(heads) - 1 : -1]
     assert tail == [f"{k} = {v}" for k, v in heads.items()]  # the headlines end the report
-    assert list(heads)[:4] == ["cells_total", "cells_done", "cells_failed", "grid_wall_minutes"]
+    assert list(heads)[:5] == ["cells_total", "cells_done", "cells_failed", "cells_not_converged",
+                               "grid_wall_minutes"]  # fmt: skip
+    assert heads["cells_not_converged"] == 3  # the finetunes' 5 points: too short to tell
 
 
 def test_table_ii_train_return_and_zero_shot_degradation(tmp_path):

@@ -18,6 +18,13 @@ What it shows, for the cells that are done:
 - learning curves (metric against env steps, mean +- std band over seeds) of the train and the
   finetune phase, and the pretraining's model error;
 - the model accuracy of every controller that reads a model (`oscar.experiments.accuracy`);
+- per episode (the evaluations that recorded their episodes): each cell's spread (median, 10th
+  and 90th percentile), per controller the drawn parameter that explains its metric best, and
+  where one parameter dominates, the task metric within its strata
+  (`oscar.experiments.analysis.episodes`, `...episode_tables`);
+- a convergence flag per train and finetune cell: the slope of its task-metric and return
+  curves over the last fifth of the run against a threshold (`...convergence`);
+- the orderings of the paper's controllers zero-shot, ours and the paper's;
 - the seconds per iteration each phase measured (what the specs' sizes are derived from);
 - a header with the spec, the commit, package versions, machine and wall time; under every table
   the run directories its numbers came from; failed cells with their errors and logs.
@@ -26,9 +33,11 @@ The tables are `oscar.experiments.analysis.tables`, the figures `...figures`, th
 `...stats`, the paper's numbers `...paper`.
 
 It ends with its headline figures, one `key = value` per line: `cells_total`, `cells_done`,
-`cells_failed`, `grid_wall_minutes`, and per task T and controller C `T_zero_shot_C` (the Table
-I number) and `T_oscar_vs_best_baseline_zero_shot`: the reference controller's metric over the
-best other controller's, oriented so that below 1 means the reference is better.
+`cells_failed`, `cells_not_converged` (done train and finetune cells whose curves are not flat
+or too short to tell), `grid_wall_minutes`, and per task T and controller C `T_zero_shot_C`
+(the Table I number) and `T_oscar_vs_best_baseline_zero_shot`: the reference controller's
+metric over the best other controller's (every other row of the grid), oriented so that below
+1 means the reference is better.
 
 Statistics: a seed's number is its evaluation's mean over episodes; the table gives the mean
 over seeds and their sample standard deviation (n - 1; 0 for one seed), with the seed count
@@ -43,13 +52,17 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from oscar.experiments.analysis.convergence import T_MIN, THRESHOLD
+from oscar.experiments.analysis.episode_tables import episode_sections
 from oscar.experiments.analysis.figures import plot_curves, plot_pretrain
 from oscar.experiments.analysis.results import PHASES, Results, variant_label
 from oscar.experiments.analysis.stats import Stat, best_variant, ratio_to_best, reference_ratio
 from oscar.experiments.analysis.tables import (
     ablation_table,
     accuracy_table,
+    convergence_table,
     metric_table,
+    paper_orderings,
     return_table,
     sources,
     timing_table,
@@ -58,8 +71,11 @@ from oscar.files import atomic_write
 from oscar.tasks.registry import task_metric
 
 
-def headlines(res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]]) -> dict[str, Any]:
-    """The report's headline figures (see the module docstring)."""
+def headlines(
+    res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]], not_converged: int = 0
+) -> dict[str, Any]:
+    """The report's headline figures (see the module docstring); `not_converged`: the done run
+    cells the convergence table flags (`oscar.experiments.analysis.tables.convergence_table`)."""
     spec = res.spec
     failed = sum(
         1 for cid, s in res.states.items() if s.get("status") == "failed" and cid not in res.results
@@ -68,6 +84,7 @@ def headlines(res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]]) 
         "cells_total": len(res.cells),
         "cells_done": len(res.results),
         "cells_failed": failed,
+        "cells_not_converged": not_converged,
         "grid_wall_minutes": round(res.wall_minutes(), 1),
     }
     for t in spec.tasks:
@@ -165,9 +182,35 @@ def _header(res: Results) -> list[str]:
         f"- wall time: {res.wall_minutes():.1f} min over {len(sessions)} session(s) ({executors or '–'})",
         f"- cells: {len(res.cells)}: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())),
         *copied,
+        *_setup(res),
         "- every number below comes from the cells' `cells/<cell>/result.json`; the run "
         "directories named under each table are relative to the grid directory",
     ]
+
+
+def _setup(res: Results) -> list[str]:
+    """The header's lines on how the cells were trained: the torque baselines' gravity, the
+    recipe, sizes still provisional."""
+    spec = res.spec
+    out = []
+    by_gravity: dict[str, list[str]] = {}
+    for v in spec.controllers:
+        if (g := spec.gravity(v)) is not None:
+            by_gravity.setdefault(g, []).append(variant_label(v))
+    if by_gravity:
+        words = {"links": "the arm's links alone, the paper's", "exact": "MuJoCo's exact"}
+        out.append(
+            "- the torque baselines' gravity compensation: "
+            + "; ".join(f"{words[g]} ({', '.join(rows)})" for g, rows in sorted(by_gravity.items()))
+        )
+    if spec.recipe:
+        out.append(f"- train runs on the `{spec.recipe}` recipe (`oscar.rl.recipes`)")
+    if spec.provisional:
+        out.append(
+            "- **the train and finetune budgets are provisional**: placeholders, not yet the "
+            "budget measured for the grid's question"
+        )
+    return out
 
 
 def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dict[str, Any]]:
@@ -204,7 +247,8 @@ def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dic
         "",
         *return_table(res),
     ]
-    lines += ["", "## Reading", "", *_verdicts(res, zero_shot)]
+    lines += episode_sections(res)
+    lines += ["", "## Reading", "", *_verdicts(res, zero_shot), *paper_orderings(res, zero_shot)]
     if spec.layout == "ablation":
         lines += [
             "",
@@ -234,6 +278,20 @@ def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dic
             lines += [f"![{k}](figures/{p.name})" for k, p in drawn]
             if pre:
                 lines.append(f"![pretraining](figures/{pre.name})")
+    conv, not_converged = convergence_table(res)
+    lines += [
+        "",
+        "## Convergence: the slope over the last fifth of each run",
+        "",
+        "Per seed, the least-squares change over the last fifth of the run's env steps as a "
+        "share of the curve's 5-95 % range, of the task metric / the episode return (the "
+        "training policy's records); a curve is still moving when its change is beyond "
+        f"±{100 * THRESHOLD:.0f} % and its slope more than {T_MIN:g} standard errors from "
+        "zero, flat otherwise; a cell is converged when both curves are flat "
+        "(`oscar.experiments.analysis.convergence`).",
+        "",
+        *conv,
+    ]
     lines += ["", "## Seconds per iteration, as measured", "", *timing_table(res)]
     failed = [
         (cid, s)
@@ -243,7 +301,7 @@ def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dic
     if failed:
         lines += ["", "## Failed cells", ""]
         lines += [f"- `{cid}`: {s.get('error')} (log: `{s.get('log')}`)" for cid, s in failed]
-    heads = headlines(res, zero_shot)
+    heads = headlines(res, zero_shot, not_converged)
     lines += [
         "",
         "## Headline figures",

@@ -6,6 +6,8 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 
+from oscar.experiments.analysis.convergence import Convergence, convergence
+from oscar.experiments.analysis.episodes import Episodes, episodes_of
 from oscar.experiments.analysis.stats import Curve, Stat, mean_curve, steps_to_fraction
 from oscar.experiments.scheduler.cells import Cell
 from oscar.experiments.scheduler.griddir import open_grid
@@ -63,6 +65,27 @@ class Results:
             if isinstance(entry, Mapping) and "mean" in entry:
                 out[c.seed] = float(entry["mean"])
         return out
+
+    def episodes(self, task: str, variant: str, phase: str) -> list[Episodes]:
+        """The episodes of a phase's evaluations that recorded them, by seed (the task metric
+        in the tables' unit; `oscar.experiments.analysis.episodes`)."""
+        m = task_metric(task)
+        out = []
+        for c, r in self.phase_cells(task, variant, phase):
+            e = episodes_of(r.get("eval", {}), m.key, m.scale, c.seed)
+            if e is not None:
+                out.append(e)
+        return out
+
+    def convergence(self, task: str, variant: str, seed: int, kind: str) -> Convergence | None:
+        """A done train or finetune cell's convergence flag (`oscar.experiments.analysis.
+        convergence`); None where the cell is not done."""
+        c = self.cell(task, variant, seed, kind)
+        r = self.results.get(c.id) if c is not None else None
+        if r is None:
+            return None
+        m = task_metric(task)
+        return convergence(r, m.record_key, m.scale)
 
     def curve(self, task: str, variant: str, kind: str, key: str) -> Curve:
         """Mean +- std over seeds of a record key of the train or finetune runs (x: env steps;

@@ -208,6 +208,72 @@ def accuracy_table(res: Results) -> list[str]:
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *rows]
 
 
+def convergence_table(res: Results) -> tuple[list[str], int]:
+    """Per task, controller and run phase (train, finetune), each seed's change over the last
+    fifth of its run as a share of its curve's range, of the task metric / the return, and
+    its flag (`oscar.experiments.analysis.convergence`); markdown lines and the count of done
+    run cells that are not converged (those too short to tell included)."""
+    spec = res.spec
+    kinds = ["train"] + (["finetune"] if spec.finetune else [])
+    rows, not_converged = [], 0
+    mark = {True: "flat", False: "**not converged**", None: "too short to tell"}
+    for t in spec.tasks:
+        for v in spec.controllers:
+            for kind in kinds:
+                cells, done = [], 0
+                for seed in spec.seeds:
+                    conv = res.convergence(t, v, seed, kind)
+                    if conv is None:
+                        cells.append("–")
+                        continue
+                    done += 1
+                    not_converged += conv.converged is not True
+                    cells.append(
+                        f"{pct(conv.metric.change)} / {pct(conv.ret.change)}: "
+                        f"{mark[conv.converged]}"
+                    )
+                if done:
+                    rows.append("| " + " | ".join([t, variant_label(v), kind, *cells]) + " |")
+    if not rows:
+        return ["No train or finetune cell is done yet."], 0
+    head = ["task", "controller", "phase", *[f"seed {s}" for s in spec.seeds]]
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *rows], not_converged
+
+
+def paper_orderings(res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]]) -> list[str]:
+    """Per task, the zero-shot ordering (best first) of the controllers the paper's Table I
+    has, ours and the paper's (`oscar.experiments.analysis.paper`)."""
+    out = []
+    for t in res.spec.tasks:
+        m = task_metric(t)
+        ours = {
+            v: s.mean
+            for v, s in zero_shot.get(t, {}).items()
+            if s and v in paper.TABLE_I.get(t, {})
+        }
+        if len(ours) < 2:
+            continue
+        theirs = {v: paper.TABLE_I[t][v][0] for v in ours}
+        a, b = _order(ours, m.higher_is_better), _order(theirs, m.higher_is_better)
+        out.append(
+            f"- {t}, zero-shot, best first: ours {_ordered(a, ours)}; the paper's "
+            f"{_ordered(b, theirs)}" + (" (the same order)." if a == b else ".")
+        )
+    return out
+
+
+def _order(means: Mapping[str, float], higher_is_better: bool) -> list[str]:
+    return sorted(means, key=means.__getitem__, reverse=higher_is_better)
+
+
+def _ordered(order: Sequence[str], means: Mapping[str, float]) -> str:
+    """Controllers in order, "=" between equal means, "," between others."""
+    out = variant_label(order[0])
+    for prev, v in zip(order, order[1:], strict=False):
+        out += (" = " if means[v] == means[prev] else ", ") + variant_label(v)
+    return out
+
+
 def timing_table(res: Results) -> list[str]:
     """Median seconds per iteration of every phase (the figure sizes are derived from)."""
     groups: dict[tuple, list[dict]] = {}

@@ -1,0 +1,85 @@
+"""The grids committed under docs/results still load, run and report as they did: their
+registered specs (pinned to the exact gravity their cells ran with) are the specs they saved,
+make every committed cell's command again (so that a rerun resumes, and `--reuse` copies,
+exactly those cells), and the report built now is the committed report.md with new sections
+and lines added, nothing of it changed or dropped."""
+
+import shlex
+from pathlib import Path
+
+import pytest
+
+from oscar.experiments.analysis.report import build_report
+from oscar.experiments.analysis.results import Results
+from oscar.experiments.scheduler.griddir import prepare
+from oscar.experiments.scheduler.kinds import command
+from oscar.experiments.scheduler.reuse import normalized_command
+from oscar.experiments.specs import get_spec, spec_to_dict
+
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results"
+GRIDS = sorted(p.parent.name for p in RESULTS.glob("*/grid.json"))
+NEW_SECTIONS = ("## Per episode", "## Convergence")
+NEW_LINES = ("- the torque baselines' gravity compensation: ", "cells_not_converged = ")
+
+
+def test_the_committed_grids_are_found():
+    assert {"trace-cpu", "pour-cpu", "push-cpu", "ablation-trace-cpu"} <= set(GRIDS)
+
+
+def _recorded_root(shell: str, run: str) -> str:
+    """The grid directory a recorded command ran in: its word that ends with the cell's run."""
+    word = next(w for w in shlex.split(shell) if w.endswith("/" + run))
+    return word[: -len(run) - 1]
+
+
+@pytest.mark.parametrize("name", GRIDS)
+def test_the_registered_spec_makes_the_committed_cells_again(name):
+    res = Results(RESULTS / name)
+    spec = get_spec(res.spec.name)
+    assert spec.baseline_gravity == res.spec.baseline_gravity == "exact"
+    ours, saved = spec_to_dict(spec), spec_to_dict(res.spec)
+    assert {k: v for k, v in ours.items() if k != "description"} == {
+        k: v for k, v in saved.items() if k != "description"
+    }
+    prepare(spec, RESULTS / name)  # a rerun of the spec into its grid is accepted
+    checked = 0
+    for cell in res.cells:
+        r = res.results.get(cell.id)
+        if r is None:
+            continue
+        mine = command(cell, spec, res.grid, threads=1, resume=False).shell()
+        recorded = r["command"]
+        assert normalized_command(recorded, Path(_recorded_root(recorded, cell.run))) == (
+            normalized_command(mine, res.grid.root)
+        ), cell.id
+        checked += 1
+    assert checked == len(res.cells)
+    gravity = [c for c in res.cells if c.kind == "train" and spec.gravity(c.variant)]
+    if name == "trace-cpu":  # its torque baselines: now with the flag their runs had by default
+        assert len(gravity) == 9
+        c = gravity[0]
+        argv = command(c, spec, res.grid, threads=1, resume=False).argv
+        assert argv[argv.index("--baseline-gravity") + 1] == "exact"
+
+
+def _sections(text: str) -> list[str]:
+    """The report's lines without the new sections and lines, and without the learning curves
+    (a report built without figures has none)."""
+    out, skip = [], False
+    for line in text.splitlines():
+        if line.startswith("## "):
+            skip = line.startswith((*NEW_SECTIONS, "## Learning curves"))
+        if skip or line.startswith(NEW_LINES) or ", zero-shot, best first: ours " in line:
+            continue
+        if line or (out and out[-1]):  # the blank line before a dropped section once
+            out.append(line)
+    return out
+
+
+@pytest.mark.parametrize("name", GRIDS)
+def test_the_committed_report_is_rebuilt_with_only_new_sections(name):
+    committed = (RESULTS / name / "report.md").read_text()
+    text, heads = build_report(RESULTS / name, figures=False)
+    assert _sections(text) == _sections(committed)
+    assert all(s in text for s in NEW_SECTIONS) and "cells_not_converged" in heads
+    assert "MuJoCo's exact" in text or name == "ablation-trace-cpu"  # no torque baseline there
