@@ -14,9 +14,12 @@ quick preset's pretraining learner: per-joint normalized losses, lr 3e-3 on a co
   mass-matrix-scaled PD toward targets drawn uniformly every 0.5-1 s, and smooth noise), with
   no controller in between.
 
-Each sample holds the env's acceleration estimate (what pretraining trains on) and MuJoCo's own
-acceleration at the step's end state (M^-1 (tau - qfrc_bias), the torque held over the step);
-`--target` picks the one fitted. Envs are split: three quarters train, a quarter held out.
+Each sample holds the env's acceleration estimate (what pretraining trains on: the plain finite
+difference of qd over the step, the step's mean acceleration), MuJoCo's own acceleration at the
+step's end state (M^-1 (tau - qfrc_bias), the torque held over the step) and the step's start
+state. A fit's TARGET: "estimate" (the env's sample: end state, the estimate), "true" (end
+state, MuJoCo's acceleration) or "midpoint" (the mean of the start and end q and qd, the
+estimate: the state the step's mean acceleration belongs to). Envs are split: three quarters train, a quarter held out.
 
 Per fit it prints, against MuJoCo's M and g: H rel err (mean over states of ||H_hat - M||_F /
 ||M||_F) and gravity RMS (N m) on the fit's own training states ("train"), on the held-out envs
@@ -57,7 +60,9 @@ from oscar.robot.panda import VELOCITY_LIMIT
 MARGINS = (0.15, 0.3)
 """The uniform states' margins (fractions of each joint's range left out at each end): the
 issue's 15 %, and 30 % (the ranges' middle 40 %: where a motion's states lie densest)."""
-KEYS = ("q", "qd", "qdd", "qdd_true", "tau", "H", "g", "clean")
+KEYS = ("q", "qd", "q0", "qd0", "qdd", "qdd_true", "tau", "H", "g", "clean")
+TARGETS = ("estimate", "true", "midpoint")
+"""What a fit trains on (module docstring)."""
 
 
 @dataclass
@@ -76,12 +81,15 @@ class Samples:
         return {k: v[keep] for k, v in self.tensors.items()}
 
 
-def record_step(rec: dict[str, list], be, qdd: torch.Tensor, clean: torch.Tensor) -> None:
-    """Append one step's sample of backend `be` (its state at the step's end)."""
+def record_step(rec: dict[str, list], be, start: tuple[torch.Tensor, torch.Tensor],
+                qdd: torch.Tensor, clean: torch.Tensor) -> None:  # fmt: skip
+    """Append one step's sample of backend `be` (its state at the step's end; `start`, its q
+    and qd at the step's start)."""
     tau = be.applied_torque.clone()
     mass = be.mass_matrix.clone()
     true = torch.linalg.solve(mass, (tau - be.bias).unsqueeze(-1)).squeeze(-1)
-    for key, value in (("q", be.q), ("qd", be.qd), ("qdd", qdd), ("qdd_true", true),
+    for key, value in (("q", be.q), ("qd", be.qd), ("q0", start[0]), ("qd0", start[1]),
+                       ("qdd", qdd), ("qdd_true", true),
                        ("tau", tau), ("H", mass), ("g", be.gravity), ("clean", clean)):  # fmt: skip
         rec[key].append(value.clone())
 
@@ -110,11 +118,12 @@ def pretrain_samples(policy_dir: Path, distribution: str, envs: int, steps: int)
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(steps):
+            start = (env.backend.q.clone(), env.backend.qd.clone())
             obs, _, dones, _ = env.step(actor(obs, stochastic_output=True).clamp(-1.0, 1.0))
             s = env.dynamics_sample
             # an env reset in the step holds its new episode's start, not the sample's state
             clean = s.valid & ~s.joint_limit & ~s.arm_world_contact & ~dones.bool()
-            record_step(rec, env.backend, s.qdd, clean)
+            record_step(rec, env.backend, start, s.qdd, clean)
     return stack(rec, envs)
 
 
@@ -130,6 +139,7 @@ def joint_samples(envs: int, steps: int, seed: int = 0) -> Samples:
     est.reset(None, be.qd.clone())
     rec, settled = {k: [] for k in KEYS}, torch.zeros(envs, dtype=torch.long)
     for _ in range(steps):
+        start = (be.q.clone(), be.qd.clone())
         be.step(motion.torque(be), 4)
         if be.diverged.any():
             bad = torch.nonzero(be.diverged).squeeze(-1)
@@ -138,7 +148,7 @@ def joint_samples(envs: int, steps: int, seed: int = 0) -> Samples:
         qdd = est.update(be.qd)
         settled += 1
         clean = ~be.diverged & ~be.arm_limit_hit & ~be.arm_world_contact & (settled >= 2)
-        record_step(rec, be, qdd, clean)
+        record_step(rec, be, start, qdd, clean)
     return stack(rec, envs)
 
 
@@ -170,8 +180,11 @@ def run_fit(spec: str, sets: dict[str, Samples], uniform: dict[str, tuple],
     envs = int(data.env.max()) + 1
     train_envs, held_envs = torch.arange(envs * 3 // 4), torch.arange(envs * 3 // 4, envs)
     train, held = data.subset(train_envs), data.subset(held_envs)
-    qdd = train["qdd"] if target == "estimate" else train["qdd_true"]
-    dataset = {"q": train["q"], "qd": train["qd"], "qdd": qdd, "tau": train["tau"]}
+    q, qd = train["q"], train["qd"]
+    if target == "midpoint":
+        q, qd = (q + train["q0"]) / 2, (qd + train["qd0"]) / 2
+    qdd = train["qdd_true"] if target == "true" else train["qdd"]
+    dataset = {"q": q, "qd": qd, "qdd": qdd, "tau": train["tau"]}
     evals = {}
     for label, part in (("train", train), ("held-out", held)):
         pick = torch.randperm(len(part["q"]), generator=torch.Generator().manual_seed(0))[:2000]
@@ -210,7 +223,8 @@ def main() -> None:
         "--fit",
         nargs="*",
         default=["pretrain:128x3:4000", "joint:128x3:4000"],
-        help="SET:WIDTHxDEPTH:STEPS[:estimate|true] (SET: pretrain, joint)",
+        help="SET:WIDTHxDEPTH:STEPS[:TARGET] (SET: pretrain, joint; TARGET: one of "
+        f"{list(TARGETS)})",
     )
     args = parser.parse_args()
     for spec in args.fit:
@@ -218,10 +232,10 @@ def main() -> None:
         if (
             len(parts) not in (3, 4)
             or parts[0] not in ("pretrain", "joint")
-            or (len(parts) == 4 and parts[3] not in ("estimate", "true"))
+            or (len(parts) == 4 and parts[3] not in TARGETS)
         ):
-            parser.error(f"--fit {spec}: SET:WIDTHxDEPTH:STEPS[:estimate|true], SET one of "
-                         "pretrain, joint")  # fmt: skip
+            parser.error(f"--fit {spec}: SET:WIDTHxDEPTH:STEPS[:TARGET], SET one of pretrain, "
+                         f"joint, TARGET one of {list(TARGETS)}")  # fmt: skip
     torch.set_num_threads(1)
     print(f"load average {os.getloadavg()[0]:.2f}")
     needed = {spec.split(":")[0] for spec in args.fit}

@@ -1,6 +1,7 @@
 """The `arm` pretraining distribution's start poses, and the base scorer of
 benchmarks/pretrain_quality.py against MuJoCo's own M and g."""
 
+import dataclasses
 import importlib.util
 import math
 from pathlib import Path
@@ -118,3 +119,56 @@ def test_scorer_gives_mujocos_own_model_zero_and_known_errors():
     data.qpos[:7], data.qvel[:], data.qacc[:] = q[0], 0.0, 0.0
     mujoco.mj_inverse(arm, data)
     np.testing.assert_allclose(grav[0], data.qfrc_inverse[:7], atol=1e-9)
+
+
+def rigid_body_residual(model: mujoco.MjModel, q, qd, qdd, tau) -> np.ndarray:
+    """(B, 7) N m: tau - (M(q) qdd + qfrc_bias(q, qd)), MuJoCo's own M and bias."""
+    data, full = mujoco.MjData(model), np.zeros((7, 7))
+    out = np.zeros_like(tau)
+    for i in range(len(q)):
+        data.qpos[:7], data.qvel[:7] = q[i], qd[i]
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, full)
+        out[i] = tau[i] - full @ qdd[i] - data.qfrc_bias[:7]
+    return out
+
+
+def test_arm_samples_hold_the_steps_midpoint_state_where_the_rigid_body_model_holds():
+    """The `arm` distribution's dynamics samples hold the means of each step's start and end q
+    and qd (in the sample and in the observation PPO stores); `workspace`'s the end state. At
+    the midpoint the rigid-body equation with MuJoCo's own M and bias is met by the step's
+    finite-difference acceleration and held torque several times better than at the end state,
+    on every joint (random actions, samples in a constraint left out)."""
+    assert pretrain_config("arm").sample_state == "midpoint"
+    assert pretrain_config("workspace").sample_state == "end"
+    with pytest.raises(ValueError, match="sample_state 'start'.*'end', 'midpoint'"):
+        dataclasses.replace(pretrain_config("arm"), sample_state="start")
+    envs = {name: make_env("pretrain", name, EnvConfig(num_envs=8, controller="osc", seed=3,
+                                                        nthread=1))  # fmt: skip
+            for name in ("arm", "workspace")}  # fmt: skip
+    generator = torch.Generator().manual_seed(0)
+    mid, end = [], []
+    for step in range(30):
+        actions = 2 * torch.rand(8, envs["arm"].num_actions, generator=generator) - 1
+        for name, env in envs.items():
+            q0, qd0 = env.backend.q.clone(), env.backend.qd.clone()
+            obs, _, dones, _ = env.step(actions)
+            s, be = env.dynamics_sample, env.backend
+            assert not dones.any()  # 200-step episodes: the end state is the backend's
+            if name == "workspace":
+                torch.testing.assert_close(s.q, be.q.float())
+                continue
+            torch.testing.assert_close(s.q, ((q0 + be.q) / 2).float())
+            torch.testing.assert_close(s.qd, ((qd0 + be.qd) / 2).float())
+            torch.testing.assert_close(obs["dynamics"][:, :7], s.q)
+            keep = (s.valid & ~s.joint_limit & ~s.arm_world_contact).numpy()
+            if step < 1 or not keep.any():
+                continue
+            qdd, tau = s.qdd.double().numpy()[keep], s.tau.double().numpy()[keep]
+            model = be.env_model(0)
+            mid.append(rigid_body_residual(model, s.q.double().numpy()[keep],
+                                           s.qd.double().numpy()[keep], qdd, tau))  # fmt: skip
+            end.append(rigid_body_residual(model, be.q.numpy()[keep], be.qd.numpy()[keep], qdd,
+                                           tau))  # fmt: skip
+    mid_rms, end_rms = (np.sqrt((np.concatenate(r) ** 2).mean(0)) for r in (mid, end))
+    assert (mid_rms < 0.4 * end_rms).all(), (mid_rms, end_rms)
