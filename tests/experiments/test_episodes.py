@@ -132,6 +132,7 @@ def test_a_flat_curve_and_one_still_falling_are_told_apart():
     # noise without a trend is not flagged for it; a trend through the same noise is
     still = flatness(steps, noisy)
     assert abs(still.change) > THRESHOLD and abs(still.t) <= 2 and still.flat is True
+    assert still.within_noise and not f.within_noise
     assert flatness(steps, falling + (noisy - 20)).flat is False
     assert flatness(steps, np.full(steps.size, 7.0)).change == 0.0  # never moves: flat
     assert flatness(steps[:3], settled[:3]).flat is None  # too short to tell

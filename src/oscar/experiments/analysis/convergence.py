@@ -49,6 +49,11 @@ class Flatness:
     flat: bool | None
     """|change| <= THRESHOLD or |t| <= T_MIN; None with too few points."""
 
+    @property
+    def within_noise(self) -> bool:
+        """Flat only for its noise: a change beyond THRESHOLD that the slope's errors cover."""
+        return bool(self.flat) and abs(self.change) > THRESHOLD
+
 
 def flatness(steps: Sequence[float], values: Sequence[float]) -> Flatness:
     """The flatness of a curve (module docstring)."""
@@ -82,6 +87,11 @@ class Convergence:
     """Its task-metric curve's."""
     ret: Flatness
     """Its return curve's."""
+
+    @property
+    def within_noise(self) -> bool:
+        """Converged, but one of its curves only within its noise (`Flatness.within_noise`)."""
+        return self.converged is True and (self.metric.within_noise or self.ret.within_noise)
 
     @property
     def converged(self) -> bool | None:

@@ -18,6 +18,7 @@ import numpy as np
 from oscar.experiments.analysis.episodes import (
     BINS,
     DOMINANT,
+    MIN_EPISODES,
     Strata,
     explain,
     pooled_parameter,
@@ -78,7 +79,7 @@ def explain_table(res: Results, phase: str) -> tuple[list[str], dict[str, list[s
             if not fits:
                 continue
             best = fits[0]
-            nxt = f"{fits[1].parameter} ({fits[1].share:.2f})" if len(fits) > 1 else "–"
+            nxt = f"`{fits[1].parameter}` ({fits[1].share:.2f})" if len(fits) > 1 else "–"
             rho = "n/a" if best.rho != best.rho else f"{best.rho:+.2f}"
             mark = " (dominates)" if best.share >= DOMINANT else ""
             rows.append(
@@ -185,7 +186,9 @@ def episode_sections(res: Results) -> list[str]:
         "over the total (eta squared; about (bins - 1) / (episodes - 1) where it has no "
         f"effect), Spearman's rank correlation beside it; it dominates at a share of "
         f"{DOMINANT} or more, and then the task metric is also given within its strata "
-        "(a seed's mean over its episodes in the stratum; mean ± std over seeds).",
+        "(a seed's mean over its episodes in the stratum; mean ± std over seeds; the strata "
+        "cut on every controller's episodes, their counts those of all controllers). Shares "
+        f"need {MIN_EPISODES} pooled episodes or more.",
     ]
     phases = episode_phases(res)
     if not any(res.episodes(t, v, p) for t in res.spec.tasks for v in res.spec.controllers

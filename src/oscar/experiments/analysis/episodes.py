@@ -13,6 +13,7 @@ that explains the metric best, and the metric within that parameter's strata.
   ratio eta squared of the binned parameter). Spearman's rank correlation (ties ranked by
   their mean rank) is given beside it. Under no effect the share of one parameter is about
   (bins - 1) / (episodes - 1); a parameter dominates when its share is at least `DOMINANT`.
+  Shares are computed on `MIN_EPISODES` pooled episodes or more.
 - Strata: the dominant parameter's bins, cut on the episodes of every controller of the task
   and distribution pooled (the same strata for all), and each controller's metric within each:
   a seed's number is its mean over its episodes in the stratum, then mean +- std over seeds as
@@ -33,8 +34,10 @@ BINS = 4
 """Bins of a parameter (its quartiles)."""
 DOMINANT = 0.5
 """A parameter dominates a metric when its bins explain at least this share of its variance."""
-MIN_EPISODES = 2 * BINS
-"""Fewest pooled episodes a parameter's share is computed on."""
+MIN_EPISODES = 32
+"""Fewest pooled episodes a parameter's share is computed on (with fewer, chance alone gives
+each parameter a share of (BINS - 1) / (episodes - 1), 0.1 at 32, and the largest of some
+thirty parameters far more)."""
 
 
 @dataclass(frozen=True)

@@ -201,7 +201,10 @@ def _setup(res: Results) -> list[str]:
         words = {"links": "the arm's links alone, the paper's", "exact": "MuJoCo's exact"}
         out.append(
             "- the torque baselines' gravity compensation: "
-            + "; ".join(f"{words[g]} ({', '.join(rows)})" for g, rows in sorted(by_gravity.items()))
+            + "; ".join(
+                f"{words[g]} ({', '.join(rows)})"
+                for g, rows in sorted(by_gravity.items(), reverse=True)
+            )
         )
     if spec.recipe:
         out.append(f"- train runs on the `{spec.recipe}` recipe (`oscar.rl.recipes`)")
@@ -287,7 +290,8 @@ def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dic
         "share of the curve's 5-95 % range, of the task metric / the episode return (the "
         "training policy's records); a curve is still moving when its change is beyond "
         f"±{100 * THRESHOLD:.0f} % and its slope more than {T_MIN:g} standard errors from "
-        "zero, flat otherwise; a cell is converged when both curves are flat "
+        'zero, flat otherwise ("within its noise" where the change is beyond the threshold '
+        "but the slope's errors cover it); a cell is converged when both curves are flat "
         "(`oscar.experiments.analysis.convergence`).",
         "",
         *conv,

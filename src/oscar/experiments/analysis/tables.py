@@ -228,10 +228,8 @@ def convergence_table(res: Results) -> tuple[list[str], int]:
                         continue
                     done += 1
                     not_converged += conv.converged is not True
-                    cells.append(
-                        f"{pct(conv.metric.change)} / {pct(conv.ret.change)}: "
-                        f"{mark[conv.converged]}"
-                    )
+                    flag = "flat within its noise" if conv.within_noise else mark[conv.converged]
+                    cells.append(f"{pct(conv.metric.change)} / {pct(conv.ret.change)}: {flag}")
                 if done:
                     rows.append("| " + " | ".join([t, variant_label(v), kind, *cells]) + " |")
     if not rows:
