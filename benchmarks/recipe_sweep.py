@@ -23,8 +23,9 @@ average).
 `summary` prints one line per run (the metric at each budget, the minutes to the last budget,
 the env steps and minutes to the threshold, env steps per second, the load average), writes
 `DIR/summary.json` and the figure `DIR/sweep_curves.png` (the evaluations against env steps and
-against minutes), and with `--headline` the issue-22 headline figures of that run name against
-`--baseline`'s (`trace_osc_train_mm_at_500k`: the mean over the headline runs' seeds at 500k;
+against minutes), and with `--headline` the issue-22 headline figures of that recipe against
+`--baseline`'s (each recipe's runs those with its settings, whatever their names;
+`trace_osc_train_mm_at_500k`: the mean over the headline runs' seeds at 500k;
 `..._minutes_to_10mm_vs_<baseline>`: seed 1's minutes to the threshold over the baseline's;
 `..._steps_to_90pct`: the mean over seeds of the training log's steps to 90 % of the
 improvement), each with its reason on a `#` line where it is nan or a bound.
@@ -181,21 +182,35 @@ def table(runs: list[dict[str, Any]], budgets: list[int], threshold: float) -> l
     return lines
 
 
+def settings_of(recipe: Recipe) -> dict[str, Any]:
+    """A recipe's settings as a run's JSON has them (`num_envs` and the PPO fields but the
+    checkpoint interval, tuples as lists)."""
+    ppo = json.loads(json.dumps(dataclasses.asdict(recipe.ppo)))
+    ppo.pop("save_interval")
+    return {"num_envs": recipe.num_envs, **ppo}
+
+
+def runs_of(runs: list[dict[str, Any]], recipe: str, controller: str) -> list[dict[str, Any]]:
+    """The runs of `controller` whose settings are the registered recipe's (whatever their
+    sweep name), one per seed (the first), by seed."""
+    want = settings_of(get_recipe(recipe))
+    out: dict[int, dict[str, Any]] = {}
+    for r in runs:
+        have = {"num_envs": r["num_envs"], **r["ppo"]}
+        have.pop("save_interval", None)
+        if r["controller"] == controller and have == want:
+            out.setdefault(r["seed"], r)
+    return [out[s] for s in sorted(out)]
+
+
 def headlines(
     runs: list[dict[str, Any]], task: str, controller: str, name: str, baseline: str
 ) -> dict[str, tuple[float, str]]:
-    """Issue 22's headline figures of the runs named `name` against `baseline`'s: key ->
-    (value, a note where it is nan or a bound)."""
+    """Issue 22's headline figures of recipe `name`'s runs against recipe `baseline`'s (the
+    runs with their settings, `runs_of`): key -> (value, a note where it is nan or a bound)."""
     head = se.HEADLINES[task]
     prefix = f"{task}_{controller}"
-    mine = sorted(
-        (r for r in runs if r["name"] == name and r["controller"] == controller),
-        key=lambda r: r["seed"],
-    )
-    base = sorted(
-        (r for r in runs if r["name"] == baseline and r["controller"] == controller),
-        key=lambda r: r["seed"],
-    )
+    mine, base = runs_of(runs, name, controller), runs_of(runs, baseline, controller)
     out: dict[str, tuple[float, str]] = {}
     key = f"{prefix}_train_{head.short}_at_{se.steps_label(head.budget)}"
     at = [_at(r, head.budget) for r in mine]
@@ -323,10 +338,10 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--overwrite", action="store_true")
     s = sub.add_parser("summary", help="the table and figure of every run so far")
     s.add_argument("--out", type=Path, default=OUT)
-    s.add_argument("--headline", default=None, help="run name of the headline figures")
+    s.add_argument("--headline", default=None, help="recipe of the headline figures")
     s.add_argument("--baseline", default="quick")
     s.add_argument("--figure", default="sweep_curves.png")
-    s.add_argument("--figure-names", nargs="*", default=None, help="only these run names")
+    s.add_argument("--figure-names", nargs="*", default=None, help="only the runs of these names")
     s.add_argument("--title", default="recipe sweep: trace, train distribution")
     args = p.parse_args(argv)
     try:

@@ -79,9 +79,12 @@ def test_too_many_minibatches_for_the_changed_rollout_stop_before_work(sweep):
         sweep.changed_recipe("playground", {"num_envs": 16, "num_mini_batches": 257})
 
 
-def _run(name, seed, at_500k, minutes_to, steps_to, steps_90, last_step=5e5):
+def _run(sweep, recipe, seed, at_500k, minutes_to, steps_to, steps_90, last_step=5e5):
+    settings = sweep.settings_of(get_recipe(recipe))
     return {
-        "name": name,
+        "name": f"a sweep name {seed}",
+        "num_envs": settings.pop("num_envs"),
+        "ppo": {**settings, "save_interval": 10**9},
         "controller": "osc",
         "seed": seed,
         "budgets": [{"budget": 500_000, "mean": at_500k, "minutes": 1.0}],
@@ -92,12 +95,15 @@ def _run(name, seed, at_500k, minutes_to, steps_to, steps_90, last_step=5e5):
     }
 
 
-def test_headlines_are_the_runs_means_and_ratio(sweep):
+def test_headlines_are_the_means_and_ratio_of_the_runs_with_each_recipes_settings(sweep):
     runs = [
-        _run("cpu", 1, 8.0, 1.5, 4e5, 3e5),
-        _run("cpu", 2, 10.0, math.nan, math.nan, 4.8e5),
-        _run("quick", 1, 30.0, 6.0, 1.6e6, 1e6, last_step=2e6),
+        _run(sweep, "cpu", 1, 8.0, 1.5, 4e5, 3e5),
+        _run(sweep, "cpu", 2, 10.0, math.nan, math.nan, 4.8e5),
+        _run(sweep, "quick", 1, 30.0, 6.0, 1.6e6, 1e6, last_step=2e6),
     ]
+    other = _run(sweep, "cpu", 3, 100.0, 1.0, 1e5, 1e5)
+    other["ppo"]["gamma"] = 0.5  # not the cpu recipe's settings: not among its runs
+    runs.append(other)
     heads = sweep.headlines(runs, "trace", "osc", "cpu", "quick")
     assert heads["trace_osc_train_mm_at_500k"][0] == 9.0
     assert heads["trace_osc_minutes_to_10mm_vs_quick"][0] == 0.25
