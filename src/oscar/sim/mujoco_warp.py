@@ -31,13 +31,7 @@ views it computes itself:
   (a kernel sets an env's flag where one of them is non-zero), inside the step's graph.
 - End-effector orientation: the site's body orientation times the site's local quaternion.
 
-Per-env model parameters: MuJoCo Warp reads every batched model field as `field[world %
-field.shape[0]]`, so a field shared by all envs has a leading size of 1. The first per-env use of
-a field (`model_field` or a setter) replaces it with an (N, ...) copy; if mj_setConst reads the
-field, the fields it derives are given per-env copies too, so that `commit_model` (MuJoCo Warp's
-`set_const`, which runs on all envs; the constants of envs outside the commit are put back) has
-somewhere to write each env's constants. The CPU backend runs mj_setConst in float64, MuJoCo
-Warp in float32. `commit_model` then recomputes the stages, so the views follow the new model.
+Per-env model parameters: `oscar.sim.warp_model` (the mixin `WarpModelFields`).
 
 Divergence guard: after each step, an env whose state is not finite (or beyond mjMAXVAL) or whose
 arm exceeds `max_joint_speed` is reset to the home pose and flagged in `diverged`; finding out
@@ -52,8 +46,6 @@ graphs are captured again after it. `set_const` is not captured.
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -62,90 +54,24 @@ import mujoco
 import numpy as np
 import torch
 
-try:
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING  # no banner and module-load lines, warnings kept
-    import mujoco_warp as mjw
-except ImportError as err:  # the optional extra
-    raise ImportError(
-        "the warp backend needs MuJoCo Warp: pip install 'oscar-mujoco[gpu]'"
-    ) from err
-
-from oscar.sim.scene import is_setconst_input
 from oscar.sim.views import MujocoViews
+from oscar.sim.warp_model import WarpModelFields
+from oscar.sim.warp_runtime import (
+    clear_flags,
+    flag_nonzero,
+    gather_columns,
+    mjw,
+    scatter_columns,
+    warp_device,
+    wp,
+)
 
 _STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)  # the CPU batch's state rows, the same layout
 
-# the batched fields MuJoCo Warp's set_const writes
-_SETCONST_OUTPUTS = (
-    "body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0",
-    "actuator_acc0", "tendon_length0", "eq_data", "geom_aabb", "geom_rbound", "geom_size",
-    "cam_pos0", "cam_poscom0", "cam_mat0", "light_pos0", "light_poscom0", "light_dir0",
-)  # fmt: skip
-# MjModel fields of C MuJoCo's own midphase that MuJoCo Warp has no use for: per-env values are
-# kept beside the model (float64, on the device) for `env_model`, so that tasks written for the
-# CPU backend run unchanged
-_HOST_ONLY_FIELDS = frozenset({"bvh_aabb"})
 # the MuJoCo Warp Data arrays the views read (and ctrl, written by `step`)
 _DATA_VIEWS = ("qpos", "qvel", "ctrl", "mocap_pos", "time", "site_xpos", "xpos", "xquat",
                "xanchor", "xaxis", "subtree_com", "M", "qfrc_bias", "actuator_force",
                "sensordata")  # fmt: skip
-
-
-def _batched_specs(cls: type) -> dict[str, Any]:
-    """Name -> array spec of the fields of a MuJoCo Warp dataclass with a per-world leading
-    dimension ("*")."""
-    return {
-        f.name: f.type
-        for f in dataclasses.fields(cls)
-        if getattr(f.type, "shape", ())[:1] == ("*",)
-    }
-
-
-_MODEL_BATCHED = _batched_specs(mjw.Model)
-_OPTION_BATCHED = _batched_specs(mjw.Option)
-
-
-@wp.kernel
-def _gather_columns(
-    src: wp.array2d(dtype=wp.float32),
-    index: wp.array(dtype=wp.int32),
-    out: wp.array2d(dtype=wp.float32),
-):
-    """out[w, i] = src[w, index[i]]."""
-    world, i = wp.tid()
-    out[world, i] = src[world, index[i]]
-
-
-@wp.kernel
-def _scatter_columns(
-    src: wp.array2d(dtype=wp.float32),
-    index: wp.array(dtype=wp.int32),
-    out: wp.array2d(dtype=wp.float32),
-):
-    """out[w, index[i]] = src[w, i]."""
-    world, i = wp.tid()
-    out[world, index[i]] = src[world, i]
-
-
-@wp.kernel
-def _flag_nonzero(
-    src: wp.array2d(dtype=wp.float32),
-    index: wp.array(dtype=wp.int32),
-    flags: wp.array(dtype=wp.bool),
-):
-    """flags[w] = True where src[w, index[i]] != 0 for some i."""
-    world, i = wp.tid()
-    if src[world, index[i]] != 0.0:
-        flags[world] = True
-
-
-@wp.kernel
-def _clear_flags(first: wp.array(dtype=wp.bool), second: wp.array(dtype=wp.bool)):
-    world = wp.tid()
-    first[world] = False
-    second[world] = False
 
 
 def _quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -163,21 +89,7 @@ def _quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     )
 
 
-def _warp_device(device: str | torch.device | None) -> wp.context.Device:
-    """The Warp device of a torch-style device name; None picks CUDA where there is one."""
-    if device is None:
-        return wp.get_preferred_device()
-    name = str(device)
-    if name == "cuda":
-        name = "cuda:0"
-    try:
-        return wp.get_device(name)
-    except Exception as err:  # Warp raises a bare RuntimeError/ValueError for unknown devices
-        devices = [str(d) for d in wp.get_devices()]
-        raise ValueError(f"no Warp device {name!r}; devices: {devices}") from err
-
-
-class MujocoWarpBackend(MujocoViews):
+class MujocoWarpBackend(WarpModelFields, MujocoViews):
     """N envs of a scene built around the Panda (`oscar.robot.panda.build_panda`), on MuJoCo
     Warp."""
 
@@ -211,10 +123,11 @@ class MujocoWarpBackend(MujocoViews):
           the others: as `SimBackend.__init__`.
         """
         del nthread
-        super().__init__(spec, num_envs, ee_site, contact_bodies, payload_bodies, home_qpos,
-                         max_joint_speed)  # fmt: skip
+        super().__init__(
+            spec, num_envs, ee_site, contact_bodies, payload_bodies, home_qpos, max_joint_speed
+        )
         m = self.model
-        self._wp_device = _warp_device(device)
+        self._wp_device = warp_device(device)
         self.device = torch.device(wp.device_to_torch(self._wp_device))
         self._graph = graph
 
@@ -234,18 +147,17 @@ class MujocoWarpBackend(MujocoViews):
             self._reset_mask = wp.zeros(num_envs, dtype=bool)
             # acceleration-stage sensor entries, kept across the stage recomputation
             needs_acc = m.sensor_needstage == int(mujoco.mjtStage.mjSTAGE_ACC)
-            acc_index = np.concatenate(
-                [np.arange(m.sensor_adr[s], m.sensor_adr[s] + m.sensor_dim[s])
-                 for s in np.flatnonzero(needs_acc)] or [np.zeros(0, np.int64)]
-            ).astype(np.int32)  # fmt: skip
+            acc_index = self._sensor_columns(np.flatnonzero(needs_acc))
             self._acc_index = wp.array(acc_index, dtype=wp.int32)
             self._acc_saved = wp.zeros((num_envs, acc_index.size), dtype=wp.float32)
             # the validity sensors' sensordata columns, and the flags they set
             self._flag_columns = {
-                key: wp.array(self._sensor_columns(names), dtype=wp.int32)
-                for key, names in (("limit", self._validity.limits),
-                                   ("contact", self._validity.contacts))
-            }  # fmt: skip
+                key: wp.array(self._sensor_columns([m.sensor(n).id for n in names]), dtype=wp.int32)
+                for key, names in (
+                    ("limit", self._validity.limits),
+                    ("contact", self._validity.contacts),
+                )
+            }
             self._flags = {key: wp.zeros(num_envs, dtype=wp.bool) for key in self._flag_columns}
         self._flag_views = {key: wp.to_torch(flags) for key, flags in self._flags.items()}
         self._stream_cache: dict[int, Any] = {}
@@ -253,8 +165,9 @@ class MujocoWarpBackend(MujocoViews):
 
         # Warp's arrays as float32 torch views, and their float64 copies (the interface's views)
         d = self._d
-        self._w = {name: wp.to_torch(getattr(d, name)) for name in _DATA_VIEWS
-                   if getattr(d, name).size}  # fmt: skip
+        self._w = {
+            name: wp.to_torch(getattr(d, name)) for name in _DATA_VIEWS if getattr(d, name).size
+        }
         if d.M.shape[1] != m.nC:
             raise ValueError(f"MuJoCo Warp's M has {d.M.shape[1]} entries, MuJoCo's nC is {m.nC}")
         shapes = {"mocap_pos": (num_envs, m.nmocap, 3), "sensordata": (num_envs, 0)}
@@ -278,10 +191,9 @@ class MujocoWarpBackend(MujocoViews):
         self._pull()
 
     # -- construction helpers ---------------------------------------------------------------
-    def _sensor_columns(self, names: Sequence[str]) -> np.ndarray:
-        """The sensordata columns of the named sensors, int32."""
+    def _sensor_columns(self, ids: Sequence[int] | np.ndarray) -> np.ndarray:
+        """The sensordata columns of the sensors `ids`, int32."""
         m = self.model
-        ids = [m.sensor(name).id for name in names]
         columns = [np.arange(m.sensor_adr[s], m.sensor_adr[s] + m.sensor_dim[s]) for s in ids]
         return np.concatenate(columns or [np.zeros(0, np.int64)]).astype(np.int32)
 
@@ -335,18 +247,26 @@ class MujocoWarpBackend(MujocoViews):
         acceleration-stage sensor values."""
         n = self._acc_index.shape[0]
         if n:
-            wp.launch(_gather_columns, dim=(self.num_envs, n),
-                      inputs=[self._d.sensordata, self._acc_index], outputs=[self._acc_saved])  # fmt: skip
+            wp.launch(
+                gather_columns,
+                dim=(self.num_envs, n),
+                inputs=[self._d.sensordata, self._acc_index],
+                outputs=[self._acc_saved],
+            )
         mjw.step1(self._m, self._d)
         if n:
-            wp.launch(_scatter_columns, dim=(self.num_envs, n),
-                      inputs=[self._acc_saved, self._acc_index], outputs=[self._d.sensordata])  # fmt: skip
+            wp.launch(
+                scatter_columns,
+                dim=(self.num_envs, n),
+                inputs=[self._acc_saved, self._acc_index],
+                outputs=[self._d.sensordata],
+            )
 
     def _substeps(self, substeps: int) -> None:
         """`substeps` physics steps from the current stages, ending with the stages at the new
         state; the validity flags of every substep's sensors."""
         wp.launch(
-            _clear_flags, dim=self.num_envs, inputs=[self._flags["limit"], self._flags["contact"]]
+            clear_flags, dim=self.num_envs, inputs=[self._flags["limit"], self._flags["contact"]]
         )
         for s in range(substeps):
             if self._rk4:  # step2 integrates with Euler only: RK4 runs whole steps
@@ -362,8 +282,12 @@ class MujocoWarpBackend(MujocoViews):
         """Set the flags of the envs whose validity sensors read non-zero in this substep."""
         for key, columns in self._flag_columns.items():
             if columns.shape[0]:
-                wp.launch(_flag_nonzero, dim=(self.num_envs, columns.shape[0]),
-                          inputs=[self._d.sensordata, columns], outputs=[self._flags[key]])  # fmt: skip
+                wp.launch(
+                    flag_nonzero,
+                    dim=(self.num_envs, columns.shape[0]),
+                    inputs=[self._d.sensordata, columns],
+                    outputs=[self._flags[key]],
+                )
 
     def _reset_program(self) -> None:
         mjw.reset_data(self._m, self._d, reset=self._reset_mask)
@@ -475,125 +399,6 @@ class MujocoWarpBackend(MujocoViews):
     def arm_world_contact(self) -> torch.Tensor:
         return self._flag_views["contact"]
 
-    # -- per-env model parameters (domain randomization) ------------------------------------
-    def _model_array(self, name: str) -> tuple[Any, Any, str]:
-        """(owner, Warp array, attribute) of a batched model field named as in MjModel."""
-        if name.startswith("opt."):
-            owner, attr, specs = self._m.opt, name[4:], _OPTION_BATCHED
-        else:
-            owner, attr, specs = self._m, name, _MODEL_BATCHED
-        if attr not in specs or getattr(owner, attr, None) is None:
-            raise ValueError(
-                f"{name!r} is not a per-env model field of MuJoCo Warp; its batched fields: "
-                f"{sorted(_MODEL_BATCHED)} and opt.{sorted(_OPTION_BATCHED)}"
-            )
-        return owner, getattr(owner, attr), attr
-
-    def _mj_shape(self, name: str) -> tuple[int, ...]:
-        """Shape of one env's values of a field in MjModel's layout."""
-        if name.startswith("opt."):
-            return tuple(np.shape(getattr(self.model.opt, name[4:])))
-        return tuple(getattr(self.model, name).shape)
-
-    def _model_array_view(self, name: str) -> torch.Tensor:
-        """(1 or N, ...) zero-copy float32 torch view of a model field's Warp array, in MjModel's
-        layout where the sizes agree (Warp's own otherwise)."""
-        if name not in self._model_views:
-            _, array, _ = self._model_array(name)
-            view = wp.to_torch(array)
-            shape = (view.shape[0], *self._mj_shape(name))
-            if view.numel() == int(np.prod(shape)):
-                view = view.reshape(shape)
-            self._model_views[name] = view
-        return self._model_views[name]
-
-    def _expand(self, name: str) -> None:
-        """Give a model field per-env storage in Warp (and, for an input of mj_setConst, the
-        fields set_const derives), on first use."""
-        self._model_array(name)  # a clear error for unknown fields, before any change
-        if name in self._per_env:
-            return
-        fields = [name]
-        if is_setconst_input(name):
-            fields += [f for f in _SETCONST_OUTPUTS if f in _MODEL_BATCHED]
-        for field in fields:
-            if field in self._per_env:
-                continue
-            owner, array, attr = self._model_array(field)
-            if array.shape[0] != self.num_envs:
-                with wp.ScopedDevice(self._wp_device):
-                    per_env = wp.empty((self.num_envs, *array.shape[1:]), dtype=array.dtype)
-                shared = wp.to_torch(array)
-                wp.to_torch(per_env).copy_(shared.expand(self.num_envs, *shared.shape[1:]))
-                per_env._is_batched = True
-                setattr(owner, attr, per_env)
-                self._model_views.pop(field, None)
-                self._graphs.clear()  # they hold the old array
-            self._per_env.add(field)
-
-    def _field_array(self, name: str) -> torch.Tensor:
-        """(N, ...) live, writable float64 per-env values of a batched MjModel field, on
-        `device`, in MjModel's per-env layout (e.g. geom_aabb (N, ngeom, 6)): a float64 mirror
-        of MuJoCo Warp's float32 array (the field becomes per-env in Warp on first use), handed
-        to Warp by `commit_model`, which the ordering rule requires before the next step. (The
-        CPU backend's is MuJoCo's own array, zero-copy.) `bvh_aabb` (C MuJoCo's midphase, which
-        MuJoCo Warp does not use) is kept only here, for `env_model`.
-
-        Raises:
-          ValueError: not a batched field of MuJoCo Warp's model (the message lists them).
-        """
-        if name not in self._fields:
-            if name in _HOST_ONLY_FIELDS:
-                nominal = torch.from_numpy(np.array(getattr(self.model, name), np.float64))
-                values = nominal.to(self.device).expand(self.num_envs, *nominal.shape)
-            else:
-                self._expand(name)
-                values = self._model_array_view(name)
-            self._fields[name] = values.to(torch.float64, copy=True)
-        return self._fields[name]
-
-    def body_mass(self, name: str) -> torch.Tensor:
-        """(N,) kg a named body's mass in each env (a copy: write through `set_body_mass`)."""
-        bid = self._body_id(name)
-        if "body_mass" in self._fields:
-            return self._fields["body_mass"][:, bid].clone()
-        masses = self._model_array_view("body_mass")[:, bid].double()
-        return masses.expand(self.num_envs).clone()
-
-    def _commit(self, ids: torch.Tensor | None, pending: tuple[str, ...]) -> None:
-        """Hand the pending fields' values to MuJoCo Warp (float32, every env, as the CPU
-        backend's writes are immediate), recompute the constants of envs `ids` (all if None)
-        with set_const if a pending field is one of mj_setConst's inputs, then the stages, so
-        that the views follow the new model. set_const runs on every env: the constants of the
-        others are put back as they were."""
-        pending = [name for name in pending if name not in _HOST_ONLY_FIELDS]
-        for name in pending:
-            self._model_array_view(name).copy_(self._fields[name])
-        if not pending or (ids is not None and not ids.numel()):
-            return
-        if any(is_setconst_input(name) for name in pending):
-            self._set_const(ids)
-        for name in {*pending, *_SETCONST_OUTPUTS} & set(self._fields):  # what Warp holds now
-            self._fields[name].copy_(self._model_array_view(name))
-        self._run("stages", self._stages)
-        self._pull()
-
-    def _set_const(self, ids: torch.Tensor | None) -> None:
-        """MuJoCo Warp's set_const, its results kept in envs `ids` only (all if None)."""
-        others = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
-        if ids is not None:
-            others[ids] = False
-        kept = {}
-        if ids is not None and bool(others.any()):
-            for name in _SETCONST_OUTPUTS:
-                if name in self._per_env:
-                    kept[name] = self._model_array_view(name)[others].clone()
-        self._push()
-        with self._on_device():
-            mjw.set_const(self._m, self._d)
-        for name, values in kept.items():
-            self._model_array_view(name)[others] = values
-
     # -- checkpointing ----------------------------------------------------------------------
     def _state_rows(self) -> np.ndarray:
         """(N, nstate) float64 mjSTATE_INTEGRATION rows of every env (the CPU batch's layout)."""
@@ -635,29 +440,6 @@ class MujocoWarpBackend(MujocoViews):
         self._pull()
 
     # -- one env as plain MuJoCo objects ----------------------------------------------------
-    def env_model(self, env: int, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
-        """Env `env`'s model with its per-env parameters (for rendering or any mj_ function):
-        the nominal model with every per-env field (and the constants set_const derived) of that
-        env written in; into `model` if given (a model of this scene, e.g. an earlier result)."""
-        env = int(self._ids([env])[0])
-        model = copy.copy(self.model) if model is None else model
-        for name in sorted(self._per_env | set(self._fields)):
-            source = self._fields.get(name)
-            if source is None:
-                source = self._model_array_view(name)
-            values = source[env].cpu().numpy()
-            if name.startswith("opt."):
-                target = np.asarray(getattr(model.opt, name[4:]))
-                if target.shape:
-                    getattr(model.opt, name[4:])[...] = values.reshape(target.shape)
-                else:
-                    setattr(model.opt, name[4:], values.item())
-                continue
-            target = getattr(model, name)
-            if values.size == target.size:
-                target[...] = values.reshape(target.shape)
-        return model
-
     def env_data(self, env: int, data: mujoco.MjData | None = None) -> mujoco.MjData:
         """Env `env`'s whole MjData: its state (float32 values) with C MuJoCo's `mj_forward`
         on `env_model(env)`."""
