@@ -318,14 +318,10 @@ def spec_diff(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> l
 # -- the registered specs ---------------------------------------------------------------------
 _CPU_SIZING = """
 
-Sizes, from iteration times measured on the 2-core development machine (docs/results/notes.md):
-pretraining at the demo's size, 128 envs x 80 iterations of the quick preset's pretraining
-(4-5.5 min, its base's H error 0.03-0.05 on the trace and push experts' states, 0.17 on
-pour's); trace training at 128 envs about 1.4 s per iteration with OSC and 2.2-2.8 s with OSCAR
-(its dynamics steps), so 80 iterations take 2-4 min a cell; pour and push iterations are
-estimated at about twice trace's (their scenes step 2-3x slower). With two cells at a time a
--cpu grid takes one to two hours. Far from the paper's 4000-8000 iterations at 2048 envs: the
-grid compares the controllers at equal, small budgets."""
+Sized for a CPU machine: pretraining at the demo's size (128 envs x 80 iterations), 80 (trace)
+or 150 (pour, push) training iterations at 128 envs, far from the paper's 4000-8000 at 2048
+envs; the grid compares the controllers at equal, small budgets (how long its cells take:
+docs/results/notes.md, "Sizes of the -cpu experiment specs")."""
 
 
 def _doc(factory: Callable[[], ExperimentSpec]) -> str:
@@ -358,7 +354,7 @@ TABLE_I_CONTROLLERS = PAPER_CONTROLLERS + ("osc_nominal",)
 def trace_cpu() -> ExperimentSpec:
     """Path tracing, the seven controllers and osc_nominal, 3 seeds: pretraining per seed,
     training, evaluation on the train and zero-shot distributions, finetuning and its
-    evaluation; sized for two hours on the 2-core CPU machine."""
+    evaluation; sized for a CPU machine."""
     return ExperimentSpec(
         name="trace-cpu",
         description=_doc(trace_cpu) + _CPU_SIZING,
@@ -377,8 +373,8 @@ def trace_cpu() -> ExperimentSpec:
 def pour_cpu() -> ExperimentSpec:
     """Cup pouring, where the paper's zero-shot margin is largest (its Table I,
     `oscar.experiments.analysis.paper`): OSCAR against OSC, joint position (the paper's next
-    best on pour) and osc_nominal, 3 seeds, at trace-cpu's sizes but 150 training iterations;
-    sized for two hours on the 2-core CPU machine."""
+    best on pour) and osc_nominal, 3 seeds, at trace-cpu's sizes but 150 training
+    iterations."""
     return dataclasses.replace(
         trace_cpu(),
         name="pour-cpu",
@@ -393,7 +389,7 @@ def pour_cpu() -> ExperimentSpec:
 def push_cpu() -> ExperimentSpec:
     """Puck pushing (the paper's Table I: OSCAR ahead of OSC zero-shot): OSCAR against OSC, IK
     (the paper's next best on push after OSC) and osc_nominal, 3 seeds, at trace-cpu's sizes
-    but 150 training iterations; sized for two hours on the 2-core CPU machine."""
+    but 150 training iterations."""
     return dataclasses.replace(
         trace_cpu(),
         name="push-cpu",

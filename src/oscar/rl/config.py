@@ -82,14 +82,10 @@ class DynamicsTrainConfig:
     lr: float = 1e-4
     """Adam learning rate of the dynamics learner (original 1e-4)."""
     normalize_joints: bool = False
-    """Per-joint loss normalization (off: the original's unnormalized losses). Unnormalized,
-    the forward loss in rad^2/s^4 outweighs the torque loss by 10-100x and the light wrist
-    joints dominate it: after 60 quick trace iterations the residual had cut the forward error
-    on the policy's own samples (399 -> 278) but doubled the torque error of base + residual
-    over the base alone (34 -> 78 N^2 m^2; the shoulder's RMS 5.2 -> 8.1 N m), which is what
-    the OSC acts on; normalized, the torque error fell 34 -> 8.8 (two seeds alike). By 150
-    iterations the unnormalized residual had caught up (36 -> 17, normalized 45 -> 18) and
-    both tracked alike (`oscar.experiments.studies.residual_effect`)."""
+    """Per-joint loss normalization: each joint's squared errors divided by the running
+    variance of its target (`LearnerConfig.normalize_joints`); off: the original's unnormalized
+    losses (their effect on the torques the OSC acts on: docs/results/notes.md, "Normalized
+    dynamics losses")."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
     steps_per_minibatch: int = 1
@@ -104,15 +100,15 @@ class DynamicsTrainConfig:
     shards: int = 1
     """Threads of each dynamics step (`LearnerConfig.shards`): its samples split into this many
     shards whose gradients are computed side by side and summed in a fixed order (the same step
-    up to float32 rounding). Whether more than 1 pays depends on the machine: the shards' Python
-    work shares one interpreter lock with PPO's thread (`benchmarks/train_throughput.py` times
-    it: the run "trace oscar2"). Configs saved before this field load with 1."""
+    up to float32 rounding); the shards' Python work shares one interpreter lock with PPO's
+    thread (`benchmarks/train_throughput.py` times it: the run "trace oscar2"). Configs saved
+    before this field load with 1."""
     velocity_mask_scale: float = 10.0
     """Samples with a joint faster than this times the Panda's velocity limit are masked. The
     original masks at the limit itself (1.0) because PhysX clamps joint velocities there, so
     faster samples are clamping artifacts; MuJoCo does not clamp, so faster samples are valid
-    physics and only absurd ones are dropped (at 1.0 an untrained model's pretraining keeps
-    0.2 % of its samples)."""
+    physics and only absurd ones are dropped (docs/results/notes.md, "Normalized dynamics
+    losses", gives the share kept at 1.0)."""
 
 
 @dataclass
@@ -154,23 +150,20 @@ class TrainConfig:
     """Where the run writes; runs/<task>_<controller>_<seed>_<time> if None."""
     torch_threads: int = 1
     """Torch threads outside env steps (PPO and dynamics updates); 0: torch's default (all
-    cores). 1 by default on the CPU: with the simulator's threads or other processes on the
-    cores, torch's OpenMP workers spin-wait on each other and the updates slow down several
-    times over (docs/results/notes.md, "Torch threads on a shared CPU"). Env steps always run
-    torch single-threaded."""
+    cores). 1 by default on the CPU: beside the simulator's threads or other processes, torch's
+    OpenMP workers spin-wait on each other (docs/results/notes.md, "Torch threads on a shared
+    CPU"). Env steps always run torch single-threaded."""
     update_threads: int | None = None
     """Torch threads of the update phase alone (PPO's and the dynamics steps, while the
     simulator is idle: `OscarPPO.update_threads`); 0: every CPU this process may run on; None:
-    `torch_threads`. Every CPU pays only on a machine nothing else uses: a process competing
-    for the cores makes torch's OpenMP workers wait on each other (docs/results/notes.md, "Torch
-    threads on a shared CPU"). A run is bit-reproducible for a given thread count. Configs saved
-    before this field load with None."""
+    `torch_threads` (docs/results/notes.md, "Torch threads on a shared CPU"). A run is
+    bit-reproducible for a given thread count. Configs saved before this field load with
+    None."""
     dynamics_thread: bool = True
     """Run OSCAR's dynamics steps on a thread of their own, beside PPO's steps on the same
     minibatches (`OscarPPO.dynamics_thread`): the same results bit for bit, on two cores
-    instead of one (an OSCAR update 26 % shorter: docs/results/notes.md, "The dynamics step
-    on its own thread"). Only speed depends on it: configs saved before this field load with
-    True."""
+    instead of one (docs/results/notes.md, "The dynamics step on its own thread"). Only speed
+    depends on it: configs saved before this field load with True."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
     logger: Literal["tensorboard", "wandb", "none"] = "tensorboard"
@@ -194,12 +187,10 @@ def quick_preset(**overrides: Any) -> TrainConfig:
     """A small run for a CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps); a
     pretraining run 100 iterations.
 
-    The task phase trains OSCAR's residual and encoder with per-joint normalized losses (see
-    `DynamicsTrainConfig.normalize_joints`: unnormalized, the residual made the torques the
-    OSC acts on worse for the first ~100 iterations), on a random 512 of each 2048-sample PPO
-    minibatch: on the CPU a step on all of them costs several of PPO's own steps
-    (docs/results/notes.md, "Learned-dynamics speed"), and at equal steps the subset learned as
-    well (`oscar.experiments.studies.dynamics_subsampling`).
+    The task phase trains OSCAR's residual and encoder with per-joint normalized losses
+    (`DynamicsTrainConfig.normalize_joints`), on a random 512 of each 2048-sample PPO
+    minibatch (docs/results/notes.md, "Learned-dynamics speed";
+    `oscar.experiments.studies.dynamics_subsampling`).
 
     The pretraining phase, where the model is the product and the policy only provides motion,
     departs from the original's one step at 1e-4 per minibatch (`quick_pretrain_dynamics`, each
