@@ -19,11 +19,17 @@ what rsl_rl prints as well (its model dumps, observation sets, git-diff banner a
 iteration, in place of the line). `--logger tensorboard|wandb|none` says where the run's
 scalars go besides metrics.json (`oscar.rl.loggers`; TensorBoard if not given).
 
-`oscar train|pretrain --recipe NAME` takes a named recipe's env count and PPO settings in
-place of the preset's (`oscar.rl.recipes`: quick, playground), and every PPO setting is an
-option of its own, `--ppo.learning-rate 5e-4 --ppo.num-steps-per-env 16 ...` (the fields of
-`oscar.rl.config.PPOConfig`), replacing the recipe's or the preset's; each is checked against
-its valid range (`oscar.rl.recipes.PPO_VALID`) before any work starts.
+The training commands' options are generated from the run's config, `oscar.rl.config.
+TrainConfig` (`oscar.options`: each option's type and help are its config field's; the tables
+`RUN_OPTIONS`, `TRAIN_OPTIONS` and `FINETUNE_OPTIONS` say which field each sets): its own fields
+as `--num-envs`, `--update-threads` ..., every PPO setting as `--ppo.learning-rate 5e-4
+--ppo.num-steps-per-env 16 ...` and the dynamics learner's as `--dynamics.lr 3e-4 ...`, each
+replacing the recipe's or the preset's, and the ablation switches under their own names
+(`--residual`, `--no-extrinsics`, `--no-freeze-base`, `--normalize-dynamics`,
+`--dynamics-samples`). `oscar train|pretrain --recipe NAME` takes a named recipe's env count and
+PPO settings in place of the preset's (`oscar.rl.recipes`). Every given value is checked against
+its field's range (`oscar.rl.config.RANGES`, the same check `oscar.rl.runner.check_config`
+makes) before any work starts, the error naming the option, the value and the range.
 
 `oscar train|pretrain --resume --run-dir RUN` and `oscar finetune SRC --resume` continue a run
 where it stopped, up to its own total unless --iterations gives another. Every option is
@@ -50,54 +56,56 @@ from oscar.demos.simulator.hold_pose import HoldPoseDemoConfig, run_hold_pose
 from oscar.demos.simulator.trace import TraceDemoConfig, run_trace_demo
 from oscar.errors import UserError
 from oscar.experiments.command import ExperimentArgs
-from oscar.options import optional_options
-from oscar.rl.config import PPOConfig
+from oscar.options import (
+    Given,
+    Option,
+    apply,
+    changes,
+    config_options,
+    given,
+    optional_options,
+    spellings,
+)
+from oscar.ranges import Valid, check, integer, number
+from oscar.rl.config import TrainConfig
 
-PPOOptions = optional_options(PPOConfig, "PPOOptions", exclude=("save_interval",),
-                              hint="(default: the recipe's, else the preset's)")  # fmt: skip
+_PRESET = "(default: the preset's)"
+
+PPOOptions = optional_options(
+    TrainConfig,
+    "PPOOptions",
+    "ppo",
+    exclude=("save_interval",),
+    hint="(default: the recipe's, else the preset's)",
+)
 """`--ppo.<field>`: the `PPOConfig` fields a command line gives (`--save-interval` is its
 checkpoint interval)."""
 
+ABLATION_SWITCHES = ("residual", "extrinsics", "freeze_base", "normalize_joints", "max_samples")
+"""The `DynamicsTrainConfig` fields with options of their own names (`TRAIN_OPTIONS`)."""
+
+DynamicsOptions = optional_options(
+    TrainConfig, "DynamicsOptions", "dynamics", exclude=ABLATION_SWITCHES, hint=_PRESET
+)
+"""`--dynamics.<field>`: the other `DynamicsTrainConfig` fields a command line gives."""
+
 
 @dataclass
-class RunArgs:
-    """Options every training run shares."""
+class _RunCommand:
+    """The options of `oscar pretrain` and `oscar train` that are not fields of the run's
+    config."""
 
     preset: Literal["quick", "paper"] = "quick"
     """quick: small sizes for a CPU; paper: 2048 envs and the original's iterations (a GPU)."""
-    iterations: int | None = None
-    """Total PPO iterations (the preset's if not given; with --resume the run's own total, and
-    a given one becomes the run's new total)."""
-    num_envs: int | None = None
-    """Parallel envs (the preset's if not given)."""
-    seed: int | None = None
-    """Seed (1 if not given)."""
-    run_dir: str | None = None
-    """Run directory (a new one under runs/ if not given)."""
     resume: bool = False
     """Continue the run in --run-dir where it stopped: from its newest intact checkpoint (from
-    its beginning if it has none), up to its own total unless --iterations is given. Options
-    that define the run (task, controller, seed, envs, model) must be left out or be the
-    run's."""
-    torch_threads: int | None = None
-    """Torch threads for the updates (1 if not given; 0: all cores; 1 keeps torch's OpenMP
-    workers from spin-waiting beside the simulator's threads, docs/results/notes.md)."""
-    save_interval: int | None = None
-    """Iterations between checkpoints (the preset's if not given: 50); the last iteration is
-    always saved, and so is the one a Ctrl-C comes in."""
-    backend: str | None = None
-    """Simulator backend: cpu (threaded C MuJoCo) or warp (MuJoCo Warp, for GPUs: the gpu
-    extra). The preset's if not given (quick: cpu; paper: warp where CUDA is available)."""
-    device: str | None = None
-    """Device of the run: cpu, cuda or cuda:<index> (the backend's default if not given: cpu
-    on the cpu backend; on warp the GPU where there is one, else Warp's CPU device)."""
+    its beginning if it has none), up to its own total unless --iterations is given (it becomes
+    the run's new total). Options that define the run (task, controller, seed, envs, model,
+    PPO) must be left out or be the run's; the threads, checkpoint interval, backend, device
+    and logger may change (`RESUME_OVERRIDES`)."""
     verbose: bool = False
     """Print what rsl_rl prints (model dumps, observation sets, git-diff banner, its block per
     iteration instead of the one line: `oscar.rl.progress`)."""
-    logger: Literal["tensorboard", "wandb", "none"] | None = None
-    """Where the run's scalars go besides metrics.json: TensorBoard event files, Weights &
-    Biases (the wandb extra; WANDB_MODE=offline keeps it on the disk) or none (`oscar.rl.loggers`).
-    tensorboard if not given; with --resume the run's own unless given."""
     recipe: str | None = None
     """A named recipe's env count and PPO settings in place of the preset's (`oscar.rl.recipes`:
     quick, playground); --num-envs and --ppo.* replace the recipe's. The preset's iterations
@@ -106,82 +114,130 @@ class RunArgs:
     """PPO settings (`oscar.rl.config.PPOConfig`), each replacing the recipe's or the preset's.
     With --resume each must be the run's (as must --recipe's): a resumed run keeps the PPO it
     started with, its learning rate restored from the checkpoint's optimizer."""
+    dynamics: DynamicsOptions = field(default_factory=DynamicsOptions)
+    """The dynamics learner's settings (`oscar.rl.config.DynamicsTrainConfig`), each replacing
+    the preset's."""
+
+
+RUN_OPTIONS: dict[str, Option] = {
+    "seed": Option("seed", "(default: 1)"),
+    "num_envs": Option("num_envs", "(default: the recipe's, else the preset's)"),
+    "iterations": Option("iterations", "(default: the preset's; with --resume the run's own)"),
+    "distribution": Option("distribution", "(default: the preset's)"),
+    "run_dir": Option("run_dir", "(default: a new one under runs/)"),
+    "torch_threads": Option("torch_threads", "(default: 1)"),
+    "update_threads": Option("update_threads", "(default: --torch-threads)"),
+    "dynamics_thread": Option("dynamics_thread", "(default: True)"),
+    "save_interval": Option("ppo.save_interval", "(default: the preset's, 50)"),
+    "backend": Option("backend", "(default: the preset's: quick cpu, paper warp with CUDA)"),
+    "device": Option("device", "(default: the backend's)"),
+    "logger": Option("logger", "(default: tensorboard; with --resume the run's own)"),
+    "video_every": Option("video_every", "(default: 0)"),
+    "normalize_dynamics": Option("dynamics.normalize_joints", _PRESET),
+    "dynamics_samples": Option(
+        "dynamics.max_samples", _PRESET, note="0 for all", to_config=lambda v: v or None
+    ),
+}
+"""The options of `oscar pretrain` and `oscar train`: option name -> the `TrainConfig` field it
+sets (`oscar.options`)."""
+
+TRAIN_OPTIONS: dict[str, Option] = {
+    "task": Option("task", "(default: trace)"),
+    "controller": Option("controller", "(default: osc)"),
+    "pretrained": Option("pretrained", "(default: none, the base trains from scratch)"),
+    "residual": Option("dynamics.residual", _PRESET),
+    "extrinsics": Option("dynamics.extrinsics", flag=True),
+    "freeze_base": Option("dynamics.freeze_base", flag=True),
+    "baseline_gravity": Option("baseline_gravity", "(default: links)"),
+}
+"""The options of `oscar train` beside `RUN_OPTIONS`."""
+
+SET_BY_COMMAND = {
+    "train": ("phase", "init_from"),
+    "pretrain": (
+        "phase",
+        "init_from",
+        "task",
+        "controller",
+        "pretrained",
+        "baseline_gravity",
+        "dynamics.residual",
+        "dynamics.extrinsics",
+        "dynamics.freeze_base",
+    ),
+}
+"""The `TrainConfig` fields a command sets itself rather than through an option (a pretraining
+run trains the base alone, of oscar, on the pretraining task)."""
+
+RESUME_OVERRIDES = frozenset(
+    {
+        "torch_threads",
+        "update_threads",
+        "dynamics_thread",
+        "ppo.save_interval",
+        "backend",
+        "device",
+        "logger",
+        "video_every",
+    }
+)
+"""The fields a resumed run takes from the command line: those that do not define the run."""
+
+PretrainArgs = config_options(
+    TrainConfig,
+    "PretrainArgs",
+    RUN_OPTIONS,
+    bases=(_RunCommand,),
+    doc="""Task-agnostic pretraining: the DeLaN base trained from scratch beside a policy that
+    follows random straight segments (the bare arm, fixed dynamics; --distribution: train, the
+    original's segments, or workspace, segments reaching all three tasks' states).""",
+)
+
+TrainArgs = config_options(
+    TrainConfig,
+    "TrainArgs",
+    {**TRAIN_OPTIONS, **RUN_OPTIONS},
+    bases=(_RunCommand,),
+    doc="Train a policy on a task with a controller; oscar starts from a pretrained base.",
+)
 
 
 @dataclass
-class PretrainArgs(RunArgs):
-    """Task-agnostic pretraining: the DeLaN base trained from scratch beside a policy that
-    follows random straight segments (the bare arm, fixed dynamics)."""
-
-    distribution: str | None = None
-    """The pretraining motion (`oscar.tasks.pretrain`): train (the original's segments) or
-    workspace (segments reaching all three tasks' states); the preset's if not given (quick:
-    workspace, paper: train)."""
-
-
-@dataclass
-class TrainArgs(RunArgs):
-    """Train a policy on a task with a controller; oscar starts from a pretrained base."""
-
-    task: str | None = None
-    """Task: pretrain, trace, push, pour (trace if not given)."""
-    controller: str | None = None
-    """joint_position, joint_velocity, joint_torque, ik, osc_fixed, osc, oscar (osc if not
-    given)."""
-    pretrained: str | None = None
-    """oscar: the `oscar pretrain` run whose base model to load and freeze (none: the base
-    trains from scratch, the "no pretraining" ablation)."""
-    residual: Literal["multiplicative", "additive", "none"] = "multiplicative"
-    """oscar: residual form (additive and none are ablations)."""
-    extrinsics: bool = True
-    """oscar: condition the residual on the history's latent extrinsics (--no-extrinsics)."""
-    freeze_base: bool = True
-    """oscar: keep the pretrained base frozen (--no-freeze-base finetunes it; with
-    --residual none this is the base-only ablation)."""
-    normalize_dynamics: bool | None = None
-    """oscar: per-joint normalized dynamics losses (the preset's if not given: quick True,
-    paper False, the original's unnormalized losses)."""
-    dynamics_samples: int | None = None
-    """oscar: train each dynamics step on a random subset of at most this many samples of the
-    PPO minibatch; 0 for all of it (the preset's if not given: quick 512, paper all)."""
-    baseline_gravity: Literal["links", "exact"] | None = None
-    """osc, osc_fixed, joint_torque: compensate the gravity of the arm's own links, the pitcher,
-    weight and payload excluded (links: the paper's baselines, the default), or MuJoCo's exact
-    gravity of the arm and all it carries (exact: a stronger baseline)."""
-
-
-@dataclass
-class FinetuneArgs:
-    """Continue a trained run under a shifted distribution with few envs (the original's
-    finetune PPO: horizon 1024, minibatches of 512, fresh optimizers)."""
+class _FinetuneCommand:
+    """The options of `oscar finetune` that are not fields of the run's config."""
 
     run: tyro.conf.Positional[str]
     """The trained run's directory."""
-    distribution: str | None = None
-    """The distribution to finetune on (finetune if not given)."""
-    num_envs: int | None = None
-    """Parallel envs (4 if not given, the original's)."""
-    iterations: int | None = None
-    """Finetune iterations, each 1024 steps per env (20 if not given; with --resume the
-    run's own total)."""
-    run_dir: str | None = None
-    """Where the finetune run writes (default: <run>/finetune_<distribution>)."""
     resume: bool = False
     """Continue the finetune run in --run-dir (default: <run>/finetune_<distribution>) where it
     stopped, up to its own total unless --iterations is given."""
-    save_interval: int | None = None
-    """Iterations between checkpoints (the trained run's if not given); the last iteration is
-    always saved."""
-    backend: str | None = None
-    """Simulator backend: cpu or warp (the trained run's if not given)."""
-    device: str | None = None
-    """Device: cpu, cuda or cuda:<index> (the trained run's if not given)."""
     verbose: bool = False
     """Print what rsl_rl prints (model dumps, observation sets, git-diff banner, its block per
     iteration instead of the one line)."""
-    logger: Literal["tensorboard", "wandb", "none"] | None = None
-    """Where the run's scalars go besides metrics.json: tensorboard, wandb or none (the trained
-    run's if not given; with --resume the finetune run's own unless given)."""
+
+
+FINETUNE_OPTIONS: dict[str, Option] = {
+    "distribution": Option("distribution", "(default: finetune)"),
+    "num_envs": Option("num_envs", "(default: 4, the original's)"),
+    "iterations": Option(
+        "iterations", "(default: 20, of 1024 steps per env; with --resume the run's own)"
+    ),
+    "run_dir": Option("run_dir", "(default: <run>/finetune_<distribution>)"),
+    "save_interval": Option("ppo.save_interval", "(default: the trained run's)"),
+    "backend": Option("backend", "(default: the trained run's)"),
+    "device": Option("device", "(default: the trained run's)"),
+    "logger": Option("logger", "(default: the trained run's; with --resume the finetune run's)"),
+}
+"""The options of `oscar finetune`: option name -> the `TrainConfig` field it sets."""
+
+FinetuneArgs = config_options(
+    TrainConfig,
+    "FinetuneArgs",
+    FINETUNE_OPTIONS,
+    bases=(_FinetuneCommand,),
+    doc="""Continue a trained run under a shifted distribution with few envs (the original's
+    finetune PPO: horizon 1024, minibatches of 512, fresh optimizers).""",
+)
 
 
 @dataclass
@@ -229,35 +285,54 @@ class ReleaseArgs:
     given)."""
 
 
-def pretrain(args: PretrainArgs) -> None:
+EVAL_RANGES: dict[str, Valid] = {"episodes": integer(1), "num_envs": integer(1), "seed": integer(0)}
+"""The valid values of `oscar eval`'s numbers."""
+
+QUICK_RANGES: dict[str, Valid] = {
+    **{
+        name: integer(1)
+        for name in (
+            "num_envs",
+            "pretrain_iterations",
+            "train_iterations",
+            "eval_episodes",
+            "released_episodes",
+            "video_frame_every",
+            "progress_every",
+        )
+    },
+    "seed": integer(0),
+}
+"""The valid values of `oscar quick`'s numbers."""
+
+DEMO_RANGES: dict[str, Valid] = {
+    "num_envs": integer(1),
+    "seed": integer(0),
+    "seconds": number(0, low_open=True),
+}
+"""The valid values of `oscar demo`'s numbers."""
+
+
+def pretrain(args: Any) -> None:
     from oscar.rl.phases import PRETRAIN_TASK, run_config
     from oscar.rl.runner import train
 
-    _check_run_args(args)
+    options = _checked_options(args)
+    _check_distribution(PRETRAIN_TASK, args.distribution, "a pretraining distribution")
     if args.resume:
-        _resume(args, ("pretrain",), {})
+        _resume(args, ("pretrain",), options)
         return
-    from oscar.tasks import distributions
-
-    valid = distributions(PRETRAIN_TASK)
-    if args.distribution is not None and args.distribution not in valid:
-        raise UserError(f"--distribution {args.distribution!r} is not a pretraining "
-                        f"distribution; valid: {list(valid)}")  # fmt: skip
-    given = {} if args.distribution is None else {"distribution": args.distribution}
-    cfg = run_config(args.preset, PRETRAIN_TASK, seed=_or(args.seed, 1),
-                     torch_threads=_or(args.torch_threads, 1), **given)  # fmt: skip
-    cfg = _sized(_tuned(cfg, args), args)
-    cfg = _placed(cfg, args.backend, args.device)
-    train(cfg)
+    cfg = run_config(args.preset, PRETRAIN_TASK)
+    train(_checked_config(_configured(cfg, args, options), PretrainArgs))
 
 
-def train_cmd(args: TrainArgs) -> None:
+def train_cmd(args: Any) -> None:
     from oscar.controllers import controller_names
     from oscar.rl.phases import run_config
     from oscar.rl.runner import train
     from oscar.tasks import task_names
 
-    _check_run_args(args)
+    options = _checked_options(args)
     task, controller = _or(args.task, "trace"), _or(args.controller, "osc")
     if task not in task_names():
         raise UserError(f"unknown task {task!r}; valid: {task_names()}")
@@ -265,57 +340,45 @@ def train_cmd(args: TrainArgs) -> None:
         raise UserError(f"unknown controller {controller!r}; valid: {controller_names()}")
     if args.pretrained is not None and controller != "oscar" and not args.resume:
         raise UserError("--pretrained only applies to --controller oscar")
-    if args.dynamics_samples is not None and args.dynamics_samples < 0:
-        raise UserError(f"--dynamics-samples must be >= 0 (0: all), got {args.dynamics_samples}")
+    _check_distribution(task, args.distribution, f"a distribution of task {task!r}")
     if args.resume:
-        _resume(args, ("train", "finetune"), _given_train_options(args))
+        _resume(args, ("train", "finetune"), options)
         return
-    cfg = run_config(args.preset, task, controller=controller, seed=_or(args.seed, 1),
-                     pretrained=args.pretrained, torch_threads=_or(args.torch_threads, 1))  # fmt: skip
-    cfg.dynamics = dataclasses.replace(
-        cfg.dynamics,
-        residual=args.residual,
-        extrinsics=args.extrinsics and args.residual != "none",
-        freeze_base=args.freeze_base,
-    )
-    if args.normalize_dynamics is not None:
-        cfg.dynamics.normalize_joints = args.normalize_dynamics
-    if args.dynamics_samples is not None:
-        cfg.dynamics.max_samples = args.dynamics_samples or None
-    if args.baseline_gravity is not None:
-        cfg.baseline_gravity = args.baseline_gravity
-    cfg = _sized(_tuned(cfg, args), args)
-    cfg = _placed(cfg, args.backend, args.device)
-    train(cfg)
+    cfg = _configured(run_config(args.preset, task, controller=controller), args, options)
+    if cfg.dynamics.residual == "none":  # the latent feeds the residual alone
+        cfg.dynamics = dataclasses.replace(cfg.dynamics, extrinsics=False)
+    train(_checked_config(cfg, TrainArgs))
 
 
-def finetune(args: FinetuneArgs) -> None:
+def finetune(args: Any) -> None:
     from oscar.rl.phases import finetune_config
     from oscar.rl.runner import resume_run, train
     from oscar.rl.runs import load_config
     from oscar.tasks import distributions
 
-    _check_run_args(args)
+    options = _checked_options(args)
     distribution = _or(args.distribution, "finetune")
     run_dir = args.run_dir or os.path.join(args.run, f"finetune_{distribution}")
     if args.resume:
-        given = {"init_from": (args.run, args.run), "num_envs": _given("--num-envs", args.num_envs),
-                 "distribution": _given("--distribution", args.distribution)}  # fmt: skip
-        resume_run(run_dir, args.iterations, phases=("finetune",),
-                   expect={k: v for k, v in given.items() if v is not None},
-                   override=_overrides(args))  # fmt: skip
+        expect, override = _resume_settings(options)
+        resume_run(
+            run_dir,
+            args.iterations,
+            phases=("finetune",),
+            expect={"init_from": (args.run, args.run), **expect},
+            override=override,
+        )
         return
     task = load_config(args.run).task
     if distribution not in distributions(task):
-        raise UserError(f"unknown distribution {distribution!r} of task {task!r}; valid: "
-                        f"{list(distributions(task))}")  # fmt: skip
-    cfg = finetune_config(args.run, distribution, _or(args.num_envs, 4), _or(args.iterations, 20),
-                          run_dir)  # fmt: skip
-    if args.save_interval is not None:
-        cfg.ppo.save_interval = args.save_interval
-    if args.logger is not None:
-        cfg.logger = args.logger
-    train(_placed(cfg, args.backend, args.device))
+        raise UserError(
+            f"unknown distribution {distribution!r} of task {task!r}; valid: "
+            f"{list(distributions(task))}"
+        )
+    cfg = finetune_config(
+        args.run, distribution, _or(args.num_envs, 4), _or(args.iterations, 20), run_dir
+    )
+    train(_checked_config(apply(cfg, changes(options)), FinetuneArgs))
 
 
 def evaluate_cmd(args: EvalArgs) -> None:
@@ -323,8 +386,7 @@ def evaluate_cmd(args: EvalArgs) -> None:
     from oscar.rl.evaluate import EVAL_FILE, PER_EPISODE, evaluate
     from oscar.rl.runs import load_config
 
-    _at_least(("--episodes", args.episodes, 1), ("--num-envs", args.num_envs, 1),
-              ("--seed", args.seed, 0))  # fmt: skip
+    _check_numbers(args, EVAL_RANGES)
     load_config(args.run)  # a run directory with a config that loads
     results = args.eval_file or os.path.join(args.run, EVAL_FILE)
     if os.path.exists(results):
@@ -334,9 +396,17 @@ def evaluate_cmd(args: EvalArgs) -> None:
     if args.video is not None:
         check_file_path(args.video, "--video")
 
-    summary = evaluate(args.run, args.distribution, args.episodes, args.num_envs, args.video,
-                       backend=args.backend, device=args.device, eval_file=args.eval_file,
-                       seed=args.seed)  # fmt: skip
+    summary = evaluate(
+        args.run,
+        args.distribution,
+        args.episodes,
+        args.num_envs,
+        args.video,
+        backend=args.backend,
+        device=args.device,
+        eval_file=args.eval_file,
+        seed=args.seed,
+    )
     print(json.dumps({k: v for k, v in summary.items() if k != PER_EPISODE}, indent=2))
 
 
@@ -346,8 +416,10 @@ def release(args: ReleaseArgs) -> None:
 
     out = release_run(args.run, args.out, args.command)
     sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
-    listed = ", ".join(f"{name} ({size / 1e6:.2f} MB)" if name == RELEASED_MODEL else name
-                       for name, size in sizes.items())  # fmt: skip
+    listed = ", ".join(
+        f"{name} ({size / 1e6:.2f} MB)" if name == RELEASED_MODEL else name
+        for name, size in sizes.items()
+    )
     print(f"released {args.run} to {out}: {listed}; {sum(sizes.values()) / 1e6:.2f} MB in all")
 
 
@@ -358,12 +430,7 @@ def quick(cfg) -> None:
     check_dir_path(cfg.out, "--out")
     if cfg.out.is_dir() and any(cfg.out.iterdir()):
         raise UserError(f"--out {cfg.out} exists and is not empty: remove it or pass another --out")
-    _at_least(("--num-envs", cfg.num_envs, 1), ("--pretrain-iterations", cfg.pretrain_iterations, 1),
-              ("--train-iterations", cfg.train_iterations, 1),
-              ("--eval-episodes", cfg.eval_episodes, 1), ("--seed", cfg.seed, 0),
-              ("--released-episodes", cfg.released_episodes, 1),
-              ("--video-frame-every", cfg.video_frame_every, 1),
-              ("--progress-every", cfg.progress_every, 1))  # fmt: skip
+    _check_numbers(cfg, QUICK_RANGES)
     if cfg.models.exists() and not cfg.models.is_dir():
         raise UserError(f"--models {cfg.models} is not a folder")
     if cfg.backend is not None or cfg.device is not None:
@@ -381,9 +448,7 @@ def demo(cfg: HoldPoseDemoConfig) -> None:
     from oscar.files import check_dir_path
 
     check_dir_path(cfg.out, "--out")
-    _at_least(("--num-envs", cfg.num_envs, 1), ("--seed", cfg.seed, 0))
-    if not cfg.seconds > 0:
-        raise UserError(f"--seconds must be > 0, got {cfg.seconds}")
+    _check_numbers(cfg, DEMO_RANGES)
     run_hold_pose(cfg)
     run_trace_demo(TraceDemoConfig(out=cfg.out, video=cfg.video, seed=cfg.seed))
 
@@ -398,141 +463,104 @@ def experiment(args: ExperimentArgs) -> None:
     run_experiment(args)
 
 
-def _tuned(cfg, args: RunArgs):
-    """The preset's config with the recipe and the PPO settings the command line gives."""
-    from oscar.options import given_values
-    from oscar.rl.recipes import apply_recipe, get_recipe
-
-    if args.recipe is not None:
-        cfg = apply_recipe(cfg, get_recipe(args.recipe))
-    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, **given_values(args.ppo)))
-
-
-def _sized(cfg, args: RunArgs):
-    """The preset's config with the sizes (and the logger) the command line gives."""
-    changes = {
-        k: getattr(args, k)
-        for k in ("iterations", "num_envs", "run_dir", "logger")
-        if getattr(args, k) is not None
-    }
-    cfg = dataclasses.replace(cfg, **changes)
-    if args.save_interval is not None:
-        cfg.ppo = dataclasses.replace(cfg.ppo, save_interval=args.save_interval)
-    return cfg
-
-
 def _or(value: Any, default: Any) -> Any:
     """`value`, or `default` where it is None (an option not given)."""
     return default if value is None else value
 
 
-def _at_least(*checks: tuple[str, Any, int]) -> None:
-    """A UserError for the first (option, value, least) whose value is below its least."""
-    for option, value, least in checks:
-        if value is not None and value < least:
-            raise UserError(f"{option} must be at least {least}, got {value}")
+def _check_numbers(args: Any, ranges: dict[str, Valid]) -> None:
+    """A UserError for the first of `args`' fields out of its range (`oscar.ranges.check`)."""
+    for name, valid in ranges.items():
+        value = getattr(args, name)
+        if value is not None:
+            check(name, value, valid, "--" + name.replace("_", "-"))
 
 
-def _check_run_args(args: RunArgs | FinetuneArgs) -> None:
-    """The sizes and the run directory of a training command, before any work."""
+def _checked_options(args: Any) -> list[Given]:
+    """The options a training command gives, each checked against its field's range
+    (`oscar.rl.config.check_value`), with the run directory and the recipe: before any work."""
     from oscar.files import check_dir_path
+    from oscar.rl.config import check_value
 
-    _at_least(("--num-envs", args.num_envs, 1), ("--iterations", args.iterations, 1),
-              ("--save-interval", args.save_interval, 1),
-              ("--seed", getattr(args, "seed", None), 0))  # fmt: skip
-    threads = getattr(args, "torch_threads", None)
-    if threads is not None and threads < 0:
-        raise UserError(f"--torch-threads must be >= 0 (0: all cores), got {threads}")
-    if args.run_dir is not None:
-        check_dir_path(args.run_dir, "--run-dir")
     if args.resume and args.run_dir is None and not isinstance(args, FinetuneArgs):
         raise UserError("--resume continues the run in --run-dir: give it (--run-dir RUN)")
-    if isinstance(args, RunArgs):
-        from oscar.options import given_values
-        from oscar.rl.recipes import check_ppo_value, get_recipe
+    options = given(args)
+    names = spellings(type(args))
+    for option in options:
+        check_value(option.option.path, option.value, names[option.option.path])
+    if args.run_dir is not None:
+        check_dir_path(args.run_dir, "--run-dir")
+    if getattr(args, "recipe", None) is not None:
+        from oscar.rl.recipes import get_recipe
 
-        if args.recipe is not None:
-            get_recipe(args.recipe)  # an unknown name stops here, naming the valid ones
-        for name, value in given_values(args.ppo).items():
-            check_ppo_value(name, value)
-
-
-def _given(option: str, value: Any) -> tuple[str, Any] | None:
-    """How an option was given on the command line, and its value (None if not given)."""
-    return None if value is None else (f"{option} {value}", value)
+        get_recipe(args.recipe)  # an unknown name stops here, naming the valid ones
+    return options
 
 
-def _overrides(args: RunArgs | FinetuneArgs) -> dict[str, Any]:
-    """The settings a resumed run takes from the command line: those that do not define it."""
-    given = {"torch_threads": getattr(args, "torch_threads", None),
-             "ppo.save_interval": args.save_interval, "backend": args.backend,
-             "device": args.device, "logger": args.logger}  # fmt: skip
-    return {k: v for k, v in given.items() if v is not None}
+def _check_distribution(task: str, distribution: str | None, what: str) -> None:
+    """A UserError unless `distribution` (given) is one of the task's."""
+    from oscar.tasks import distributions
+
+    valid = distributions(task)
+    if distribution is not None and distribution not in valid:
+        raise UserError(f"--distribution {distribution!r} is not {what}; valid: {list(valid)}")
 
 
-def _resume(args: RunArgs, phases: tuple[str, ...], given: dict[str, tuple[str, Any]]) -> None:
-    """Continue the run in --run-dir (`oscar.rl.runner.resume_run`), refusing options that
-    differ from the run's."""
-    from oscar.rl.runner import resume_run
-
-    options = {"seed": _given("--seed", args.seed), "num_envs": _given("--num-envs", args.num_envs)}
-    given = {**options, **given}
-    # a given option in place of the recipe's value of its field
-    expect = {**_given_ppo_options(args), **{k: v for k, v in given.items() if v is not None}}
-    assert args.run_dir is not None
-    resume_run(args.run_dir, args.iterations, phases=phases, expect=expect,
-               override=_overrides(args))  # fmt: skip
-
-
-def _given_ppo_options(args: RunArgs) -> dict[str, tuple[str, Any]]:
-    """The recipe's settings and the --ppo.* options the command line gives, as `resume_run`'s
-    `expect` (each option in place of the recipe's value of its field)."""
-    from oscar.options import given_values
-    from oscar.rl.recipes import get_recipe, option_name
-
-    given: dict[str, tuple[str, Any]] = {}
+def _configured(cfg: TrainConfig, args: Any, options: list[Given]) -> TrainConfig:
+    """The preset's config with the recipe and the options the command line gives."""
     if args.recipe is not None:
-        recipe, how = get_recipe(args.recipe), f"--recipe {args.recipe}"
-        given["num_envs"] = (how, recipe.num_envs)
-        for f in dataclasses.fields(PPOOptions):
-            given[f"ppo.{f.name}"] = (how, getattr(recipe.ppo, f.name))
-    for name, value in given_values(args.ppo).items():
-        shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
-        given[f"ppo.{name}"] = (f"{option_name(name)} {shown}", value)
-    return given
+        from oscar.rl.recipes import apply_recipe, get_recipe
+
+        cfg = apply_recipe(cfg, get_recipe(args.recipe))
+    return apply(cfg, changes(options))
 
 
-def _given_train_options(args: TrainArgs) -> dict[str, tuple[str, Any]]:
-    """The run-defining options of `oscar train` that the command line gives (those at their
-    defaults are taken as not given), as `resume_run`'s `expect`."""
-    given = {
-        "task": _given("--task", args.task),
-        "controller": _given("--controller", args.controller),
-        "pretrained": _given("--pretrained", args.pretrained),
-        "dynamics.normalize_joints": _given("--normalize-dynamics", args.normalize_dynamics),
-        "baseline_gravity": _given("--baseline-gravity", args.baseline_gravity),
-    }
-    if args.dynamics_samples is not None:
-        given["dynamics.max_samples"] = (f"--dynamics-samples {args.dynamics_samples}",
-                                         args.dynamics_samples or None)  # fmt: skip
-    if args.residual != "multiplicative":
-        given["dynamics.residual"] = _given("--residual", args.residual)
-    if not args.extrinsics and args.residual != "none":
-        given["dynamics.extrinsics"] = ("--no-extrinsics", False)
-    if not args.freeze_base:
-        given["dynamics.freeze_base"] = ("--no-freeze-base", False)
-    return {k: v for k, v in given.items() if v is not None}
-
-
-def _placed(cfg, backend: str | None, device: str | None):
-    """The config with the backend and device the command line gives (the config's where not
-    given), checked before any work: a bad name is a UserError that names the valid ones."""
+def _checked_config(cfg: TrainConfig, command: type) -> TrainConfig:
+    """`cfg`, checked before any work: every field in its range (`oscar.rl.config.
+    check_ranges`, naming the command's option of a field), the backend and the device."""
+    from oscar.rl.config import check_ranges
     from oscar.sim.registry import backend_device
 
-    changes = {k: v for k, v in (("backend", backend), ("device", device)) if v is not None}
-    cfg = dataclasses.replace(cfg, **changes)
-    backend_device(cfg.backend, cfg.device)
+    check_ranges(cfg, spellings(command))
+    backend_device(cfg.backend, cfg.device)  # a bad name is a UserError naming the valid ones
     return cfg
+
+
+def _resume_settings(options: list[Given]) -> tuple[dict[str, tuple[str, Any]], dict[str, Any]]:
+    """`resume_run`'s `expect` and `override` of the given options: the fields that define the
+    run (which must be the run's) and those a continuation may change (`RESUME_OVERRIDES`)."""
+    expect, override = {}, {}
+    for option in options:
+        path = option.option.path
+        if path in RESUME_OVERRIDES:
+            override[path] = option.value
+        elif path not in ("iterations", "run_dir"):  # the new total, the run itself
+            expect[path] = (option.spelling, option.value)
+    return expect, override
+
+
+def _resume(args: Any, phases: tuple[str, ...], options: list[Given]) -> None:
+    """Continue the run in --run-dir (`oscar.rl.runner.resume_run`), refusing options that
+    differ from the run's (a recipe's settings among them, each option in place of the recipe's
+    value of its field)."""
+    from oscar.rl.runner import resume_run
+
+    expect: dict[str, tuple[str, Any]] = {}
+    if args.recipe is not None:
+        from oscar.rl.recipes import get_recipe
+
+        recipe, how = get_recipe(args.recipe), f"--recipe {args.recipe}"
+        expect["num_envs"] = (how, recipe.num_envs)
+        for f in dataclasses.fields(PPOOptions):
+            expect[f"ppo.{f.name}"] = (how, getattr(recipe.ppo, f.name))
+    given_expect, override = _resume_settings(options)
+    resume_run(
+        args.run_dir,
+        args.iterations,
+        phases=phases,
+        expect={**expect, **given_expect},
+        override=override,
+    )
 
 
 COMMANDS = {  # name: (options, job)

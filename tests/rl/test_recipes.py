@@ -1,23 +1,18 @@
 """PPO recipes and the PPO options of the command line: every recipe is a run that trains, the
-options land in the run's saved config, values out of range stop before any work naming the
-field and its range, and a resumed run refuses PPO settings other than its own."""
+options land in the run's saved config, and a resumed run refuses PPO settings other than its
+own (the ranges: tests/rl/test_ranges.py)."""
 
 import dataclasses
 import json
-import re
 
 import pytest
 
-from oscar.cli import PPOOptions, main
+from oscar.cli import main
 from oscar.errors import UserError
-from oscar.options import field_docstrings
 from oscar.rl.config import PPOConfig, preset, to_rsl_rl_dict
 from oscar.rl.recipes import (
     PLAYGROUND,
-    PPO_VALID,
     apply_recipe,
-    check_ppo,
-    check_ppo_value,
     get_recipe,
     recipe_names,
 )
@@ -55,40 +50,6 @@ def test_every_recipe_is_a_valid_config_of_every_preset(name):
         assert cfg.dynamics == base.dynamics and cfg.backend == base.backend
         algorithm = to_rsl_rl_dict(cfg)["algorithm"]
         assert algorithm["learning_rate"] == get_recipe(name).ppo.learning_rate
-
-
-def test_every_ppo_field_has_a_range_its_default_meets_and_an_option_with_its_docstring():
-    fields = {f.name for f in dataclasses.fields(PPOConfig)}
-    assert set(PPO_VALID) == fields
-    assert {f.name for f in dataclasses.fields(PPOOptions)} == fields - {"save_interval"}
-    check_ppo(PPOConfig(), num_envs=1)
-    assert field_docstrings(PPOConfig)["gamma"] == "Discount (original 0.99)."
-    assert all(field_docstrings(PPOConfig)[f] for f in fields)
-
-
-@pytest.mark.parametrize(
-    ("field", "good", "bad", "says"),
-    [
-        ("gamma", 1.0, 1.0001, "a number >= 0 and <= 1"),
-        ("lam", 0.0, -0.1, "a number >= 0 and <= 1"),
-        ("learning_rate", 1e-6, 0.0, "a number > 0 and <= 1"),
-        ("entropy_coef", 0.0, -1e-3, "a number >= 0"),
-        ("init_std", 1e-3, float("nan"), "a number > 0"),
-        ("num_learning_epochs", 1, 0, "an integer >= 1"),
-        ("num_steps_per_env", 16, 16.0, "an integer >= 1"),
-        ("schedule", "fixed", "cosine", "one of ['adaptive', 'fixed']"),
-        ("obs_normalization", False, 1, "one of [True, False]"),
-        ("actor_hidden_dims", (8,), (), "one or more layer widths"),
-        ("activation", "tanh", "sine", "an activation rsl_rl knows"),
-    ],
-)
-def test_a_value_out_of_range_names_the_field_its_option_and_the_range(field, good, bad, says):
-    check_ppo_value(field, good)
-    option = "--ppo." + field.replace("_", "-")
-    with pytest.raises(UserError, match=re.escape(f"ppo.{field} ({option}) must be {says}")):
-        check_ppo_value(field, bad)
-    with pytest.raises(UserError, match=r"at most the rollout's 8 samples \(num_envs 2 x"):
-        check_ppo(PPOConfig(num_steps_per_env=4, num_mini_batches=9), num_envs=2)
 
 
 def _train(run, *options):

@@ -132,7 +132,7 @@ def test_cli_reports_user_errors_in_one_line(tmp_path, capsys):
         main(["train", "--controller", "oscar", "--dynamics-samples", "-1",
               "--run-dir", str(tmp_path / "y")])  # fmt: skip
     assert exit_info.value.code == 2
-    assert "--dynamics-samples must be >= 0" in capsys.readouterr().err
+    assert "(--dynamics-samples, 0 for all) must be an integer >= 1" in capsys.readouterr().err
 
 
 def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(tmp_path):

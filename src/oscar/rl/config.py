@@ -16,10 +16,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from oscar.dataclass_dicts import from_dict
+from oscar.errors import UserError
+from oscar.ranges import Valid, check, from_type, integer, layers, number
 from oscar.rl.loggers import rsl_rl_logger
 
 
@@ -177,6 +181,118 @@ class TrainConfig:
     or MuJoCo's exact gravity of the arm and all it carries (a stronger baseline; the extra
     rows). Other controllers ignore it. Configs saved before this field load with "exact", what
     they were trained with (`LEGACY_VALUES`)."""
+
+
+# -- valid values ------------------------------------------------------------------------------
+def _activation() -> Valid:
+    """A name rsl_rl's `resolve_nn_activation` resolves (the description lists rsl_rl 5.5's)."""
+
+    def known(v: Any) -> bool:
+        from rsl_rl.utils import resolve_nn_activation
+
+        try:
+            resolve_nn_activation(v)
+        except (ValueError, AttributeError):
+            return False
+        return isinstance(v, str)
+
+    return Valid(
+        "an activation rsl_rl knows (elu, selu, relu, crelu, lrelu, tanh, sigmoid, "
+        "softplus, gelu, swish, mish, identity)",
+        known,
+    )
+
+
+RANGES: dict[str, Valid] = {
+    "num_envs": integer(1),
+    "iterations": integer(1),
+    "seed": integer(0),
+    "torch_threads": integer(0, note="0: all cores"),
+    "update_threads": integer(0, none="torch_threads", note="0: every CPU"),
+    "video_every": integer(0, note="0: never"),
+    "ppo.num_steps_per_env": integer(1),
+    "ppo.num_learning_epochs": integer(1),
+    "ppo.num_mini_batches": integer(1),
+    "ppo.learning_rate": number(0, 1, low_open=True),
+    "ppo.desired_kl": number(0, low_open=True),
+    "ppo.gamma": number(0, 1),
+    "ppo.lam": number(0, 1),
+    "ppo.clip_param": number(0, low_open=True),
+    "ppo.value_loss_coef": number(0),
+    "ppo.entropy_coef": number(0),
+    "ppo.max_grad_norm": number(0, low_open=True),
+    "ppo.actor_hidden_dims": layers(),
+    "ppo.critic_hidden_dims": layers(),
+    "ppo.activation": _activation(),
+    "ppo.init_std": number(0, low_open=True),
+    "ppo.save_interval": integer(1),
+    "dynamics.lr": number(0),
+    "dynamics.max_samples": integer(1, none="all"),
+    "dynamics.steps_per_minibatch": integer(1),
+    "dynamics.final_lr_fraction": number(0, 1),
+    "dynamics.shards": integer(1),
+    "dynamics.velocity_mask_scale": number(0, low_open=True),
+}
+"""`TrainConfig` field (dotted: "ppo.gamma") -> its valid values, for every field with a range;
+the `Literal` and `bool` fields' choices come from their annotations (`valid_values`), and the
+names (task, controller, distribution, backend, device, logger) from their registries."""
+
+_SECTIONS = {"": TrainConfig, "ppo.": PPOConfig, "dynamics.": DynamicsTrainConfig}
+
+
+def valid_values(path: str) -> Valid | None:
+    """The valid values of a `TrainConfig` field (dotted), None where they are not a range or
+    choices (a name a registry checks, a path)."""
+    if path in RANGES:
+        return RANGES[path]
+    prefix, _, name = path.rpartition(".")
+    cls = _SECTIONS.get(prefix + "." if prefix else "")
+    if cls is None or name not in typing.get_type_hints(cls):
+        raise KeyError(f"{path!r} is not a TrainConfig field")
+    return from_type(typing.get_type_hints(cls)[name])
+
+
+def config_fields() -> list[str]:
+    """Every leaf field of `TrainConfig`, dotted ("seed", "ppo.gamma", "dynamics.lr")."""
+    return [
+        prefix + f.name
+        for prefix, cls in _SECTIONS.items()
+        for f in dataclasses.fields(cls)
+        if not dataclasses.is_dataclass(typing.get_type_hints(cls)[f.name])
+    ]
+
+
+def check_value(path: str, value: Any, option: str | None = None) -> None:
+    """A UserError naming the field, its option, the value and the valid values, unless `value`
+    is valid for the `TrainConfig` field (dotted)."""
+    valid = valid_values(path)
+    if valid is not None:
+        check(path, value, valid, option)
+
+
+def check_ranges(cfg: TrainConfig, options: Mapping[str, str] | None = None) -> None:
+    """A UserError for the first field of `cfg` out of its range (`RANGES`, the annotations'
+    choices), or for more PPO minibatches than a rollout has samples; `options` names the
+    command-line option of each field (dotted) for the message."""
+    options = options or {}
+    for path in config_fields():
+        check_value(path, _get(cfg, path), options.get(path))
+    ppo = cfg.ppo
+    samples = cfg.num_envs * ppo.num_steps_per_env
+    if ppo.num_mini_batches > samples:
+        named = "ppo.num_mini_batches" + (
+            f" ({options['ppo.num_mini_batches']})" if "ppo.num_mini_batches" in options else ""
+        )
+        raise UserError(
+            f"{named} must be at most the rollout's {samples} samples (num_envs {cfg.num_envs} "
+            f"x num_steps_per_env {ppo.num_steps_per_env}), got {ppo.num_mini_batches}"
+        )
+
+
+def _get(cfg: Any, path: str) -> Any:
+    for name in path.split("."):
+        cfg = getattr(cfg, name)
+    return cfg
 
 
 QUICK_DYNAMICS_SAMPLES = 512

@@ -50,14 +50,13 @@ from rsl_rl.utils.logger import Logger
 
 from oscar.dynamics.learner import DynamicsLearner, relative_frobenius
 from oscar.dynamics.model import DynamicsModel
-from oscar.errors import Interrupted, UserError, warn
+from oscar.errors import Interrupted, warn
 from oscar.files import atomic_write, check_dir_path, write_json
-from oscar.rl.config import TrainConfig, config_to_dict, to_rsl_rl_dict
+from oscar.rl.config import TrainConfig, check_ranges, config_to_dict, to_rsl_rl_dict
 from oscar.rl.loggers import check_logger
 from oscar.rl.phases import build_dynamics, get_phase
 from oscar.rl.ppo import OscarPPO
 from oscar.rl.progress import print_progress, rsl_rl_block
-from oscar.rl.recipes import check_ppo
 from oscar.rl.runs import (
     CONFIG_FILE,
     METRICS_FILE,
@@ -369,14 +368,10 @@ def build_run(
 
 
 def check_config(cfg: TrainConfig) -> None:
-    """A UserError for a size no run can have, a logger it cannot use, or a PPO setting out of
-    its range (`oscar.rl.recipes.check_ppo`), checked before anything is built or written."""
+    """A UserError for a field out of its range (`oscar.rl.config.check_ranges`) or a logger
+    the run cannot use, checked before anything is built or written."""
     check_logger(cfg.logger)
-    for name, value, least in (("num_envs", cfg.num_envs, 1), ("iterations", cfg.iterations, 1),
-                               ("seed", cfg.seed, 0), ("torch_threads", cfg.torch_threads, 0)):  # fmt: skip
-        if not isinstance(value, int) or isinstance(value, bool) or value < least:
-            raise UserError(f"{name} must be an integer >= {least}, got {value!r}")
-    check_ppo(cfg.ppo, cfg.num_envs)
+    check_ranges(cfg)
 
 
 def train(cfg: TrainConfig, resume: bool = False) -> Path:
