@@ -27,8 +27,15 @@ def where(tmp_path):
     (evals / "eval.json").write_text("{")
     (tmp_path / "file").write_text("not a directory")
     (tmp_path / "spec.json").write_text("{")
-    return {"tmp": tmp_path, "run": run, "bad": bad, "evals": evals, "file": tmp_path / "file",
-            "spec": tmp_path / "spec.json", "new": tmp_path / "new"}  # fmt: skip
+    return {
+        "tmp": tmp_path,
+        "run": run,
+        "bad": bad,
+        "evals": evals,
+        "file": tmp_path / "file",
+        "spec": tmp_path / "spec.json",
+        "new": tmp_path / "new",
+    }
 
 
 CASES = {  # name: (argv, what the line says)
@@ -113,9 +120,13 @@ def test_a_user_error_is_one_line_found_before_any_work_and_writes_nothing(
     def work(*args, **kwargs):
         raise AssertionError("work started before the error was found")
 
-    for target in ("oscar.rl.runner.build_run", "oscar.rl.evaluate.build_run",
-                   "oscar.cli.run_hold_pose", "oscar.demos.pipeline.run_quick",
-                   "oscar.experiments.scheduler.run.run_grid"):  # fmt: skip
+    for target in (
+        "oscar.rl.runner.build_run",
+        "oscar.rl.evaluate.build_run",
+        "oscar.cli.run_hold_pose",
+        "oscar.demos.pipeline.run_quick",
+        "oscar.experiments.scheduler.run.run_grid",
+    ):
         monkeypatch.setattr(target, work)
     argv, expected = CASES[case]
     before = snapshot(where["tmp"])

@@ -316,11 +316,17 @@ def quick_preset(**overrides: Any) -> TrainConfig:
     pretraining task, whose motion reaches the states of all three tasks
     (`oscar.tasks.pretrain`)."""
     if overrides.get("phase") == "pretrain":
-        defaults = {"dynamics": quick_pretrain_dynamics(), "distribution": "workspace",
-                    "iterations": QUICK_PRETRAIN_ITERATIONS}  # fmt: skip
+        defaults = {
+            "dynamics": quick_pretrain_dynamics(),
+            "distribution": "workspace",
+            "iterations": QUICK_PRETRAIN_ITERATIONS,
+        }
     else:
-        defaults = {"dynamics": DynamicsTrainConfig(normalize_joints=True,
-                                                    max_samples=QUICK_DYNAMICS_SAMPLES)}  # fmt: skip
+        defaults = {
+            "dynamics": DynamicsTrainConfig(
+                normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES
+            )
+        }
     return _override(TrainConfig(num_envs=256, iterations=60), {**defaults, **overrides})
 
 
@@ -331,8 +337,13 @@ QUICK_PRETRAIN_ITERATIONS = 100
 def quick_pretrain_dynamics() -> DynamicsTrainConfig:
     """The quick preset's pretraining learner: normalized losses, 4 steps per minibatch on 512
     samples each, lr 3e-3 decaying on a cosine to 3e-5 (`quick_preset`)."""
-    return DynamicsTrainConfig(lr=3e-3, normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES,
-                               steps_per_minibatch=4, lr_decay=True)  # fmt: skip
+    return DynamicsTrainConfig(
+        lr=3e-3,
+        normalize_joints=True,
+        max_samples=QUICK_DYNAMICS_SAMPLES,
+        steps_per_minibatch=4,
+        lr_decay=True,
+    )
 
 
 def paper_preset(**overrides: Any) -> TrainConfig:
