@@ -154,32 +154,14 @@ TRAIN_OPTIONS: dict[str, Option] = {
 
 SET_BY_COMMAND = {
     "train": ("phase", "init_from"),
-    "pretrain": (
-        "phase",
-        "init_from",
-        "task",
-        "controller",
-        "pretrained",
-        "baseline_gravity",
-        "dynamics.residual",
-        "dynamics.extrinsics",
-        "dynamics.freeze_base",
-    ),
+    "pretrain": ("phase", "init_from", *(option.path for option in TRAIN_OPTIONS.values())),
 }
 """The `TrainConfig` fields a command sets itself rather than through an option (a pretraining
 run trains the base alone, of oscar, on the pretraining task)."""
 
 RESUME_OVERRIDES = frozenset(
-    {
-        "torch_threads",
-        "update_threads",
-        "dynamics_thread",
-        "ppo.save_interval",
-        "backend",
-        "device",
-        "logger",
-        "video_every",
-    }
+    "torch_threads update_threads dynamics_thread video_every ppo.save_interval backend device "
+    "logger".split()
 )
 """The fields a resumed run takes from the command line: those that do not define the run."""
 
