@@ -12,7 +12,7 @@ between them), its JSON written as soon as it finishes:
 
 `--set` takes a `PPOConfig` field or `num_envs`, the value as JSON (`learning_rate=1e-3`,
 `schedule="fixed"` or `schedule=fixed`, `actor_hidden_dims=[128,64]`, `obs_normalization=false`),
-each checked against its valid range (`oscar.rl.recipes.check_ppo_value`) before any work. A run
+each checked against its valid range (`oscar.rl.config.check_value`) before any work. A run
 is the quick preset (`oscar.rl.phases.run_config`) on the train distribution with the base
 recipe's env count and PPO settings, the given ones changed; its JSON
 (`DIR/results/<name>__<controller>__seed<seed>.json`) holds the changes, the full settings and
@@ -47,7 +47,8 @@ import numpy as np
 import sample_efficiency as se
 
 from oscar.errors import UserError
-from oscar.rl.recipes import Recipe, check_ppo, check_ppo_value, get_recipe, recipe_names
+from oscar.rl.config import check_ranges, check_value, quick_preset
+from oscar.rl.recipes import Recipe, apply_recipe, get_recipe, recipe_names
 
 OUT = Path("docs/results/recipe-sweep")
 """Where the runs' JSON files, the summary and the figure go by default."""
@@ -64,11 +65,7 @@ def parse_setting(text: str) -> tuple[str, Any]:
     except json.JSONDecodeError:
         value = raw
     value = tuple(value) if isinstance(value, list) else value
-    if field == "num_envs":
-        if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-            raise UserError(f"num_envs must be an integer >= 1, got {value!r}")
-    else:
-        check_ppo_value(field, value)
+    check_value(field if field == "num_envs" else f"ppo.{field}", value)
     return field, value
 
 
@@ -77,7 +74,7 @@ def changed_recipe(base: str, changes: dict[str, Any]) -> Recipe:
     recipe = get_recipe(base)
     ppo = dataclasses.replace(recipe.ppo, **{k: v for k, v in changes.items() if k != "num_envs"})
     out = Recipe(num_envs=changes.get("num_envs", recipe.num_envs), ppo=ppo)
-    check_ppo(out.ppo, out.num_envs)
+    check_ranges(apply_recipe(quick_preset(), out))
     return out
 
 

@@ -27,24 +27,31 @@ def where(tmp_path):
     (evals / "eval.json").write_text("{")
     (tmp_path / "file").write_text("not a directory")
     (tmp_path / "spec.json").write_text("{")
-    return {"tmp": tmp_path, "run": run, "bad": bad, "evals": evals, "file": tmp_path / "file",
-            "spec": tmp_path / "spec.json", "new": tmp_path / "new"}  # fmt: skip
+    return {
+        "tmp": tmp_path,
+        "run": run,
+        "bad": bad,
+        "evals": evals,
+        "file": tmp_path / "file",
+        "spec": tmp_path / "spec.json",
+        "new": tmp_path / "new",
+    }
 
 
 CASES = {  # name: (argv, what the line says)
     "train envs": (["train", "--num-envs", "-3", "--run-dir", "{new}"],
-                   "--num-envs must be at least 1, got -3"),
+                   "num_envs (--num-envs) must be an integer >= 1, got -3"),
     "pretrain envs": (["pretrain", "--num-envs", "0", "--run-dir", "{new}"],
-                      "--num-envs must be at least 1, got 0"),
+                      "num_envs (--num-envs) must be an integer >= 1, got 0"),
     "finetune envs": (["finetune", "{run}", "--num-envs", "-2"],
-                      "--num-envs must be at least 1, got -2"),
+                      "num_envs (--num-envs) must be an integer >= 1, got -2"),
     "threads": (["train", "--torch-threads", "-2", "--run-dir", "{new}"],
-                "--torch-threads must be >= 0 (0: all cores), got -2"),
+                "torch_threads (--torch-threads) must be an integer >= 0 (0: all cores), got -2"),
     "iterations": (["train", "--iterations", "0", "--run-dir", "{new}"],
-                   "--iterations must be at least 1, got 0"),
+                   "iterations (--iterations) must be an integer >= 1, got 0"),
     "interval": (["train", "--save-interval", "0", "--run-dir", "{new}"],
-                 "--save-interval must be at least 1, got 0"),
-    "seed": (["pretrain", "--seed", "-1", "--run-dir", "{new}"], "--seed must be at least 0"),
+                 "ppo.save_interval (--save-interval) must be an integer >= 1, got 0"),
+    "seed": (["pretrain", "--seed", "-1", "--run-dir", "{new}"], "seed (--seed) must be an integer >= 0, got -1"),
     "pretrain distribution": (["pretrain", "--distribution", "wide", "--run-dir", "{new}"],
                               "valid: ['train', 'workspace', 'arm']"),
     "run dir a file": (["train", "--run-dir", "{file}"], "--run-dir {file} is a file, not a directory"),
@@ -57,7 +64,7 @@ CASES = {  # name: (argv, what the line says)
                           "--video {tmp} is a directory, not a file"),
     "video under a file": (["eval", "{run}", "--video", "{file}/v.mp4"],
                            "--video {file}/v.mp4 cannot be written: {file} is a file"),
-    "episodes": (["eval", "{run}", "--episodes", "0"], "--episodes must be at least 1, got 0"),
+    "episodes": (["eval", "{run}", "--episodes", "0"], "episodes (--episodes) must be an integer >= 1, got 0"),
     "config json": (["eval", "{bad}"], "{bad}/config.json is not valid JSON ("),
     "eval json": (["eval", "{evals}"], "{evals}/eval.json is not valid JSON ("),
     "finetune source json": (["finetune", "{bad}"], "{bad}/config.json is not valid JSON ("),
@@ -113,9 +120,13 @@ def test_a_user_error_is_one_line_found_before_any_work_and_writes_nothing(
     def work(*args, **kwargs):
         raise AssertionError("work started before the error was found")
 
-    for target in ("oscar.rl.runner.build_run", "oscar.rl.evaluate.build_run",
-                   "oscar.cli.run_hold_pose", "oscar.demos.pipeline.run_quick",
-                   "oscar.experiments.scheduler.run.run_grid"):  # fmt: skip
+    for target in (
+        "oscar.rl.runner.build_run",
+        "oscar.rl.evaluate.build_run",
+        "oscar.cli.run_hold_pose",
+        "oscar.demos.pipeline.run_quick",
+        "oscar.experiments.scheduler.run.run_grid",
+    ):
         monkeypatch.setattr(target, work)
     argv, expected = CASES[case]
     before = snapshot(where["tmp"])

@@ -16,10 +16,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from oscar.dataclass_dicts import from_dict
+from oscar.errors import UserError
+from oscar.ranges import Valid, check, from_type, integer, layers, number
 from oscar.rl.loggers import rsl_rl_logger
 
 
@@ -82,14 +86,10 @@ class DynamicsTrainConfig:
     lr: float = 1e-4
     """Adam learning rate of the dynamics learner (original 1e-4)."""
     normalize_joints: bool = False
-    """Per-joint loss normalization (off: the original's unnormalized losses). Unnormalized,
-    the forward loss in rad^2/s^4 outweighs the torque loss by 10-100x and the light wrist
-    joints dominate it: after 60 quick trace iterations the residual had cut the forward error
-    on the policy's own samples (399 -> 278) but doubled the torque error of base + residual
-    over the base alone (34 -> 78 N^2 m^2; the shoulder's RMS 5.2 -> 8.1 N m), which is what
-    the OSC acts on; normalized, the torque error fell 34 -> 8.8 (two seeds alike). By 150
-    iterations the unnormalized residual had caught up (36 -> 17, normalized 45 -> 18) and
-    both tracked alike (`oscar.experiments.studies.residual_effect`)."""
+    """Per-joint loss normalization: each joint's squared errors divided by the running
+    variance of its target (`LearnerConfig.normalize_joints`); off: the original's unnormalized
+    losses (their effect on the torques the OSC acts on: docs/results/notes.md, "Normalized
+    dynamics losses")."""
     max_samples: int | None = None
     """Train each dynamics step on at most this many samples of the PPO minibatch (None: all)."""
     steps_per_minibatch: int = 1
@@ -104,15 +104,15 @@ class DynamicsTrainConfig:
     shards: int = 1
     """Threads of each dynamics step (`LearnerConfig.shards`): its samples split into this many
     shards whose gradients are computed side by side and summed in a fixed order (the same step
-    up to float32 rounding). Whether more than 1 pays depends on the machine: the shards' Python
-    work shares one interpreter lock with PPO's thread (`benchmarks/train_throughput.py` times
-    it: the run "trace oscar2"). Configs saved before this field load with 1."""
+    up to float32 rounding); the shards' Python work shares one interpreter lock with PPO's
+    thread (`benchmarks/train_throughput.py` times it: the run "trace oscar2"). Configs saved
+    before this field load with 1."""
     velocity_mask_scale: float = 10.0
     """Samples with a joint faster than this times the Panda's velocity limit are masked. The
     original masks at the limit itself (1.0) because PhysX clamps joint velocities there, so
     faster samples are clamping artifacts; MuJoCo does not clamp, so faster samples are valid
-    physics and only absurd ones are dropped (at 1.0 an untrained model's pretraining keeps
-    0.2 % of its samples)."""
+    physics and only absurd ones are dropped (docs/results/notes.md, "Normalized dynamics
+    losses", gives the share kept at 1.0)."""
 
 
 @dataclass
@@ -154,23 +154,20 @@ class TrainConfig:
     """Where the run writes; runs/<task>_<controller>_<seed>_<time> if None."""
     torch_threads: int = 1
     """Torch threads outside env steps (PPO and dynamics updates); 0: torch's default (all
-    cores). 1 by default on the CPU: with the simulator's threads or other processes on the
-    cores, torch's OpenMP workers spin-wait on each other and the updates slow down several
-    times over (docs/results/notes.md, "Torch threads on a shared CPU"). Env steps always run
-    torch single-threaded."""
+    cores). 1 by default on the CPU: beside the simulator's threads or other processes, torch's
+    OpenMP workers spin-wait on each other (docs/results/notes.md, "Torch threads on a shared
+    CPU"). Env steps always run torch single-threaded."""
     update_threads: int | None = None
     """Torch threads of the update phase alone (PPO's and the dynamics steps, while the
     simulator is idle: `OscarPPO.update_threads`); 0: every CPU this process may run on; None:
-    `torch_threads`. Every CPU pays only on a machine nothing else uses: a process competing
-    for the cores makes torch's OpenMP workers wait on each other (docs/results/notes.md, "Torch
-    threads on a shared CPU"). A run is bit-reproducible for a given thread count. Configs saved
-    before this field load with None."""
+    `torch_threads` (docs/results/notes.md, "Torch threads on a shared CPU"). A run is
+    bit-reproducible for a given thread count. Configs saved before this field load with
+    None."""
     dynamics_thread: bool = True
     """Run OSCAR's dynamics steps on a thread of their own, beside PPO's steps on the same
     minibatches (`OscarPPO.dynamics_thread`): the same results bit for bit, on two cores
-    instead of one (an OSCAR update 26 % shorter: docs/results/notes.md, "The dynamics step
-    on its own thread"). Only speed depends on it: configs saved before this field load with
-    True."""
+    instead of one (docs/results/notes.md, "The dynamics step on its own thread"). Only speed
+    depends on it: configs saved before this field load with True."""
     video_every: int = 0
     """Record a short video of env 0 every this many iterations (0: never)."""
     logger: Literal["tensorboard", "wandb", "none"] = "tensorboard"
@@ -186,6 +183,118 @@ class TrainConfig:
     they were trained with (`LEGACY_VALUES`)."""
 
 
+# -- valid values ------------------------------------------------------------------------------
+def _activation() -> Valid:
+    """A name rsl_rl's `resolve_nn_activation` resolves (the description lists rsl_rl 5.5's)."""
+
+    def known(v: Any) -> bool:
+        from rsl_rl.utils import resolve_nn_activation
+
+        try:
+            resolve_nn_activation(v)
+        except (ValueError, AttributeError):
+            return False
+        return isinstance(v, str)
+
+    return Valid(
+        "an activation rsl_rl knows (elu, selu, relu, crelu, lrelu, tanh, sigmoid, "
+        "softplus, gelu, swish, mish, identity)",
+        known,
+    )
+
+
+RANGES: dict[str, Valid] = {
+    "num_envs": integer(1),
+    "iterations": integer(1),
+    "seed": integer(0),
+    "torch_threads": integer(0, note="0: all cores"),
+    "update_threads": integer(0, none="torch_threads", note="0: every CPU"),
+    "video_every": integer(0, note="0: never"),
+    "ppo.num_steps_per_env": integer(1),
+    "ppo.num_learning_epochs": integer(1),
+    "ppo.num_mini_batches": integer(1),
+    "ppo.learning_rate": number(0, 1, low_open=True),
+    "ppo.desired_kl": number(0, low_open=True),
+    "ppo.gamma": number(0, 1),
+    "ppo.lam": number(0, 1),
+    "ppo.clip_param": number(0, low_open=True),
+    "ppo.value_loss_coef": number(0),
+    "ppo.entropy_coef": number(0),
+    "ppo.max_grad_norm": number(0, low_open=True),
+    "ppo.actor_hidden_dims": layers(),
+    "ppo.critic_hidden_dims": layers(),
+    "ppo.activation": _activation(),
+    "ppo.init_std": number(0, low_open=True),
+    "ppo.save_interval": integer(1),
+    "dynamics.lr": number(0),
+    "dynamics.max_samples": integer(1, none="all"),
+    "dynamics.steps_per_minibatch": integer(1),
+    "dynamics.final_lr_fraction": number(0, 1),
+    "dynamics.shards": integer(1),
+    "dynamics.velocity_mask_scale": number(0, low_open=True),
+}
+"""`TrainConfig` field (dotted: "ppo.gamma") -> its valid values, for every field with a range;
+the `Literal` and `bool` fields' choices come from their annotations (`valid_values`), and the
+names (task, controller, distribution, backend, device, logger) from their registries."""
+
+_SECTIONS = {"": TrainConfig, "ppo.": PPOConfig, "dynamics.": DynamicsTrainConfig}
+
+
+def valid_values(path: str) -> Valid | None:
+    """The valid values of a `TrainConfig` field (dotted), None where they are not a range or
+    choices (a name a registry checks, a path)."""
+    if path in RANGES:
+        return RANGES[path]
+    prefix, _, name = path.rpartition(".")
+    cls = _SECTIONS.get(prefix + "." if prefix else "")
+    if cls is None or name not in typing.get_type_hints(cls):
+        raise KeyError(f"{path!r} is not a TrainConfig field")
+    return from_type(typing.get_type_hints(cls)[name])
+
+
+def config_fields() -> list[str]:
+    """Every leaf field of `TrainConfig`, dotted ("seed", "ppo.gamma", "dynamics.lr")."""
+    return [
+        prefix + f.name
+        for prefix, cls in _SECTIONS.items()
+        for f in dataclasses.fields(cls)
+        if not dataclasses.is_dataclass(typing.get_type_hints(cls)[f.name])
+    ]
+
+
+def check_value(path: str, value: Any, option: str | None = None) -> None:
+    """A UserError naming the field, its option, the value and the valid values, unless `value`
+    is valid for the `TrainConfig` field (dotted)."""
+    valid = valid_values(path)
+    if valid is not None:
+        check(path, value, valid, option)
+
+
+def check_ranges(cfg: TrainConfig, options: Mapping[str, str] | None = None) -> None:
+    """A UserError for the first field of `cfg` out of its range (`RANGES`, the annotations'
+    choices), or for more PPO minibatches than a rollout has samples; `options` names the
+    command-line option of each field (dotted) for the message."""
+    options = options or {}
+    for path in config_fields():
+        check_value(path, _get(cfg, path), options.get(path))
+    ppo = cfg.ppo
+    samples = cfg.num_envs * ppo.num_steps_per_env
+    if ppo.num_mini_batches > samples:
+        named = "ppo.num_mini_batches" + (
+            f" ({options['ppo.num_mini_batches']})" if "ppo.num_mini_batches" in options else ""
+        )
+        raise UserError(
+            f"{named} must be at most the rollout's {samples} samples (num_envs {cfg.num_envs} "
+            f"x num_steps_per_env {ppo.num_steps_per_env}), got {ppo.num_mini_batches}"
+        )
+
+
+def _get(cfg: Any, path: str) -> Any:
+    for name in path.split("."):
+        cfg = getattr(cfg, name)
+    return cfg
+
+
 QUICK_DYNAMICS_SAMPLES = 512
 """Samples per online dynamics step in the quick preset's task phase (of a 2048 minibatch)."""
 
@@ -194,12 +303,10 @@ def quick_preset(**overrides: Any) -> TrainConfig:
     """A small run for a CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps); a
     pretraining run 100 iterations.
 
-    The task phase trains OSCAR's residual and encoder with per-joint normalized losses (see
-    `DynamicsTrainConfig.normalize_joints`: unnormalized, the residual made the torques the
-    OSC acts on worse for the first ~100 iterations), on a random 512 of each 2048-sample PPO
-    minibatch: on the CPU a step on all of them costs several of PPO's own steps
-    (docs/results/notes.md, "Learned-dynamics speed"), and at equal steps the subset learned as
-    well (`oscar.experiments.studies.dynamics_subsampling`).
+    The task phase trains OSCAR's residual and encoder with per-joint normalized losses
+    (`DynamicsTrainConfig.normalize_joints`), on a random 512 of each 2048-sample PPO
+    minibatch (docs/results/notes.md, "Learned-dynamics speed";
+    `oscar.experiments.studies.dynamics_subsampling`).
 
     The pretraining phase, where the model is the product and the policy only provides motion,
     departs from the original's one step at 1e-4 per minibatch (`quick_pretrain_dynamics`, each
@@ -209,11 +316,17 @@ def quick_preset(**overrides: Any) -> TrainConfig:
     pretraining task, whose motion reaches the states of all three tasks
     (`oscar.tasks.pretrain`)."""
     if overrides.get("phase") == "pretrain":
-        defaults = {"dynamics": quick_pretrain_dynamics(), "distribution": "workspace",
-                    "iterations": QUICK_PRETRAIN_ITERATIONS}  # fmt: skip
+        defaults = {
+            "dynamics": quick_pretrain_dynamics(),
+            "distribution": "workspace",
+            "iterations": QUICK_PRETRAIN_ITERATIONS,
+        }
     else:
-        defaults = {"dynamics": DynamicsTrainConfig(normalize_joints=True,
-                                                    max_samples=QUICK_DYNAMICS_SAMPLES)}  # fmt: skip
+        defaults = {
+            "dynamics": DynamicsTrainConfig(
+                normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES
+            )
+        }
     return _override(TrainConfig(num_envs=256, iterations=60), {**defaults, **overrides})
 
 
@@ -224,8 +337,13 @@ QUICK_PRETRAIN_ITERATIONS = 100
 def quick_pretrain_dynamics() -> DynamicsTrainConfig:
     """The quick preset's pretraining learner: normalized losses, 4 steps per minibatch on 512
     samples each, lr 3e-3 decaying on a cosine to 3e-5 (`quick_preset`)."""
-    return DynamicsTrainConfig(lr=3e-3, normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES,
-                               steps_per_minibatch=4, lr_decay=True)  # fmt: skip
+    return DynamicsTrainConfig(
+        lr=3e-3,
+        normalize_joints=True,
+        max_samples=QUICK_DYNAMICS_SAMPLES,
+        steps_per_minibatch=4,
+        lr_decay=True,
+    )
 
 
 def paper_preset(**overrides: Any) -> TrainConfig:
