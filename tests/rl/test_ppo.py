@@ -145,8 +145,8 @@ def test_the_update_runs_on_its_own_thread_count_and_restores_the_callers():
     _, runner = filled_runner("osc")
     runner.alg.update_threads = 1
     seen = []
-    step = runner.alg.ppo_step
-    runner.alg.ppo_step = lambda batch: seen.append(torch.get_num_threads()) or step(batch)
+    step = runner.alg.optimizer.step  # PPO's, once per minibatch
+    runner.alg.optimizer.step = lambda: seen.append(torch.get_num_threads()) or step()
     previous = torch.get_num_threads()
     torch.set_num_threads(2)
     try:

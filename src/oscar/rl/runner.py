@@ -3,10 +3,10 @@
 `train(cfg)` builds a run (`build_run`: the env, and for oscar the dynamics model and learner
 its phase says, `oscar.rl.phases`), writes its directory (`oscar.rl.runs`) and runs rsl_rl's
 `OnPolicyRunner.learn` (rollout, returns, update, log, save: read it there) until the run's
-total iteration count is done. `OscarRunner` gives the learner to the algorithm explicitly
-(`OscarPPO.attach_dynamics_learner`) and logs through `RecordingLogger`, which keeps one record
-per iteration (steps, losses, reward, episode metrics, the dynamics model's errors against
-MuJoCo) and writes them to `metrics.json`.
+total iteration count is done. `OscarRunner` hands the learner to rsl_rl's construction of the
+algorithm (`OscarPPO.construct_algorithm`) and keeps one record per iteration (steps, losses,
+reward, episode metrics, the dynamics model's errors against MuJoCo), written to
+`metrics.json`, from what rsl_rl's logger sees (`oscar.rl.rsl_rl_compat.RecordingLogger`).
 
 On the terminal a run prints one line per iteration (`oscar.rl.progress`) and its summary at the
 end; what rsl_rl prints (the observation sets and model dumps as the runner is built, the
@@ -39,14 +39,13 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
-from rsl_rl.utils.logger import Logger
+from rsl_rl.utils import resolve_callable
 
 from oscar.dynamics.learner import DynamicsLearner, relative_frobenius
 from oscar.dynamics.model import DynamicsModel
@@ -55,9 +54,16 @@ from oscar.files import atomic_write, check_dir_path, write_json
 from oscar.rl.config import TrainConfig, config_to_dict, to_rsl_rl_dict
 from oscar.rl.loggers import check_logger
 from oscar.rl.phases import build_dynamics, get_phase
-from oscar.rl.ppo import OscarPPO
+from oscar.rl.ppo import LEARNER_KEY, OscarPPO
 from oscar.rl.progress import print_progress, rsl_rl_block
 from oscar.rl.recipes import check_ppo
+from oscar.rl.rsl_rl_compat import (
+    Iteration,
+    StopLearning,
+    check_version,
+    install_logger,
+    set_iterations_done,
+)
 from oscar.rl.runs import (
     CONFIG_FILE,
     METRICS_FILE,
@@ -80,95 +86,7 @@ from oscar.sim.registry import backend_device
 from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config, task_metrics
 
 
-# -- logging --------------------------------------------------------------------------------------
-class RecordingLogger(Logger):
-    """rsl_rl's logger that also keeps one record per iteration (`records`) and writes them
-    all to `<log_dir>/metrics.json` after each iteration, before rsl_rl's own logging; on the
-    terminal one line per iteration (`oscar.rl.progress`; rsl_rl's block under --verbose)."""
-
-    def __init__(self, *args: Any, extra: Callable[[], dict[str, float]] | None = None, **kw: Any):
-        """rsl_rl's `Logger` arguments; `extra()` adds its entries to every record."""
-        super().__init__(*args, **kw)
-        self.records: list[dict[str, Any]] = []
-        """One dict per iteration, also those before a resume (`OscarRunner.load`)."""
-        self.extra = extra
-        self.after_log: Callable[[int], None] | None = None
-        """Called with the iteration after it is logged (`OscarRunner`: stop on Ctrl-C)."""
-
-    def state_dict(self) -> dict[str, Any]:
-        """What the records of the iterations to come depend on: the returns and lengths of
-        the last episodes, the running episodes' sums, the step and time totals."""
-        return {
-            "rewbuffer": list(self.rewbuffer),
-            "lenbuffer": list(self.lenbuffer),
-            "cur_reward_sum": self.cur_reward_sum.clone(),
-            "cur_episode_length": self.cur_episode_length.clone(),
-            "tot_timesteps": self.tot_timesteps,
-            "tot_time": self.tot_time,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a `state_dict` (of a logger of as many envs)."""
-        for name in ("rewbuffer", "lenbuffer"):
-            buffer = getattr(self, name)
-            buffer.clear()
-            buffer.extend(state[name])
-        self.cur_reward_sum.copy_(state["cur_reward_sum"])
-        self.cur_episode_length.copy_(state["cur_episode_length"])
-        self.tot_timesteps, self.tot_time = state["tot_timesteps"], state["tot_time"]
-
-    def init_logging_writer(self) -> None:
-        """rsl_rl's: build the writer and store the git state (`git/<repo>.diff`), its banner
-        on the terminal only under --verbose."""
-        with rsl_rl_block():
-            super().init_logging_writer()
-
-    def flush(self) -> None:
-        """Write the TensorBoard events logged so far to the disk."""
-        if self.writer is not None and hasattr(self.writer, "flush"):
-            self.writer.flush()
-
-    def log(self, *, it: int, collect_time: float, learn_time: float, loss_dict: dict,
-            learning_rate: float, **rest: Any) -> None:  # fmt: skip
-        """Record iteration `it`, then log it as rsl_rl does (which clears the episode
-        buffers the record reads)."""
-        samples = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
-        record: dict[str, Any] = {
-            "iteration": it,
-            "env_steps": (it + 1) * samples,
-            "collect_s": collect_time,
-            "learn_s": learn_time,
-            "steps_per_s": samples / max(collect_time + learn_time, 1e-9),
-            "learning_rate": learning_rate,
-        }
-        record.update({f"loss/{k}": v for k, v in loss_dict.items()})
-        if self.rewbuffer:
-            record["mean_return"] = sum(self.rewbuffer) / len(self.rewbuffer)
-        for key in dict.fromkeys(k for info in self.ep_extras for k in info):
-            values = [torch.as_tensor(info[key]).reshape(-1).float()
-                      for info in self.ep_extras if key in info]  # fmt: skip
-            if values:
-                record[key] = torch.cat(values).mean().item()
-        if self.extra is not None:
-            record.update(self.extra())
-        self.records.append(record)
-        if self.log_dir is not None:
-            write_json(Path(self.log_dir) / METRICS_FILE, self.records)
-        with rsl_rl_block():  # its 30 lines on the terminal only under --verbose
-            super().log(it=it, collect_time=collect_time, learn_time=learn_time,
-                        loss_dict=loss_dict, learning_rate=learning_rate, **rest)  # fmt: skip
-        if self.writer is not None:  # where rsl_rl prints its block: the run's line instead
-            print_progress(record, self.records, rest.get("start_it", 0),
-                           rest.get("total_it", it + 1), Path(self.log_dir).name)  # fmt: skip
-        if self.after_log is not None:
-            self.after_log(it)
-
-
 # -- the runner -----------------------------------------------------------------------------------
-class _Stop(Exception):
-    """Leaves rsl_rl's `learn` after a checkpoint saved on Ctrl-C (`OscarRunner.learn_until`)."""
-
-
 class OscarRunner(OnPolicyRunner):
     """rsl_rl's runner with the dynamics learner given to the algorithm, atomic checkpoints
     that also hold the env and RNG states, total iteration counts, and per-iteration records."""
@@ -188,38 +106,26 @@ class OscarRunner(OnPolicyRunner):
         log_dir: the run directory (None: no files written).
         device: torch device of the learning.
         dynamics_learner: the learner of the dynamics model the env's controller reads, trained
-          one step per PPO minibatch (None: plain PPO).
+          one step per PPO minibatch (None: plain PPO); `OscarPPO.construct_algorithm` takes it
+          from the runner config.
         """
+        check_version()
+        if dynamics_learner is not None:
+            algorithm = resolve_callable(train_cfg["algorithm"]["class_name"])
+            if not (isinstance(algorithm, type) and issubclass(algorithm, OscarPPO)):
+                raise RunError(f"a dynamics learner needs the algorithm OscarPPO, not "
+                               f"{getattr(algorithm, '__name__', algorithm)}")  # fmt: skip
+            train_cfg = {**train_cfg, LEARNER_KEY: dynamics_learner}
         with rsl_rl_block():  # its observation sets and model dumps only under --verbose
             super().__init__(env, train_cfg, log_dir, device)
-        if dynamics_learner is not None:
-            if not isinstance(self.alg, OscarPPO):
-                raise RunError(f"a dynamics learner needs the algorithm OscarPPO, not "
-                               f"{type(self.alg).__name__}")  # fmt: skip
-            self.alg.attach_dynamics_learner(dynamics_learner, env.cfg.history_length)
         self.dynamics_learner = dynamics_learner
-        # rsl_rl's logger, built with the same arguments as OnPolicyRunner builds it
-        self.logger = RecordingLogger(
-            log_dir=log_dir,
-            cfg=self.cfg,
-            env_cfg=self.env.cfg,
-            num_envs=self.env.num_envs,
-            is_distributed=self.is_distributed,
-            gpu_world_size=self.gpu_world_size,
-            gpu_global_rank=self.gpu_global_rank,
-            device=self.device,
-            extra=self._model_errors,
-        )
+        self.records: list[dict[str, Any]] = []
+        """One record per iteration (`_record`), also those before a resume (`load_state`)."""
+        install_logger(self, self._record)  # the iterations' records (oscar.rl.rsl_rl_compat)
         self.iterations_done = 0
         """Completed iterations, also across resumes."""
         self.stop_requested = False
         """Set by the first Ctrl-C in `learn_until`: save and stop after this iteration."""
-        self.logger.after_log = self._stop_if_requested
-
-    @property
-    def records(self) -> list[dict[str, Any]]:
-        """The per-iteration records (`RecordingLogger.records`)."""
-        return self.logger.records
 
     def save(self, path: str, infos: dict | None = None) -> None:
         """Write a checkpoint of everything a continuation needs (atomically), after the
@@ -260,9 +166,9 @@ class OscarRunner(OnPolicyRunner):
                 self.logger.load_state_dict(loaded["logger"])
         if load_iteration:
             self.iterations_done = int(loaded.get("iterations_done", loaded["iter"] + 1))
-            self.current_learning_iteration = self.iterations_done
+            set_iterations_done(self, self.iterations_done)
             if self.logger.log_dir is not None:
-                self.logger.records = read_records(self.logger.log_dir, self.iterations_done)
+                self.records = read_records(self.logger.log_dir, self.iterations_done)
         return loaded.get("infos") or {}
 
     def learn_until(self, total_iterations: int) -> bool:
@@ -285,7 +191,7 @@ class OscarRunner(OnPolicyRunner):
         previous = signal.signal(signal.SIGINT, self._on_sigint) if main else None
         try:
             self.learn(remaining, init_at_random_ep_len=self.iterations_done == 0)
-        except _Stop:
+        except StopLearning:
             self.iterations_done = self.current_learning_iteration + 1
             return False
         finally:
@@ -303,11 +209,35 @@ class OscarRunner(OnPolicyRunner):
         print("\noscar: stopping after this iteration, once its checkpoint is saved (Ctrl-C "
               "again to stop at once)", file=sys.stderr, flush=True)  # fmt: skip
 
-    def _stop_if_requested(self, it: int) -> None:
-        """After iteration `it` is logged: on a stop request, save it and leave `learn`."""
-        if self.stop_requested and self.logger.log_dir is not None:
-            self.save(str(Path(self.logger.log_dir) / f"model_{it}.pt"))
-            raise _Stop
+    def _record(self, logged: Iteration) -> None:
+        """After rsl_rl logged an iteration: its record (`records`, all of them written to
+        `<log_dir>/metrics.json`), its line on the terminal, and on a stop request its
+        checkpoint and the end of `learn` (`StopLearning`)."""
+        it = logged.it
+        samples = self.cfg["num_steps_per_env"] * self.env.num_envs * self.gpu_world_size
+        record: dict[str, Any] = {
+            "iteration": it,
+            "env_steps": (it + 1) * samples,
+            "collect_s": logged.collect_s,
+            "learn_s": logged.learn_s,
+            "steps_per_s": samples / max(logged.collect_s + logged.learn_s, 1e-9),
+            "learning_rate": logged.learning_rate,
+        }
+        record.update({f"loss/{k}": v for k, v in logged.losses.items()})
+        if logged.mean_return is not None:
+            record["mean_return"] = logged.mean_return
+        record.update(logged.episode)
+        record.update(self._model_errors())
+        self.records.append(record)
+        log_dir = self.logger.log_dir
+        if log_dir is not None:
+            write_json(Path(log_dir) / METRICS_FILE, self.records)
+        if self.logger.writer is not None:  # where rsl_rl prints its block: the run's line instead
+            print_progress(record, self.records, logged.start_it, logged.total_it,
+                           Path(log_dir).name)  # fmt: skip
+        if self.stop_requested and log_dir is not None:
+            self.save(str(Path(log_dir) / f"model_{it}.pt"))
+            raise StopLearning
 
     @torch.no_grad()
     def _model_errors(self) -> dict[str, float]:
@@ -369,8 +299,10 @@ def build_run(
 
 
 def check_config(cfg: TrainConfig) -> None:
-    """A UserError for a size no run can have, a logger it cannot use, or a PPO setting out of
-    its range (`oscar.rl.recipes.check_ppo`), checked before anything is built or written."""
+    """A UserError for a size no run can have, a logger it cannot use, a PPO setting out of its
+    range (`oscar.rl.recipes.check_ppo`) or an rsl-rl-lib release oscar does not run on,
+    checked before anything is built or written."""
+    check_version()
     check_logger(cfg.logger)
     for name, value, least in (("num_envs", cfg.num_envs, 1), ("iterations", cfg.iterations, 1),
                                ("seed", cfg.seed, 0), ("torch_threads", cfg.torch_threads, 0)):  # fmt: skip
@@ -582,7 +514,6 @@ def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, A
 
 __all__ = [
     "OscarRunner",
-    "RecordingLogger",
     "RunSetup",
     "build_run",
     "check_config",
