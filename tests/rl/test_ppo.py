@@ -16,7 +16,9 @@ from oscar.dynamics.model import DynamicsModel, model_variant
 from oscar.dynamics.sample import DynamicsSample
 from oscar.rl.config import PPOConfig, TrainConfig, to_rsl_rl_dict
 from oscar.rl.ppo import DYNAMICS_GROUP
+from oscar.rl.rsl_rl_compat import loss_dict
 from oscar.rl.runner import OscarRunner, build_run
+from oscar.rl.runs import RunError
 from oscar.tasks import EnvConfig, make_env, task_config
 
 TINY = PPOConfig(num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=2)
@@ -55,10 +57,27 @@ def test_without_a_learner_the_update_is_rsl_rls_ppo():
     ours = runner.alg.update()
     torch.set_rng_state(rng)  # the same minibatch order and action samples
     theirs = PPO.update(twin)
-    assert list(ours.items()) == list(theirs.items())
+    assert ours == theirs
     assert states_equal(runner.alg.actor.state_dict(), twin.actor.state_dict())
     assert states_equal(runner.alg.critic.state_dict(), twin.critic.state_dict())
     assert runner.alg.learning_rate == twin.learning_rate
+
+
+def test_the_storage_keeps_the_groups_the_update_reads():
+    """The actor's and the critic's, and the dynamics samples only for a learner."""
+    _, osc = filled_runner("osc")
+    assert set(osc.alg.storage.observations.keys()) == {"policy", "critic"}
+    assert DYNAMICS_GROUP in osc.env.get_observations().keys()  # the env has it either way
+    _, oscar = filled_runner("oscar")
+    assert set(oscar.alg.storage.observations.keys()) == {"policy", "critic", DYNAMICS_GROUP}
+
+
+def test_a_learner_needs_oscar_ppo():
+    cfg = config("oscar")
+    setup = build_run(cfg)
+    train_cfg = to_rsl_rl_dict(cfg, algorithm="PPO")
+    with pytest.raises(RunError, match="needs the algorithm OscarPPO, not PPO"):
+        OscarRunner(setup.env, train_cfg, None, dynamics_learner=setup.learner)
 
 
 def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
@@ -69,7 +88,7 @@ def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
     twin.load_state_dict(copy.deepcopy(learner.state_dict()))
     before = copy.deepcopy(learner.model.state_dict())
     rng = torch.get_rng_state()
-    losses = runner.alg.update()
+    losses = loss_dict(runner.alg.update())
     steps = TINY.num_learning_epochs * TINY.num_mini_batches
     assert learner.updates == steps and {"dynamics_loss", "dynamics_valid"} <= set(losses)
     # replay: rsl_rl draws the minibatch order once, from the global generator, at its start
@@ -94,7 +113,7 @@ def test_the_dynamics_thread_gives_the_sequential_update_bit_for_bit():
     ours = runner.alg.update()
     torch.set_rng_state(rng)
     theirs = threaded.update()
-    assert ours == theirs and "dynamics_loss" in ours
+    assert ours == theirs and "dynamics_loss" in loss_dict(ours)
     assert states_equal(runner.alg.actor.state_dict(), threaded.actor.state_dict())
     assert states_equal(runner.alg.critic.state_dict(), threaded.critic.state_dict())
     a, b = runner.alg.dynamics_learner, threaded.dynamics_learner

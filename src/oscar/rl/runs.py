@@ -326,9 +326,9 @@ def versions() -> dict[str, Any]:
     """Python, package versions and the git state of the source tree."""
     import mujoco
     import numpy
-    import rsl_rl
 
     import oscar
+    from oscar.rl.rsl_rl_compat import installed_version
 
     out: dict[str, Any] = {
         "python": platform.python_version(),
@@ -337,7 +337,7 @@ def versions() -> dict[str, Any]:
         "torch": torch.__version__,
         "mujoco": mujoco.__version__,
         "numpy": numpy.__version__,
-        "rsl_rl": getattr(rsl_rl, "__version__", "5.5.1"),
+        "rsl_rl": installed_version(),
         "time": datetime.datetime.now().isoformat(timespec="seconds"),
     }
     src = Path(__file__).resolve().parent
