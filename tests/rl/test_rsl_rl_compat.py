@@ -32,9 +32,14 @@ def test_the_version_check_names_the_range_pyproject_requires():
 
 
 def runner_with_a_writer(tmp_path):
-    cfg = TrainConfig(task="trace", controller="osc", num_envs=4, seed=0, logger="none",
-                      ppo=PPOConfig(num_steps_per_env=STEPS, num_mini_batches=2,
-                                    num_learning_epochs=1))  # fmt: skip
+    cfg = TrainConfig(
+        task="trace",
+        controller="osc",
+        num_envs=4,
+        seed=0,
+        logger="none",
+        ppo=PPOConfig(num_steps_per_env=STEPS, num_mini_batches=2, num_learning_epochs=1),
+    )
     torch.manual_seed(cfg.seed)
     return build_run(cfg).runner(cfg, log_dir=str(tmp_path))
 
@@ -79,9 +84,10 @@ def test_records_hold_the_returns_of_the_episodes_the_env_ended(tmp_path):
     again = twin.logger.state_dict()
     assert again.keys() == state.keys()
     for key, value in state.items():
-        same = torch.equal(again[key], value) if isinstance(value, torch.Tensor) else \
-            again[key] == value  # fmt: skip
-        assert same, key
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(again[key], value), key
+        else:
+            assert again[key] == value, key
     rsl_rl_compat.set_iterations_done(twin, 2)
     twin.learn(1)
     assert [r["iteration"] for r in twin.records] == [2]

@@ -148,10 +148,17 @@ class MinibatchStorage(RolloutStorage):
         """The observation groups stored."""
         missing = [g for g in self.groups if g not in obs.keys()]
         if missing:
-            raise ValueError(f"the observations have no groups {missing}; they have "
-                             f"{list(obs.keys())}")  # fmt: skip
-        super().__init__(training_type, num_envs, num_transitions_per_env,
-                         obs.select(*self.groups), actions_shape, device)  # fmt: skip
+            raise ValueError(
+                f"the observations have no groups {missing}; they have {list(obs.keys())}"
+            )
+        super().__init__(
+            training_type,
+            num_envs,
+            num_transitions_per_env,
+            obs.select(*self.groups),
+            actions_shape,
+            device,
+        )
         self.steps: DynamicsSteps | None = None
         """The dynamics steps the minibatches go to (`OscarPPO.update` sets it), or None."""
 
@@ -159,9 +166,15 @@ class MinibatchStorage(RolloutStorage):
     def like(cls, storage: RolloutStorage, groups: Sequence[str]) -> MinibatchStorage:
         """An empty storage of `storage`'s layout (training type, sizes, device, observation
         shapes and dtypes), holding `groups`."""
-        return cls(storage.training_type, storage.num_envs, storage.num_transitions_per_env,
-                   storage.observations[0], storage.actions_shape, storage.device,
-                   groups)  # fmt: skip
+        return cls(
+            storage.training_type,
+            storage.num_envs,
+            storage.num_transitions_per_env,
+            storage.observations[0],
+            storage.actions_shape,
+            storage.device,
+            groups,
+        )
 
     def add_transition(self, transition: RolloutStorage.Transition) -> None:
         """rsl_rl's, storing the groups kept."""
@@ -185,8 +198,13 @@ class MinibatchStorage(RolloutStorage):
 class OscarPPO(PPO):
     """rsl_rl PPO that also trains a dynamics model on every minibatch (module docstring)."""
 
-    def __init__(self, *args: Any, update_threads: int | None = None,
-                 dynamics_thread: bool = False, **kwargs: Any):  # fmt: skip
+    def __init__(
+        self,
+        *args: Any,
+        update_threads: int | None = None,
+        dynamics_thread: bool = False,
+        **kwargs: Any,
+    ):
         """rsl_rl's `PPO` arguments (rsl_rl's `construct_algorithm` builds it from the runner
         config); without RND, symmetry augmentation or several GPUs. `update_threads`: torch
         threads of `update` (0: every CPU of this process; None: the caller's setting).
@@ -200,8 +218,10 @@ class OscarPPO(PPO):
         """Run the dynamics steps on a second Python thread, concurrently with PPO's steps (the
         module docstring); the same results bit for bit."""
         if self.rnd is not None or self.symmetry is not None or self.is_multi_gpu:
-            raise ValueError("OscarPPO supports neither RND, symmetry augmentation nor several "
-                             "GPUs (rsl_rl's PPO does)")  # fmt: skip
+            raise ValueError(
+                "OscarPPO supports neither RND, symmetry augmentation nor several "
+                "GPUs (rsl_rl's PPO does)"
+            )
         self.dynamics_learner: DynamicsLearner | None = None
         """The learner of the dynamics step (given by `construct_algorithm`), or None."""
         self.history_length: int | None = None
@@ -220,8 +240,10 @@ class OscarPPO(PPO):
         learner = cfg.pop(LEARNER_KEY, None)
         alg = PPO.construct_algorithm(obs, env, cfg, device)
         if not isinstance(alg, OscarPPO):
-            raise ValueError(f"OscarPPO.construct_algorithm builds OscarPPO (or a subclass), "
-                             f"not {type(alg).__name__}: set the algorithm's class_name")  # fmt: skip
+            raise ValueError(
+                f"OscarPPO.construct_algorithm builds OscarPPO (or a subclass), "
+                f"not {type(alg).__name__}: set the algorithm's class_name"
+            )
         groups = [*alg.actor.obs_groups, *alg.critic.obs_groups]
         if learner is not None:
             alg._check_learner(learner, env.cfg.history_length)
@@ -267,8 +289,10 @@ class OscarPPO(PPO):
             yield None
             return
         if not isinstance(self.storage, MinibatchStorage):
-            raise RuntimeError("a dynamics learner needs OscarPPO's MinibatchStorage "
-                               "(OscarPPO.construct_algorithm)")  # fmt: skip
+            raise RuntimeError(
+                "a dynamics learner needs OscarPPO's MinibatchStorage "
+                "(OscarPPO.construct_algorithm)"
+            )
         with DynamicsSteps(self.dynamics_step, self.dynamics_thread) as steps:
             self.storage.steps = steps
             try:

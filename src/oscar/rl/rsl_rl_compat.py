@@ -71,8 +71,10 @@ def check_version(version: str | None = None) -> None:
     """A UserError unless `version` (None: the installed rsl-rl-lib's) is in `SUPPORTED`."""
     version = installed_version() if version is None else version
     if not _LOWEST <= _release(version) < _BELOW:
-        raise UserError(f"rsl-rl-lib {version} is installed; oscar runs on rsl-rl-lib{SUPPORTED}: "
-                        f"pip install 'rsl-rl-lib{SUPPORTED}'")  # fmt: skip
+        raise UserError(
+            f"rsl-rl-lib {version} is installed; oscar runs on rsl-rl-lib{SUPPORTED}: "
+            f"pip install 'rsl-rl-lib{SUPPORTED}'"
+        )
 
 
 def _since_6() -> bool:
@@ -142,14 +144,23 @@ class RecordingLogger(Logger):
         with rsl_rl_block():  # its block on the terminal only under --verbose
             super().log(**kwargs)
         returns = self._buffers()[0]
-        lr = kwargs["learning_rate"] if "learning_rate" in kwargs else \
-            kwargs["stats_dict"]["Optimizer/learning_rate"]  # fmt: skip
-        self.on_iteration(Iteration(
-            it=kwargs["it"], start_it=kwargs["start_it"], total_it=kwargs["total_it"],
-            collect_s=kwargs["collect_time"], learn_s=kwargs["learn_time"],
-            losses=kwargs["loss_dict"], learning_rate=lr, episode=episode,
-            mean_return=sum(returns) / len(returns) if returns else None,
-        ))  # fmt: skip
+        if "learning_rate" in kwargs:  # 5.5
+            lr = kwargs["learning_rate"]
+        else:  # 6.1
+            lr = kwargs["stats_dict"]["Optimizer/learning_rate"]
+        self.on_iteration(
+            Iteration(
+                it=kwargs["it"],
+                start_it=kwargs["start_it"],
+                total_it=kwargs["total_it"],
+                collect_s=kwargs["collect_time"],
+                learn_s=kwargs["learn_time"],
+                losses=kwargs["loss_dict"],
+                learning_rate=lr,
+                episode=episode,
+                mean_return=sum(returns) / len(returns) if returns else None,
+            )
+        )
 
     def flush(self) -> None:
         """Write the events logged so far to the disk."""
@@ -195,8 +206,11 @@ class RecordingLogger(Logger):
     def _episode_means(self) -> dict[str, float]:
         means: dict[str, float] = {}
         for key in dict.fromkeys(k for info in self.ep_extras for k in info):
-            values = [torch.as_tensor(info[key]).reshape(-1).float()
-                      for info in self.ep_extras if key in info]  # fmt: skip
+            values = [
+                torch.as_tensor(info[key]).reshape(-1).float()
+                for info in self.ep_extras
+                if key in info
+            ]
             if values:
                 means[key] = torch.cat(values).mean().item()
         return means

@@ -113,8 +113,8 @@ class OscarRunner(OnPolicyRunner):
         if dynamics_learner is not None:
             algorithm = resolve_callable(train_cfg["algorithm"]["class_name"])
             if not (isinstance(algorithm, type) and issubclass(algorithm, OscarPPO)):
-                raise RunError(f"a dynamics learner needs the algorithm OscarPPO, not "
-                               f"{getattr(algorithm, '__name__', algorithm)}")  # fmt: skip
+                name = getattr(algorithm, "__name__", algorithm)
+                raise RunError(f"a dynamics learner needs the algorithm OscarPPO, not {name}")
             train_cfg = {**train_cfg, LEARNER_KEY: dynamics_learner}
         with rsl_rl_block():  # its observation sets and model dumps only under --verbose
             super().__init__(env, train_cfg, log_dir, device)
@@ -233,8 +233,8 @@ class OscarRunner(OnPolicyRunner):
         if log_dir is not None:
             write_json(Path(log_dir) / METRICS_FILE, self.records)
         if self.logger.writer is not None:  # where rsl_rl prints its block: the run's line instead
-            print_progress(record, self.records, logged.start_it, logged.total_it,
-                           Path(log_dir).name)  # fmt: skip
+            name = Path(log_dir).name
+            print_progress(record, self.records, logged.start_it, logged.total_it, name)
         if self.stop_requested and log_dir is not None:
             self.save(str(Path(log_dir) / f"model_{it}.pt"))
             raise StopLearning
