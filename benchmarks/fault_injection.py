@@ -65,17 +65,25 @@ HOOK = textwrap.dedent("""
     def hold():
         open(os.environ["MARK"], "w").close()
         time.sleep(3600)
-    if kind in ("collection", "torn", "update"):
+    if kind in ("collection", "torn"):
         from oscar.rl.ppo import OscarPPO
-        name = "ppo_step" if kind == "update" else "process_env_step"
-        per = {steps} if name == "process_env_step" else {updates}
-        target, calls, inner = int(a) * per + int(b), [0], getattr(OscarPPO, name)
+        target, calls, inner = int(a) * {steps} + int(b), [0], OscarPPO.process_env_step
         def counted(self, *args, **kwargs):
             if calls[0] == target:
                 hold()
             calls[0] += 1
             return inner(self, *args, **kwargs)
-        setattr(OscarPPO, name, counted)
+        OscarPPO.process_env_step = counted
+    elif kind == "update":  # before PPO's step on minibatch b of iteration a
+        from oscar.rl.ppo import MinibatchStorage
+        target, calls, inner = int(a) * {updates} + int(b), [0], MinibatchStorage.mini_batch_generator
+        def counted(self, *args, **kwargs):
+            for batch in inner(self, *args, **kwargs):
+                if calls[0] == target:
+                    hold()
+                calls[0] += 1
+                yield batch
+        MinibatchStorage.mini_batch_generator = counted
     elif kind == "checkpoint":
         import torch
         save = torch.save
