@@ -13,7 +13,7 @@ iteration's line, and the session's first and last (`oscar quick` prints every 1
 What rsl_rl prints (its observation sets and model dumps as a runner is built, its git-diff
 banner as learning starts, its 30-line block per iteration) reaches the terminal only under
 `--verbose` (`set_verbose`), in place of the line; TensorBoard and `metrics.json` get
-everything either way (`oscar.rl.runner.RecordingLogger`). rsl_rl has no option for these
+everything either way (`oscar.rl.rsl_rl_compat.RecordingLogger`). rsl_rl has no option for these
 prints, so `rsl_rl_block` redirects stdout around the calls that make them.
 
 Both settings are the process's terminal, not a run's: the `oscar` command sets them from its
@@ -98,7 +98,7 @@ def eta_seconds(records: Sequence[dict[str, Any]], start: int, total: int) -> fl
 def progress_line(
     record: dict[str, Any], total: int, eta_s: float | None = None, name: str | None = None
 ) -> str:
-    """The line of one iteration's record (`RecordingLogger`'s: "iteration" from 0,
+    """The line of one iteration's record (one of `OscarRunner.records`: "iteration" from 0,
     "env_steps", "steps_per_s", optional "mean_return", task metrics and "model/H_rel_err")."""
     fields = [name] if name else []
     width = len(str(total))
