@@ -24,9 +24,9 @@ def test_the_version_check_names_the_range_pyproject_requires():
     (pin,) = [d for d in deps if re.match(r"rsl-rl-lib\b", d)]
     assert pin == f"rsl-rl-lib{rsl_rl_compat.SUPPORTED}"
     rsl_rl_compat.check_version()  # the installed release is in the range
-    for inside in ("5.5.0", "5.5.2", "6.1.0", "6.1.9"):
+    for inside in ("5.5.1", "5.5.2", "6.1.0", "6.1.9"):
         rsl_rl_compat.check_version(inside)
-    for outside in ("5.4.2", "6.2.0", "7.0.0", "4.0.1"):
+    for outside in ("5.5.0", "5.4.2", "6.2.0", "7.0.0", "4.0.1"):
         with pytest.raises(UserError, match=re.escape(f"rsl-rl-lib{rsl_rl_compat.SUPPORTED}")):
             rsl_rl_compat.check_version(outside)
 

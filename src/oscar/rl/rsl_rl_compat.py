@@ -44,12 +44,13 @@ from rsl_rl.utils.logger import Logger
 from oscar.errors import UserError
 from oscar.rl.progress import rsl_rl_block
 
-SUPPORTED = ">=5.5.0,<6.2"
+SUPPORTED = ">=5.5.1,<6.2"
 """The rsl-rl-lib releases OSCAR runs on (pyproject.toml's requirement): those its tests pass on,
-5.5.0 to 6.1.0. 5.4 and older update the observation normalizers at every env step, not once
-per update: another algorithm."""
+5.5.1 to 6.1.0. 5.5.0's W&B writer passes wandb a setting that wandb 0.31 refuses; 5.4 and
+older update the observation normalizers at every env step, not once per update (another
+algorithm)."""
 
-_LOWEST, _BELOW = (5, 5, 0), (6, 2)
+_LOWEST, _BELOW = (5, 5, 1), (6, 2)
 """`SUPPORTED` as release tuples: the lowest supported, the first one above."""
 
 _REWARD = "Training/mean_reward"

@@ -199,16 +199,20 @@ def truncate_events(run_dir: str | os.PathLike, iterations: int) -> None:
 
 def event_scalars(run_dir: str | os.PathLike) -> list[tuple[str, int, float]]:
     """The run's TensorBoard scalars on the iteration axis as sorted (tag, step, value), without
-    the timings ("Perf/…", "…/time"); duplicates are kept, so a resume that logged an
-    iteration twice shows."""
+    the timings (rsl_rl 5.5's "Perf/…", 6.1's "Performance/…", "…/time"); duplicates are kept,
+    so a resume that logged an iteration twice shows."""
     from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    from tensorboard.util.tensor_util import make_ndarray
 
     out = []
     for path in sorted(Path(run_dir).glob(EVENTS_GLOB)):
-        for event in EventFileLoader(str(path)).Load():
+        for event in EventFileLoader(str(path)).Load():  # scalars as tensors, not simple_value
             for v in event.summary.value:
-                if not v.tag.startswith("Perf/") and not v.tag.endswith("/time"):
-                    out.append((v.tag, event.step, v.simple_value))
+                if not v.tag.startswith(("Perf/", "Performance/")) and not v.tag.endswith("/time"):
+                    value = (
+                        float(make_ndarray(v.tensor)) if v.HasField("tensor") else v.simple_value
+                    )
+                    out.append((v.tag, event.step, value))
     return sorted(out)
 
 
