@@ -1,7 +1,8 @@
-"""OscarPPO's update loop: without a learner it is rsl_rl's PPO, bit for bit; with one, the
-dynamics step runs once per minibatch, on exactly that minibatch's samples; what it cannot do
-(a recurrent policy with a learner, a window length the model does not read) it refuses when
-the runner is built."""
+"""OscarPPO's update: without a learner it is rsl_rl's PPO on rsl_rl's own storage, bit for
+bit; its storage keeps only the groups the update reads; with a learner, the dynamics step runs
+once per minibatch, on exactly that minibatch's samples, threaded or not; what it cannot do (a
+recurrent policy with a learner, a window length the model does not read, a learner without
+OscarPPO) it refuses when the runner is built."""
 
 import copy
 import dataclasses
@@ -9,6 +10,7 @@ import dataclasses
 import pytest
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.storage import RolloutStorage
 
 from oscar.dynamics.extrinsics import ExtrinsicsConfig
 from oscar.dynamics.learner import DynamicsLearner
@@ -28,13 +30,19 @@ def config(controller: str) -> TrainConfig:
     return TrainConfig(task="trace", controller=controller, num_envs=4, ppo=TINY, seed=0)
 
 
-def filled_runner(controller: str):
+def filled_runner(controller: str, rsl_rl_ppo: bool = False):
     """A run's setup and runner whose storage holds one rollout and its returns, as
-    `OnPolicyRunner.learn` leaves it before `update`."""
+    `OnPolicyRunner.learn` leaves it before `update`; with `rsl_rl_ppo`, of rsl_rl's own PPO
+    (its own storage, of every observation group)."""
     cfg = config(controller)
     torch.manual_seed(cfg.seed)
     setup = build_run(cfg)
-    runner = setup.runner(cfg, log_dir=None)
+    if rsl_rl_ppo:
+        train_cfg = to_rsl_rl_dict(cfg, algorithm="PPO")
+        del train_cfg["algorithm"]["dynamics_thread"]  # OscarPPO's own argument
+        runner = OscarRunner(setup.env, train_cfg, None)
+    else:
+        runner = setup.runner(cfg, log_dir=None)
     alg, env = runner.alg, runner.env
     obs = env.get_observations()
     alg.train_mode()
@@ -52,11 +60,14 @@ def states_equal(a: dict, b: dict) -> bool:
 
 def test_without_a_learner_the_update_is_rsl_rls_ppo():
     _, runner = filled_runner("osc")
-    twin = copy.deepcopy(runner.alg)
+    _, twin_runner = filled_runner("osc", rsl_rl_ppo=True)  # the same seed: the same rollout
+    twin = twin_runner.alg
+    assert type(twin) is PPO and type(twin.storage) is RolloutStorage
+    assert DYNAMICS_GROUP in twin.storage.observations.keys()
     rng = torch.get_rng_state()
     ours = runner.alg.update()
     torch.set_rng_state(rng)  # the same minibatch order and action samples
-    theirs = PPO.update(twin)
+    theirs = twin.update()
     assert ours == theirs
     assert states_equal(runner.alg.actor.state_dict(), twin.actor.state_dict())
     assert states_equal(runner.alg.critic.state_dict(), twin.critic.state_dict())
