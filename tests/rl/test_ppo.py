@@ -1,7 +1,8 @@
-"""OscarPPO's update loop: without a learner it is rsl_rl's PPO, bit for bit; with one, the
-dynamics step runs once per minibatch, on exactly that minibatch's samples; what it cannot do
-(a recurrent policy with a learner, a window length the model does not read) it refuses when
-the runner is built."""
+"""OscarPPO's update: without a learner it is rsl_rl's PPO on rsl_rl's own storage, bit for
+bit; its storage keeps only the groups the update reads; with a learner, the dynamics step runs
+once per minibatch, on exactly that minibatch's samples, threaded or not; what it cannot do (a
+recurrent policy with a learner, a window length the model does not read, a learner without
+OscarPPO) it refuses when the runner is built."""
 
 import copy
 import dataclasses
@@ -9,6 +10,7 @@ import dataclasses
 import pytest
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.storage import RolloutStorage
 
 from oscar.dynamics.extrinsics import ExtrinsicsConfig
 from oscar.dynamics.learner import DynamicsLearner
@@ -16,7 +18,9 @@ from oscar.dynamics.model import DynamicsModel, model_variant
 from oscar.dynamics.sample import DynamicsSample
 from oscar.rl.config import PPOConfig, TrainConfig, to_rsl_rl_dict
 from oscar.rl.ppo import DYNAMICS_GROUP
+from oscar.rl.rsl_rl_compat import loss_dict
 from oscar.rl.runner import OscarRunner, build_run
+from oscar.rl.runs import RunError
 from oscar.tasks import EnvConfig, make_env, task_config
 
 TINY = PPOConfig(num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=2)
@@ -26,13 +30,19 @@ def config(controller: str) -> TrainConfig:
     return TrainConfig(task="trace", controller=controller, num_envs=4, ppo=TINY, seed=0)
 
 
-def filled_runner(controller: str):
+def filled_runner(controller: str, rsl_rl_ppo: bool = False):
     """A run's setup and runner whose storage holds one rollout and its returns, as
-    `OnPolicyRunner.learn` leaves it before `update`."""
+    `OnPolicyRunner.learn` leaves it before `update`; with `rsl_rl_ppo`, of rsl_rl's own PPO
+    (its own storage, of every observation group)."""
     cfg = config(controller)
     torch.manual_seed(cfg.seed)
     setup = build_run(cfg)
-    runner = setup.runner(cfg, log_dir=None)
+    if rsl_rl_ppo:
+        train_cfg = to_rsl_rl_dict(cfg, algorithm="PPO")
+        del train_cfg["algorithm"]["dynamics_thread"]  # OscarPPO's own argument
+        runner = OscarRunner(setup.env, train_cfg, None)
+    else:
+        runner = setup.runner(cfg, log_dir=None)
     alg, env = runner.alg, runner.env
     obs = env.get_observations()
     alg.train_mode()
@@ -50,15 +60,35 @@ def states_equal(a: dict, b: dict) -> bool:
 
 def test_without_a_learner_the_update_is_rsl_rls_ppo():
     _, runner = filled_runner("osc")
-    twin = copy.deepcopy(runner.alg)
+    _, twin_runner = filled_runner("osc", rsl_rl_ppo=True)  # the same seed: the same rollout
+    twin = twin_runner.alg
+    assert type(twin) is PPO and type(twin.storage) is RolloutStorage
+    assert DYNAMICS_GROUP in twin.storage.observations.keys()
     rng = torch.get_rng_state()
     ours = runner.alg.update()
     torch.set_rng_state(rng)  # the same minibatch order and action samples
-    theirs = PPO.update(twin)
-    assert list(ours.items()) == list(theirs.items())
+    theirs = twin.update()
+    assert ours == theirs
     assert states_equal(runner.alg.actor.state_dict(), twin.actor.state_dict())
     assert states_equal(runner.alg.critic.state_dict(), twin.critic.state_dict())
     assert runner.alg.learning_rate == twin.learning_rate
+
+
+def test_the_storage_keeps_the_groups_the_update_reads():
+    """The actor's and the critic's, and the dynamics samples only for a learner."""
+    _, osc = filled_runner("osc")
+    assert set(osc.alg.storage.observations.keys()) == {"policy", "critic"}
+    assert DYNAMICS_GROUP in osc.env.get_observations().keys()  # the env has it either way
+    _, oscar = filled_runner("oscar")
+    assert set(oscar.alg.storage.observations.keys()) == {"policy", "critic", DYNAMICS_GROUP}
+
+
+def test_a_learner_needs_oscar_ppo():
+    cfg = config("oscar")
+    setup = build_run(cfg)
+    train_cfg = to_rsl_rl_dict(cfg, algorithm="PPO")
+    with pytest.raises(RunError, match="needs the algorithm OscarPPO, not PPO"):
+        OscarRunner(setup.env, train_cfg, None, dynamics_learner=setup.learner)
 
 
 def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
@@ -69,7 +99,7 @@ def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
     twin.load_state_dict(copy.deepcopy(learner.state_dict()))
     before = copy.deepcopy(learner.model.state_dict())
     rng = torch.get_rng_state()
-    losses = runner.alg.update()
+    losses = loss_dict(runner.alg.update())
     steps = TINY.num_learning_epochs * TINY.num_mini_batches
     assert learner.updates == steps and {"dynamics_loss", "dynamics_valid"} <= set(losses)
     # replay: rsl_rl draws the minibatch order once, from the global generator, at its start
@@ -94,7 +124,7 @@ def test_the_dynamics_thread_gives_the_sequential_update_bit_for_bit():
     ours = runner.alg.update()
     torch.set_rng_state(rng)
     theirs = threaded.update()
-    assert ours == theirs and "dynamics_loss" in ours
+    assert ours == theirs and "dynamics_loss" in loss_dict(ours)
     assert states_equal(runner.alg.actor.state_dict(), threaded.actor.state_dict())
     assert states_equal(runner.alg.critic.state_dict(), threaded.critic.state_dict())
     a, b = runner.alg.dynamics_learner, threaded.dynamics_learner
@@ -145,8 +175,8 @@ def test_the_update_runs_on_its_own_thread_count_and_restores_the_callers():
     _, runner = filled_runner("osc")
     runner.alg.update_threads = 1
     seen = []
-    step = runner.alg.ppo_step
-    runner.alg.ppo_step = lambda batch: seen.append(torch.get_num_threads()) or step(batch)
+    step = runner.alg.optimizer.step  # PPO's, once per minibatch
+    runner.alg.optimizer.step = lambda: seen.append(torch.get_num_threads()) or step()
     previous = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
