@@ -154,6 +154,10 @@ class TrueDynamics:
                 "it can only serve the simulator's values at the current state"
             )
 
+    def condition(self, window: torch.Tensor | None) -> None:
+        """Start a policy step (`oscar.tasks.dynamics_source.StepDynamics`): nothing to do, the
+        simulator's values need no history."""
+
     def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
         self._check("q", q, self.source.q)
         return self.source.mass_matrix
@@ -236,6 +240,15 @@ class Controller(abc.ABC):
     """Whether `control` reads its dynamics from the `dynamics` argument (OSCAR's model, the
     nominal model, or the links' gravity of a "links" baseline) instead of the state's true
     model; the others ignore the argument."""
+
+    checkpoint_state: ClassVar[tuple[str, ...]] = (
+        "num_envs",
+        "command_low",
+        "command_high",
+        "_pending",
+    )
+    """The attributes a checkpoint holds (`oscar.tasks.checkpoint`): the command bounds and the
+    envs whose goals are pending; subclasses add their goals, gains and limits."""
 
     def __init__(
         self,

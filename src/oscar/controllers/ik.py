@@ -62,6 +62,12 @@ class IKController(Controller):
     output = "position"
     gravcomp = True
 
+    checkpoint_state = (
+        *Controller.checkpoint_state,
+        *("_lower", "_upper", "target", "goal_pos", "goal_quat"),
+    )
+    """The base's, the joint limits, the joint targets and the goal pose."""
+
     def __init__(
         self,
         config: IKConfig | None = None,

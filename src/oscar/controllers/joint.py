@@ -69,6 +69,9 @@ class JointPositionController(Controller):
     output = "position"
     gravcomp = True
 
+    checkpoint_state = (*Controller.checkpoint_state, "target")
+    """The base's and the joint targets."""
+
     def __init__(
         self,
         config: JointPositionConfig | None = None,
@@ -132,6 +135,9 @@ class JointVelocityController(Controller):
     name = "joint_velocity"
     output = "position"
     gravcomp = True
+
+    checkpoint_state = (*Controller.checkpoint_state, "_lower", "_upper", "target")
+    """The base's, the joint limits and the joint targets."""
 
     def __init__(
         self,
@@ -200,6 +206,9 @@ class JointTorqueController(Controller):
     name = "joint_torque"
     output = "torque"
     gravcomp = False
+
+    checkpoint_state = (*Controller.checkpoint_state, "_limit", "command_torque")
+    """The base's, the torque limits and the commanded torques."""
 
     def __init__(
         self,

@@ -235,6 +235,12 @@ class OSCController(Controller):
     output = "torque"
     gravcomp = False
 
+    checkpoint_state = (
+        *Controller.checkpoint_state,
+        *("_kp0", "_kd0", "_rest", "_kd_null", "_limit", "goal_pos", "goal_quat", "kp", "kd"),
+    )
+    """The base's, the default gains, posture and limits, and the goal and gains of the step."""
+
     def __init__(
         self,
         config: OSCConfig | None = None,

@@ -16,12 +16,25 @@ learner can mask the first samples after a reset (the original did not).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import ClassVar
 
 import torch
 
 
 class AccelerationEstimator:
     """EMA-filtered finite difference of qd, (N, n), with per-env reset."""
+
+    checkpoint_state: ClassVar[tuple[str, ...]] = (
+        "dt",
+        "alpha",
+        "num_envs",
+        "num_joints",
+        "_prev",
+        "_est",
+        "steps",
+    )
+    """The attributes a checkpoint holds (`oscar.tasks.checkpoint`): the previous velocity, the
+    estimate and the steps since each reset, and the settings."""
 
     def __init__(
         self,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -110,6 +111,17 @@ class HistoryBuffer:
     untouched. Storage is a doubled ring buffer, so `window` is a zero-copy view (clone it to
     keep it past the next push).
     """
+
+    checkpoint_state: ClassVar[tuple[str, ...]] = (
+        "tau_max",
+        "num_envs",
+        "length",
+        "num_joints",
+        "_buf",
+        "_head",
+    )
+    """The attributes a checkpoint holds (`oscar.tasks.checkpoint`): the window's ring buffer
+    and its head, and its sizes."""
 
     def __init__(
         self,

@@ -55,6 +55,10 @@ class NominalDynamics:
         self._mass = torch.zeros(num_envs, NUM_JOINTS, NUM_JOINTS, dtype=torch.float64)
         self._gravity = torch.zeros(num_envs, NUM_JOINTS, dtype=torch.float64)
 
+    def condition(self, window: torch.Tensor | None) -> None:
+        """Start a policy step (`oscar.tasks.dynamics_source.StepDynamics`): nothing to do, the
+        bare arm's model reads no history."""
+
     def _evaluate(self, q: torch.Tensor, qd: torch.Tensor | None) -> np.ndarray:
         """Set the bare arms to (q, qd) (qd = 0 if None) and compute up to velocities; returns
         the (N, 7) bias torques."""

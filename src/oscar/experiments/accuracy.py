@@ -55,15 +55,13 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
     if model is None:
         raise RunError(f"{run_dir} is a {cfg.controller} run: its controller reads no model")
     policy = inference_policy(setup, cfg, path)  # the clipped action mean
-    conditioned = hasattr(model, "condition")
     h_err, g_err, tau_hat, tau = [], [], [], []
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(steps):
             be = env.backend
             q = be.q.clone()
-            if conditioned:
-                model.condition(env.history.window)
+            model.condition(env.history.window)
             mass, grav = model.mass_matrix(q), model.gravity(q)
             true_mass = be.mass_matrix
             h_err.append(
@@ -76,8 +74,7 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
             if not keep.any():
                 continue
             sq, sqd = s.q.double(), s.qd.double()
-            if conditioned:
-                model.condition(s.history)
+            model.condition(s.history)
             bias = model.coriolis(sq, sqd) + model.gravity(sq)
             pred = (model.mass_matrix(sq) @ s.qdd.double().unsqueeze(-1)).squeeze(-1) + bias
             tau_hat.append(pred[keep])

@@ -314,7 +314,7 @@ class OscarRunner(OnPolicyRunner):
         """The learned model against MuJoCo at the envs' current states: relative Frobenius
         error of H and mean absolute gravity error (N m); {} without a learner."""
         dynamics = self.env.dynamics  # the learned model as the controller reads it
-        if self.dynamics_learner is None or not hasattr(dynamics, "condition"):
+        if self.dynamics_learner is None or dynamics is None:
             return {}
         be = self.env.backend
         dynamics.condition(self.env.history.window)

@@ -27,7 +27,11 @@ One policy step (`step`), as data:
    DynamicsSample`, as its flat row), so PPO's storage keeps it with each transition; the
    step's log has the fractions of its samples with each flag (`masked_fractions`).
 
-Subclasses (one per task) implement the scene and the task hooks marked below.
+Subclasses (one per task) implement the scene and the task hooks marked below. The
+constructor builds the controller, the scene (`_build_scene`), the backend and the dynamics
+source, then calls `_allocate` (the task's buffers, with the backend at hand) and resets every
+env. A checkpoint (`state_dict`) holds the attributes each part declares in its
+`checkpoint_state` (`oscar.tasks.checkpoint`).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -43,13 +47,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from oscar.controllers import (
-    GRAVITY_MODELS,
-    GravityModel,
-    RobotState,
-    TrueDynamics,
-    make_controller,
-)
+from oscar.controllers import GRAVITY_MODELS, GravityModel, RobotState, make_controller
 from oscar.controllers import default_config as default_controller_config
 from oscar.controllers.base import Controller
 from oscar.dynamics.acceleration import AccelerationEstimator
@@ -66,6 +64,13 @@ from oscar.robot.panda import (
 from oscar.sim.backend import SimBackend
 from oscar.sim.randomization import JointRandomization, apply_joint_randomization
 from oscar.sim.registry import backend_device, make_backend
+from oscar.tasks.checkpoint import load_state, save_state
+from oscar.tasks.dynamics_source import (
+    DynamicsRequest,
+    StepDynamics,
+    make_dynamics_source,
+    resolve_dynamics_source,
+)
 
 
 @dataclass
@@ -148,8 +153,8 @@ class Scene:
 
 
 def env_device(cfg: EnvConfig) -> torch.device:
-    """The device an env of `cfg` lives on: its backend's (`oscar.sim.backend_device`). Task
-    envs create their buffers there, before `TaskEnv.__init__` builds the backend.
+    """The device an env of `cfg` lives on: its backend's (`oscar.sim.backend_device`), known
+    before the env is built (a learned model is moved there first).
 
     Raises:
       ValueError: an unknown backend or device, or a device the backend cannot run on.
@@ -166,8 +171,26 @@ class TaskEnv(VecEnv, abc.ABC):
     draws are made on the CPU, from `generator`, and moved to the device, so that an env draws
     the same numbers on every backend and device (those of resets, at resets only)."""
 
-    def __init__(self, cfg: EnvConfig, task: TaskConfig, dynamics: Any = None):
-        """Build the scene, the backend and the controller, and reset every env.
+    checkpoint_state: ClassVar[tuple[str, ...]] = (
+        "num_envs",
+        "max_episode_length",
+        "episode_length_buf",
+        "default_qpos",
+        "num_actions",
+        "policy_dt",
+        "torque_limit",
+        "_frames",
+        "joint_params",
+        "num_diverged",
+        "_obs",
+    )
+    """The env's attributes a checkpoint holds (`state_dict`): episode progress, the joint
+    parameters drawn, the frame stack and last observations, and the sizes and constants fixed
+    at construction. Each task extends it with its own (goals, draws, bookkeeping)."""
+
+    def __init__(self, cfg: EnvConfig, task: TaskConfig, dynamics: DynamicsRequest = None):
+        """Build the controller, the scene, the backend and the dynamics source, allocate the
+        task's buffers (`_allocate`) and reset every env.
 
         Args:
           cfg: env options.
@@ -176,7 +199,11 @@ class TaskEnv(VecEnv, abc.ABC):
             osc_nominal): a learned model (`oscar.dynamics.DynamicsModel`), "oracle" for MuJoCo's
             true values, "nominal" for the bare Panda's (`oscar.dynamics.nominal`), or None for
             the controller's default (osc_nominal: "nominal"; an error for oscar). Ignored by the
-            other controllers.
+            other controllers (`oscar.tasks.dynamics_source`).
+
+        Raises:
+          ValueError: a bad size, gravity model or dynamics source (naming the valid ones),
+            checked before the scene is built.
         """
         if cfg.num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {cfg.num_envs}")
@@ -207,6 +234,9 @@ class TaskEnv(VecEnv, abc.ABC):
             cfg.controller, ctrl_cfg, self.num_envs, device=dev
         )
         self.num_actions = self.controller.command_dim
+        source = resolve_dynamics_source(
+            cfg.controller, self.controller.uses_dynamics_model, dynamics, dev
+        )
 
         panda = PandaConfig(
             actuation="torque" if self.controller.output == "torque" else "position",
@@ -227,7 +257,12 @@ class TaskEnv(VecEnv, abc.ABC):
             nthread=cfg.nthread,
         )
         self.policy_dt = cfg.substeps * self.backend.timestep
-        self.dynamics = self._dynamics_source(dynamics)
+        self.dynamics: StepDynamics | None = None
+        """The source of the M, c and g the controller reads (None: it reads none)."""
+        if source is not None:
+            self.dynamics = make_dynamics_source(
+                source, self.backend, cfg.history_length, nthread=cfg.nthread
+            )
         self.torque_limit = torch.from_numpy(TORQUE_LIMIT).to(dev)
         self.history = HistoryBuffer(self.num_envs, cfg.history_length, TORQUE_LIMIT, device=dev)
         self.accel = AccelerationEstimator(
@@ -246,13 +281,21 @@ class TaskEnv(VecEnv, abc.ABC):
         """The last step's dynamics sample (all zeros, invalid, before the first step)."""
         self.num_diverged = 0
         """Envs reset because their simulation diverged, since construction."""
+        self._allocate()
         self._reset_envs(torch.arange(self.num_envs, device=dev))
         self._obs = self._observations()
 
     # -- task hooks ---------------------------------------------------------------------------
     @abc.abstractmethod
     def _build_scene(self, panda: PandaConfig) -> Scene:
-        """The task's scene, on a Panda built with `panda` (actuation matching the controller)."""
+        """The task's scene, on a Panda built with `panda` (actuation matching the controller;
+        the builder leaves it as it is)."""
+
+    @abc.abstractmethod
+    def _allocate(self) -> None:
+        """Create the task's buffers on `device` and read what it needs from the backend's model
+        (ids, addresses); called once by the constructor, after the backend, the controller and
+        the base's buffers exist and before the first reset."""
 
     @abc.abstractmethod
     def _reset_task(self, env_ids: torch.Tensor) -> None:
@@ -291,40 +334,6 @@ class TaskEnv(VecEnv, abc.ABC):
         reads them before the step that ends it (`oscar.tasks.episodes.run_episodes`)."""
         return {key: value[env_ids] for key, value in self.joint_params.items()}
 
-    # -- dynamics source ----------------------------------------------------------------------
-    def _dynamics_source(self, dynamics: Any) -> Any:
-        if not self.controller.uses_dynamics_model:
-            return None
-        if dynamics is None:  # osc_nominal's default: the robot's nominal model
-            from oscar.controllers.registry import default_dynamics_source
-
-            dynamics = default_dynamics_source(self.cfg.controller)
-        if dynamics is None:
-            raise ValueError(
-                f"controller {self.cfg.controller!r} needs a dynamics model: pass a learned "
-                "model (oscar.dynamics.DynamicsModel), dynamics='oracle' for MuJoCo's values or "
-                "dynamics='nominal' for the bare Panda's"
-            )
-        if isinstance(dynamics, str):
-            if dynamics == "nominal":
-                from oscar.dynamics.nominal import NominalDynamics
-
-                return NominalDynamics(self.num_envs, nthread=self.cfg.nthread)
-            if dynamics != "oracle":
-                raise ValueError(
-                    f"unknown dynamics source {dynamics!r}; valid: 'oracle', 'nominal' or a model"
-                )
-            return TrueDynamics(self.backend, check=False)
-        from oscar.dynamics.conditioned import ConditionedDynamics
-
-        model_device = next(dynamics.parameters()).device
-        if model_device != self.device:
-            raise ValueError(
-                f"the dynamics model is on {model_device}, the env on {self.device}: move the "
-                "model there (model.to(env_device(cfg))) before building its learner"
-            )
-        return ConditionedDynamics(dynamics, history_length=self.cfg.history_length)
-
     # -- the policy step ----------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
         return self._obs
@@ -355,7 +364,7 @@ class TaskEnv(VecEnv, abc.ABC):
         window = self.history.window.clone()  # the history the step's model sees
         q0, qd0 = be.q.clone(), be.qd.clone()
         self.controller.set_command(actions, state)
-        if self.dynamics is not None and hasattr(self.dynamics, "condition"):
+        if self.dynamics is not None:
             self.dynamics.condition(self.history.window)
         ctrl = self.controller.control(state, self.dynamics)
         if self.controller.output == "torque":
@@ -459,20 +468,29 @@ class TaskEnv(VecEnv, abc.ABC):
     # -- checkpointing ------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs to continue bit for bit: the simulator's state and
-        per-env parameters, and every tensor the env, its task, controller, history buffer and
-        acceleration estimator hold (episode progress, goals, frame stack, RNG)."""
+        per-env parameters, the declared state (`checkpoint_state`) of the env, its controller,
+        history buffer and acceleration estimator (episode progress, goals, frame stack), and
+        the RNG."""
         return {
             "backend": self.backend.state_dict(),
-            "env": _tensors_of(self),
-            "controller": _tensors_of(self.controller),
-            "history": _tensors_of(self.history),
-            "accel": _tensors_of(self.accel),
+            "env": save_state(self),
+            "controller": save_state(self.controller),
+            "history": save_state(self.history),
+            "accel": save_state(self.accel),
             "generator": self.generator.get_state(),
             "num_diverged": self.num_diverged,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a `state_dict` of an env built with the same configuration."""
+        """Restore a `state_dict` of an env built with the same configuration (its seed may
+        differ: what the seed drew is restored).
+
+        Raises:
+          ValueError: a state of another number of envs.
+        """
+        saved_envs = state["env"].get("num_envs", self.num_envs)
+        if saved_envs != self.num_envs:
+            raise ValueError(f"the state is of {saved_envs} envs, this env has {self.num_envs}")
         self.backend.load_state_dict(state["backend"])
         params = state["env"].get("joint_params", {})
         if "min_inertia" in params:  # checkpoints before the field's rename
@@ -484,7 +502,7 @@ class TaskEnv(VecEnv, abc.ABC):
             state = {**state, "env": {**state["env"], "_obs": obs}}
         for obj, key in ((self, "env"), (self.controller, "controller"), (self.history, "history"),
                          (self.accel, "accel")):  # fmt: skip
-            _load_tensors(obj, state[key], self.device)
+            load_state(obj, state[key], self.device)
         self.generator.set_state(state["generator"].cpu())
         self.num_diverged = state["num_diverged"]
 
@@ -505,34 +523,3 @@ def masked_fractions(sample: DynamicsSample) -> dict[str, torch.Tensor]:
     out = {f"dynamics/masked_{k}": v.float().mean() for k, v in reasons.items()}
     out["dynamics/masked"] = (~sample.clean).float().mean()
     return out
-
-
-def _tensors_of(obj: Any) -> dict[str, Any]:
-    """The tensor-valued state of an object: its tensor attributes, dicts of tensors, and
-    int/float counters (copies)."""
-    out: dict[str, Any] = {}
-    for name, value in vars(obj).items():
-        if isinstance(value, torch.Tensor):
-            out[name] = value.clone()
-        elif (
-            isinstance(value, dict)
-            and value
-            and all(isinstance(v, torch.Tensor) for v in value.values())
-        ):
-            out[name] = {k: v.clone() for k, v in value.items()}
-        elif isinstance(value, TensorDict):
-            out[name] = value.clone()
-        elif isinstance(value, int | float) and not isinstance(value, bool):
-            out[name] = value
-    return out
-
-
-def _load_tensors(obj: Any, state: dict[str, Any], device: torch.device) -> None:
-    """Set the attributes `_tensors_of` saved, their tensors (copies) on `device`."""
-    for name, value in state.items():
-        if isinstance(value, torch.Tensor | TensorDict):
-            setattr(obj, name, value.to(device).clone())
-        elif isinstance(value, dict):
-            setattr(obj, name, {k: v.to(device).clone() for k, v in value.items()})
-        else:
-            setattr(obj, name, value)

@@ -66,7 +66,8 @@ import torch
 
 from oscar.controllers.rotations import quat_to_matrix
 from oscar.robot.panda import PandaConfig
-from oscar.tasks.base import EnvConfig, Scene, TaskEnv, env_device
+from oscar.tasks.base import EnvConfig, Scene, TaskEnv
+from oscar.tasks.dynamics_source import DynamicsRequest
 from oscar.tasks.pour.config import SOLVERS, PourTaskConfig, pour_config
 from oscar.tasks.pour.cup import CupIndex, cup_fields, pack_balls, write_cup_fields
 from oscar.tasks.pour.scene import ROBOT_BASE, TABLE_TOP, build_pour_scene
@@ -111,18 +112,53 @@ class PourEnv(TaskEnv):
 
     task: PourTaskConfig
 
-    def __init__(self, cfg: EnvConfig, task: PourTaskConfig | None = None, dynamics=None):
+    checkpoint_state = (
+        *TaskEnv.checkpoint_state,
+        "ball_local",
+        "base_pos",
+        "cup_radius",
+        "cup_height",
+        "ball_density",
+        "cup_start_xy",
+        "fill",
+        "miss",
+        "pitcher_start_pos",
+        "pitcher_start_quat",
+        "_cup_qpos",
+        "_cup_dof",
+        "_ball_qpos",
+        "_ball_dof",
+        "_ball_bodies",
+        "pitcher_home_quat",
+        "_ball_pos_cols",
+        "_inside",
+        "cup_tilt",
+        "ball_xy_distance",
+    )
+    """The base's, the ball packing, the episode's cup and draws, its fill, the scene's ids."""
+
+    def __init__(
+        self, cfg: EnvConfig, task: PourTaskConfig | None = None, dynamics: DynamicsRequest = None
+    ):
         task = task or pour_config("train")
         if task.solver not in SOLVERS:
             raise ValueError(f"unknown solver {task.solver!r}; valid: {sorted(SOLVERS)}")
         if task.num_balls < 1:
             raise ValueError(f"num_balls must be at least 1, got {task.num_balls}")
-        dev = env_device(cfg)
+        super().__init__(cfg, task, dynamics)
+
+    # -- scene --------------------------------------------------------------------------------
+    def _build_scene(self, panda: PandaConfig) -> Scene:
+        scene, self.ball_names = build_pour_scene(self.task, panda)
+        return scene
+
+    def _allocate(self) -> None:
+        task, dev, n = self.task, self.device, self.num_envs
         self.ball_local = torch.from_numpy(
             pack_balls(task.num_balls, task.ball_radius, task.pitcher_radius, task.pitcher_height)
         ).to(dev)
         """(B, 3) m where the balls are placed at reset, pitcher frame (base at the origin)."""
-        n, f64 = cfg.num_envs, {"dtype": torch.float64, "device": dev}
+        f64 = {"dtype": torch.float64, "device": dev}
         self.base_pos = torch.tensor(ROBOT_BASE, **f64)
         self.cup_radius = torch.zeros(n, **f64)
         """(N,) m this episode's inner cup radius."""
@@ -142,19 +178,9 @@ class PourEnv(TaskEnv):
         """(N, 4) the pitcher's orientation at the episode's start (for scripted policies)."""
         self.reward_terms = pour_reward_terms(task)
         """The reward's named terms."""
-        self._cup: CupIndex | None = None
-        super().__init__(cfg, task, dynamics)
-
-    # -- scene --------------------------------------------------------------------------------
-    def _build_scene(self, panda: PandaConfig) -> Scene:
-        scene, self.ball_names = build_pour_scene(self.task, panda)
-        return scene
-
-    def _layout(self) -> None:
-        """Model indices, once the backend exists."""
-        be, t, dev = self.backend, self.task, self.device
-        m = be.model
-        self._cup = CupIndex.from_model(m, t.cup_slices)
+        # model indices
+        m = self.backend.model
+        self._cup = CupIndex.from_model(m, task.cup_slices)
         cup_joint = m.joint("cup_joint").id
         self._cup_qpos = int(m.jnt_qposadr[cup_joint])
         self._cup_dof = int(m.jnt_dofadr[cup_joint])
@@ -164,7 +190,7 @@ class PourEnv(TaskEnv):
         self._ball_bodies = torch.tensor([m.body(b).id for b in self.ball_names], device=dev)
         # the pitcher's orientation at the noiseless default pose: the expert's reference
         data = mujoco.MjData(m)
-        data.qpos[:7] = t.default_qpos
+        data.qpos[:7] = task.default_qpos
         mujoco.mj_kinematics(m, data)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, data.site("pitcher_site").xmat)
@@ -175,8 +201,6 @@ class PourEnv(TaskEnv):
 
     # -- resets -------------------------------------------------------------------------------
     def _reset_task(self, env_ids: torch.Tensor) -> None:
-        if self._cup is None:
-            self._layout()
         n = env_ids.numel()
         if n == 0:
             return

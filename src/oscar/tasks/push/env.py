@@ -44,7 +44,8 @@ import torch
 
 from oscar.controllers.rotations import quat_to_matrix
 from oscar.robot.panda import PandaConfig
-from oscar.tasks.base import EnvConfig, Scene, TaskEnv, env_device
+from oscar.tasks.base import EnvConfig, Scene, TaskEnv
+from oscar.tasks.dynamics_source import DynamicsRequest
 from oscar.tasks.push.config import PushTaskConfig, push_config
 from oscar.tasks.push.geometry import (
     ARM_BODIES,
@@ -118,15 +119,37 @@ class PushEnv(TaskEnv):
 
     task: PushTaskConfig
 
-    def __init__(self, cfg: EnvConfig, task: PushTaskConfig | None = None, dynamics=None):
+    checkpoint_state = (
+        *TaskEnv.checkpoint_state,
+        "base_pos",
+        "puck_size",
+        "puck_radius",
+        "puck_half_height",
+        "cells",
+        "tile_pos",
+        "tile_index",
+        "puck_mass",
+        "puck_mu",
+        "path_mu",
+        "weight_mass",
+        "path_dir",
+    )
+    """The base's, the env's puck sizes, the episode's path, progress and draws."""
+
+    def __init__(
+        self, cfg: EnvConfig, task: PushTaskConfig | None = None, dynamics: DynamicsRequest = None
+    ):
         task = task or push_config("train")
         if task.num_tiles < 1 or task.path_width <= 0:
             raise ValueError("a push path needs a positive tile width and at least one tile")
-        dev = env_device(cfg)
+        super().__init__(cfg, task, dynamics)
+
+    def _allocate(self) -> None:
+        task, dev, n = self.task, self.device, self.num_envs
+        tiles = task.num_tiles
         self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64, device=dev)
-        n, tiles = cfg.num_envs, task.num_tiles
         f64, i64 = {"dtype": torch.float64, "device": dev}, {"dtype": torch.long, "device": dev}
-        gen = torch.Generator().manual_seed(cfg.seed + 7919)  # the per-env puck sizes (CPU)
+        gen = torch.Generator().manual_seed(self.cfg.seed + 7919)  # the per-env puck sizes (CPU)
         sizes = torch.linspace(task.puck_size.low, task.puck_size.high, n, dtype=torch.float64)
         sizes = sizes[torch.randperm(n, generator=gen)] if n > 1 else sizes.clone()
         self.puck_size = sizes.to(dev)
@@ -151,7 +174,6 @@ class PushEnv(TaskEnv):
         """(3,) the path frame's x axis in the world (along the incline)."""
         self.reward_terms = push_reward_terms(task)
         """The reward's named terms."""
-        super().__init__(cfg, task, dynamics)
 
     # -- scene --------------------------------------------------------------------------------
     def _build_scene(self, panda: PandaConfig) -> Scene:

@@ -28,7 +28,8 @@ import torch
 
 from oscar.controllers.rotations import quat_to_matrix
 from oscar.robot.panda import PandaConfig
-from oscar.tasks.base import EnvConfig, Scene, TaskEnv, env_device
+from oscar.tasks.base import EnvConfig, Scene, TaskEnv
+from oscar.tasks.dynamics_source import DynamicsRequest
 from oscar.tasks.rewards import RewardTerm, axis_alignment, reward_terms, tanh_kernel
 from oscar.tasks.trace.config import TraceTaskConfig, trace_config
 from oscar.tasks.trace.paths import sample_paths
@@ -73,16 +74,34 @@ class TraceEnv(TaskEnv):
 
     task: TraceTaskConfig
 
-    def __init__(self, cfg: EnvConfig, task: TraceTaskConfig | None = None, dynamics=None):
-        task = task or trace_config("train")
-        dev = env_device(cfg)
-        self.base_pos = torch.tensor(ROBOT_BASE, dtype=torch.float64, device=dev)
-        n, f64 = cfg.num_envs, {"dtype": torch.float64, "device": dev}
-        self.path_pos = torch.zeros(n, task.episode_length, 3, **f64)
+    checkpoint_state = (
+        *TaskEnv.checkpoint_state,
+        "base_pos",
+        "path_pos",
+        "path_quat",
+        "path_scale",
+        "ball_mass",
+        "path_params",
+        "_err_sum",
+        "_err_sq",
+        "_err_steps",
+    )
+    """The base's, the episode's paths and ball mass, and the tracking-error sums."""
+
+    def __init__(
+        self, cfg: EnvConfig, task: TraceTaskConfig | None = None, dynamics: DynamicsRequest = None
+    ):
+        super().__init__(cfg, task or trace_config("train"), dynamics)
+
+    def _allocate(self) -> None:
+        n, length = self.num_envs, self.task.episode_length
+        f64 = {"dtype": torch.float64, "device": self.device}
+        self.base_pos = torch.tensor(ROBOT_BASE, **f64)
+        self.path_pos = torch.zeros(n, length, 3, **f64)
         """(N, L, 3) m each env's goal positions over the episode, world frame."""
-        self.path_quat = torch.zeros(n, task.episode_length, 4, **f64)
+        self.path_quat = torch.zeros(n, length, 4, **f64)
         """(N, L, 4) each env's goal orientations over the episode."""
-        self.path_scale = torch.ones(n, task.episode_length, **f64)
+        self.path_scale = torch.ones(n, length, **f64)
         """(N, L) each env's reward scale over the episode."""
         self.ball_mass = torch.zeros(n, **f64)
         """(N,) kg this episode's ball mass (0 without payload)."""
@@ -92,9 +111,8 @@ class TraceEnv(TaskEnv):
         self._err_sum = torch.zeros(n, **f64)
         self._err_sq = torch.zeros(n, **f64)
         self._err_steps = torch.zeros(n, **f64)
-        self.reward_terms = trace_reward_terms(task)
+        self.reward_terms = trace_reward_terms(self.task)
         """The reward's named terms."""
-        super().__init__(cfg, task, dynamics)
 
     # -- scene --------------------------------------------------------------------------------
     def _build_scene(self, panda: PandaConfig) -> Scene:
