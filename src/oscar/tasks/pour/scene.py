@@ -13,6 +13,8 @@ camera `front` looks at the table.
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 
@@ -40,12 +42,11 @@ TABLE_TOP = TABLE_POS[2] + TABLE_HALF[2]
 
 
 def build_pour_scene(task: PourTaskConfig, panda: PandaConfig) -> tuple[Scene, list[str]]:
-    """The pour scene of `task` on a Panda built with `panda` (its base moved to `ROBOT_BASE`);
-    the controlled site is the pitcher's `pitcher_site`. Returns the scene and the balls' body
-    names."""
+    """The pour scene of `task` on a Panda built with `panda` (a copy whose base is moved to
+    `ROBOT_BASE`; `panda` is left as it is); the controlled site is the pitcher's
+    `pitcher_site`. Returns the scene and the balls' body names."""
     t = task
-    panda.base_pos = ROBOT_BASE
-    spec = build_panda(panda)
+    spec = build_panda(dataclasses.replace(panda, base_pos=ROBOT_BASE))
     spec.option.solver = SOLVERS[t.solver]
     spec.option.iterations = t.solver_iterations
     spec.option.tolerance = t.solver_tolerance

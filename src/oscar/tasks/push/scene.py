@@ -19,6 +19,7 @@ body-pair contact sensor). A camera `path` frames the path for videos.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -57,11 +58,11 @@ PRESS_SENSOR = "weight_on_puck"
 
 
 def build_push_scene(task: PushTaskConfig, panda: PandaConfig) -> Scene:
-    """The push scene of `task` on a Panda built with `panda` (its base moved to `ROBOT_BASE`,
-    the weight under its flange); the controlled site is the weight's centre `weight_site`."""
+    """The push scene of `task` on a Panda built with `panda` (a copy whose base is moved to
+    `ROBOT_BASE`; `panda` is left as it is), the weight under its flange; the controlled site is
+    the weight's centre `weight_site`."""
     t = task
-    panda.base_pos = ROBOT_BASE
-    spec = build_panda(panda)
+    spec = build_panda(dataclasses.replace(panda, base_pos=ROBOT_BASE))
     world = spec.worldbody
     env = dict(contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY)
     box = mujoco.mjtGeom.mjGEOM_BOX

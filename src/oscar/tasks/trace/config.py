@@ -9,8 +9,8 @@ from typing import Literal
 from oscar.robot.payloads import ORIGINAL_SLICES
 from oscar.sim.randomization import Range, fixed, joint_randomization
 from oscar.tasks.base import TaskConfig
+from oscar.tasks.trace.geometry import ROBOT_BASE
 from oscar.tasks.trace.paths import CircleConfig, CursiveConfig, PathConfig, SquareConfig, Workspace
-from oscar.tasks.trace.scene import ROBOT_BASE
 
 
 @dataclass

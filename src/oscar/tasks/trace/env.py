@@ -32,8 +32,9 @@ from oscar.tasks.base import EnvConfig, Scene, TaskEnv
 from oscar.tasks.dynamics_source import DynamicsRequest
 from oscar.tasks.rewards import RewardTerm, axis_alignment, reward_terms, tanh_kernel
 from oscar.tasks.trace.config import TraceTaskConfig, trace_config
+from oscar.tasks.trace.geometry import ROBOT_BASE
 from oscar.tasks.trace.paths import sample_paths
-from oscar.tasks.trace.scene import ROBOT_BASE, build_trace_scene
+from oscar.tasks.trace.scene import build_trace_scene
 
 
 # -- reward terms -------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ marker is a visual-only mocap sphere.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
 
 import mujoco
 
@@ -20,19 +20,14 @@ from oscar.robot.panda import ENV_CONAFFINITY, ENV_CONTYPE, PandaConfig, build_p
 from oscar.robot.payloads import CARGO_BIT, ORIGINAL_SLICES, attach_pitcher
 from oscar.tasks.base import Scene
 from oscar.tasks.scene import add_stand
-
-if TYPE_CHECKING:
-    from oscar.tasks.trace.config import TraceTaskConfig
-
-ROBOT_BASE = (-0.45, 0.0, 1.425)
-"""m the trace robot base, world frame."""
+from oscar.tasks.trace.config import TraceTaskConfig
+from oscar.tasks.trace.geometry import ROBOT_BASE
 
 
 def build_trace_scene(task: TraceTaskConfig, panda: PandaConfig) -> Scene:
-    """The trace scene of `task` on a Panda built with `panda` (its base moved to `ROBOT_BASE`);
-    the controlled site is the flange's `ee`."""
-    panda.base_pos = ROBOT_BASE
-    spec = build_panda(panda)
+    """The trace scene of `task` on a Panda built with `panda` (a copy whose base is moved to
+    `ROBOT_BASE`; `panda` is left as it is); the controlled site is the flange's `ee`."""
+    spec = build_panda(dataclasses.replace(panda, base_pos=ROBOT_BASE))
     add_stand(spec, ROBOT_BASE)
     t = task
     if t.payload:
