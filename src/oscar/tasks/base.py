@@ -95,9 +95,8 @@ class EnvConfig:
     accel_smoothing: float = 1.0
     """Weight of the new finite difference in the joint-acceleration estimate (the dynamics
     target): 1 is the plain difference (qd_t - qd_{t-1}) / dt, the exact mean acceleration over
-    the held-torque step; the original's EMA is 0.5, whose lag costs a torque nMSE floor of 0.04
-    against 0.0005 for the plain difference (`oscar.experiments.studies.delan_panda`, on MuJoCo
-    data)."""
+    the held-torque step; the original's EMA is 0.5, whose lag raises the torque error floor a
+    model can reach (docs/results/notes.md, "The acceleration target")."""
     reset_noise: float = 0.25
     """rad uniform noise on every joint of the default pose at reset (clipped to the limits)."""
     privileged_critic: bool = True

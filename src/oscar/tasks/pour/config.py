@@ -48,11 +48,9 @@ class PourTaskConfig(TaskConfig):
     ball_density: Range = field(default_factory=lambda: Range(1000.0, 20000.0))
     """kg/m^3 ball density, log-uniform per env at every reset (one value for all its balls)."""
     ball_solref: tuple[float, float] = (0.03, 0.2)
-    """Contact (time constant s, damping ratio) of every contact a ball makes. A damping ratio
-    of 0.2 makes it bounce with a restitution of 0.54 +- 0.07 (drops of 3-25 cm onto the table,
-    measured; the original's 0.5). At the 5 ms step a shorter time constant makes the bounce
-    erratic (0.02: 0.59 +- 0.16, up to 1.1), a longer one softer (0.04: peak penetration 13 mm
-    at 2.2 m/s, against 10 mm)."""
+    """Contact (time constant s, damping ratio) of every contact a ball makes: a bounce close to
+    the original's restitution of 0.5 at the 5 ms step (docs/results/notes.md, "Pour: the balls'
+    contacts and the start tilt")."""
     cup_radius: Range = field(default_factory=lambda: Range(0.045, 0.065, log=False))
     """m inner radius of the cup, uniform per env at every reset."""
     cup_height: Range = field(default_factory=lambda: Range(0.10, 0.20, log=False))
@@ -69,11 +67,9 @@ class PourTaskConfig(TaskConfig):
     """m the cup is placed at cup_center + U(-range, range) per axis at every reset."""
     min_start_tilt: float = 0.25
     """A reset pose whose pitcher tilt (cos of its axis to world up; 0.50 at the default pose) is
-    below this is pulled halfway toward the default pose until it is not. The original's 0.25
-    rad joint noise on its pre-tilted pitcher tips ~4 % of train pitchers (10 balls spill below
-    0.17) and ~30 % of finetune ones (100 balls spill below ~0.37) far enough to spill at the
-    start, episodes that could not be won. 0.25 changes 14 % of the reset poses, finetune's 0.4
-    35 %."""
+    below this is pulled halfway toward the default pose until it is not, so that no episode
+    starts with its balls spilling (the original's joint noise on its pre-tilted pitcher starts
+    some that way: docs/results/notes.md, "Pour: the balls' contacts and the start tilt")."""
     upright_cos: float = 0.95
     """The cup counts as upright while cos(cup axis, world up) is above this."""
     r_dist_scale: float = 1.0
@@ -119,6 +115,5 @@ def pour_config(distribution: str = "train") -> PourTaskConfig:
 
 
 def legacy_scene(task: PourTaskConfig) -> PourTaskConfig:
-    """A copy of `task` whose scene is built as before the cheaper pieces: the original's 32 wall
-    boxes of the pitcher (bit for bit the earlier scene)."""
+    """A copy of `task` whose scene has the original's pitcher: 32 wall boxes."""
     return dataclasses.replace(task, pitcher_slices=ORIGINAL_SLICES)

@@ -21,8 +21,8 @@ tip this pre-tilted pitcher past the angle where it spills; such reset poses are
 the default pose (`PourTaskConfig.min_start_tilt`).
 
 Particles: the balls are spheres with condim 1 (frictionless, as the original) and geom
-priority 1, so every contact they make is frictionless and uses their `solref`: a damping ratio
-of 0.2 gives a restitution of 0.54 +- 0.07 (`PourTaskConfig.ball_solref`). At reset they are
+priority 1, so every contact they make is frictionless and uses their `solref`, which bounces
+them about as the original's restitution of 0.5 (`PourTaskConfig.ball_solref`). At reset they are
 packed as the original packs them (`pack_balls`), in the pitcher's pose of that moment. The
 solver is CG: with the 100 finetune balls in the pitcher it steps faster than Newton, whose
 Hessian fills in through the welded pitcher, while with the 10 train balls Newton is somewhat

@@ -74,6 +74,6 @@ def trace_config(distribution: str = "train") -> TraceTaskConfig:
 
 
 def legacy_scene(task: TraceTaskConfig) -> TraceTaskConfig:
-    """A copy of `task` whose scene is built as before the cheaper pieces: the original's 32 wall
-    boxes, the ball tested against every geom (bit for bit the earlier scene)."""
+    """A copy of `task` whose scene has the original's pitcher: 32 wall boxes, the ball tested
+    against every geom of the world and the arm."""
     return dataclasses.replace(task, pitcher_slices=ORIGINAL_SLICES, ball_contacts="all")
