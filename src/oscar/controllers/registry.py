@@ -39,10 +39,10 @@ class ControllerEntry:
     """Factory of the named variant's default config."""
     dynamics: str | None = None
     """The dynamics source an env gives this controller when it reads a model and the caller
-    passes none (`TaskEnv`): "nominal" for the robot's nominal model
-    (`oscar.dynamics.nominal.NominalDynamics`: osc_nominal's M and g, and the links' gravity of
-    the torque baselines, `GravityModel` "links"); None when the caller must pass one (oscar's
-    learned model)."""
+    passes none (a name of `oscar.tasks.dynamics_source.DYNAMICS_SOURCES`): "nominal" for the
+    robot's nominal model (`oscar.dynamics.nominal.NominalDynamics`: osc_nominal's M and g, and
+    the links' gravity of the torque baselines, `GravityModel` "links"); None when the caller
+    must pass one (oscar's learned model)."""
 
 
 def osc_nominal_config(**overrides: object) -> OSCConfig:

@@ -3,10 +3,13 @@
 `base` is the env every task subclasses; each task is a package (`trace`, `push`, `pour`: its
 config and distributions, scene and geometry, env and scripted expert); `pretrain` is the trace
 env's pretraining distribution; `scene` and `rewards` hold what the tasks share; `episodes` runs a
-policy for whole episodes and collects their metrics.
+policy for whole episodes and collects their metrics; `dynamics_source` builds the model an env's
+controller reads, by name or from a learned model; `checkpoint` saves and restores the state each
+part of an env declares.
 """
 
 from oscar.tasks.base import EnvConfig, Scene, TaskConfig, TaskEnv, env_device
+from oscar.tasks.dynamics_source import StepDynamics, dynamics_source_names
 from oscar.tasks.episodes import Episodes, run_episodes
 from oscar.tasks.registry import (
     TaskMetric,
@@ -25,7 +28,9 @@ __all__ = [
     "TaskConfig",
     "TaskEnv",
     "TaskMetric",
+    "StepDynamics",
     "distributions",
+    "dynamics_source_names",
     "env_device",
     "make_env",
     "run_episodes",
