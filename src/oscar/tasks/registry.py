@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 from oscar.tasks.base import EnvConfig, TaskConfig, TaskEnv
+from oscar.tasks.dynamics_source import DynamicsRequest
 from oscar.tasks.pour.config import pour_config
 from oscar.tasks.pour.env import PourEnv
 from oscar.tasks.pretrain import PRETRAIN_DISTRIBUTIONS, PretrainEnv, pretrain_config
@@ -125,7 +125,7 @@ def make_env(
     task: str,
     distribution: str = "train",
     env: EnvConfig | None = None,
-    dynamics: Any = None,
+    dynamics: DynamicsRequest = None,
     task_cfg: TaskConfig | None = None,
 ) -> TaskEnv:
     """Build a task env.
@@ -134,7 +134,9 @@ def make_env(
       task: one of `task_names()`.
       distribution: one of `distributions(task)`.
       env: env options (size, controller, seed...); defaults if None.
-      dynamics: the dynamics source for a controller that reads a model (see `TaskEnv`).
+      dynamics: the dynamics source for a controller that reads a model: a name of
+        `oscar.tasks.dynamics_source.dynamics_source_names()`, a learned model, or None for the
+        controller's default (see `TaskEnv`).
       task_cfg: a task config to use instead of the named distribution's default.
     """
     entry = _entry(task)
