@@ -9,8 +9,8 @@ from typing import Literal
 from oscar.robot.payloads import ORIGINAL_SLICES
 from oscar.sim.randomization import Range, fixed, joint_randomization
 from oscar.tasks.base import TaskConfig
+from oscar.tasks.trace.geometry import ROBOT_BASE
 from oscar.tasks.trace.paths import CircleConfig, CursiveConfig, PathConfig, SquareConfig, Workspace
-from oscar.tasks.trace.scene import ROBOT_BASE
 
 
 @dataclass
@@ -74,6 +74,6 @@ def trace_config(distribution: str = "train") -> TraceTaskConfig:
 
 
 def legacy_scene(task: TraceTaskConfig) -> TraceTaskConfig:
-    """A copy of `task` whose scene is built as before the cheaper pieces: the original's 32 wall
-    boxes, the ball tested against every geom (bit for bit the earlier scene)."""
+    """A copy of `task` whose scene has the original's pitcher: 32 wall boxes, the ball tested
+    against every geom of the world and the arm."""
     return dataclasses.replace(task, pitcher_slices=ORIGINAL_SLICES, ball_contacts="all")
