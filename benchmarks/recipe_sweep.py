@@ -47,7 +47,7 @@ import numpy as np
 import sample_efficiency as se
 
 from oscar.errors import UserError
-from oscar.rl.config import check_ranges, check_value, quick_preset
+from oscar.rl.config import PPOConfig, check_ranges, check_value, quick_preset
 from oscar.rl.recipes import Recipe, apply_recipe, get_recipe, recipe_names
 
 OUT = Path("docs/results/recipe-sweep")
@@ -65,7 +65,13 @@ def parse_setting(text: str) -> tuple[str, Any]:
     except json.JSONDecodeError:
         value = raw
     value = tuple(value) if isinstance(value, list) else value
-    check_value(field if field == "num_envs" else f"ppo.{field}", value)
+    if field == "num_envs":
+        check_value("num_envs", value)
+        return field, value
+    ppo_fields = [f.name for f in dataclasses.fields(PPOConfig)]
+    if field not in ppo_fields:
+        raise UserError(f"unknown PPO setting {field!r}; valid: num_envs, {', '.join(ppo_fields)}")
+    check_value(f"ppo.{field}", value, "--ppo." + field.replace("_", "-"))
     return field, value
 
 
