@@ -284,8 +284,7 @@ def summary(args: argparse.Namespace) -> dict[str, Any]:
     runs = load_runs(args.out)
     if not runs:
         raise UserError(f"no runs under {args.out / 'results'}")
-    budgets = sorted({b["budget"] for r in runs for b in r["budgets"]})
-    budgets = [b for b in budgets if all(_at(r, b) == _at(r, b) for r in runs)] or budgets
+    budgets = [se._steps(b) for b in args.budgets]
     threshold = se.HEADLINES[runs[0]["task"]].threshold
     print("\n".join(table(runs, budgets, threshold)))
     result: dict[str, Any] = {
@@ -338,6 +337,12 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--overwrite", action="store_true")
     s = sub.add_parser("summary", help="the table and figure of every run so far")
     s.add_argument("--out", type=Path, default=OUT)
+    s.add_argument(
+        "--budgets",
+        nargs="+",
+        default=["200k", "300k", "400k", "500k"],
+        help="the table's budgets (nan where a run has no evaluation there)",
+    )
     s.add_argument("--headline", default=None, help="recipe of the headline figures")
     s.add_argument("--baseline", default="quick")
     s.add_argument("--figure", default="sweep_curves.png")
