@@ -8,7 +8,7 @@ import pytest
 
 from oscar.experiments.scheduler.cells import expand, select
 from oscar.experiments.scheduler.griddir import GridDir
-from oscar.experiments.scheduler.kinds import command
+from oscar.experiments.scheduler.kinds import command, env_steps
 from oscar.experiments.specs import (
     ABLATIONS,
     EXACT_GRAVITY_ROWS,
@@ -238,6 +238,8 @@ def test_the_v2_specs_are_the_issues():
         assert spec.eval.episodes >= 32 and "zero_shot" in spec.eval.distributions
         assert spec.finetune.num_envs == 4 and spec.finetune.episodes >= 32
         assert spec.pretrain == get_spec("trace-cpu").pretrain  # the same pretraining per seed
+        train = next(c for c in expand(spec) if c.kind == "train")
+        assert env_steps(spec, train) == size.iterations * per_iteration  # the recipe's rollout
 
 
 def _train_args(spec_name: str, variant: str, tmp_path):

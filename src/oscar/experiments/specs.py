@@ -154,8 +154,8 @@ class Size:
     num_envs: int
     """Parallel envs."""
     iterations: int
-    """PPO iterations in total (each `num_steps_per_env` steps per env: 32 in training, 1024
-    in finetuning)."""
+    """PPO iterations in total (each `num_steps_per_env` steps per env: the preset's 32 or the
+    spec's recipe's in training, 1024 in finetuning)."""
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,14 @@ def run_size(spec: ExperimentSpec, cell: Cell) -> Size | None:
 
 
 def env_steps(spec: ExperimentSpec, cell: Cell) -> int:
-    """The env steps of training a cell takes (0 for a cell that makes no run)."""
+    """The env steps of training a cell takes (0 for a cell that makes no run); a train run on
+    the spec's recipe steps its rollout length per iteration."""
     size = run_size(spec, cell)
-    return 0 if size is None else size.num_envs * size.iterations * kind(cell).horizon
+    if size is None:
+        return 0
+    horizon = kind(cell).horizon
+    if cell.kind == "train" and spec.recipe is not None:
+        from oscar.rl.recipes import get_recipe
+
+        horizon = get_recipe(spec.recipe).ppo.num_steps_per_env
+    return size.num_envs * size.iterations * horizon
