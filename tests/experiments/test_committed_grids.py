@@ -36,7 +36,8 @@ def _recorded_root(shell: str, run: str) -> str:
 def test_the_registered_spec_makes_the_committed_cells_again(name):
     res = Results(RESULTS / name)
     spec = get_spec(res.spec.name)
-    assert spec.baseline_gravity == res.spec.baseline_gravity == "exact"
+    if "baseline_gravity" not in res.data["spec"]:  # saved before the field: ran with exact
+        assert spec.baseline_gravity == res.spec.baseline_gravity == "exact"
     ours, saved = spec_to_dict(spec), spec_to_dict(res.spec)
     assert {k: v for k, v in ours.items() if k != "description"} == {
         k: v for k, v in saved.items() if k != "description"
@@ -53,7 +54,7 @@ def test_the_registered_spec_makes_the_committed_cells_again(name):
             normalized_command(mine, res.grid.root)
         ), cell.id
         checked += 1
-    assert checked == len(res.cells)
+    assert checked == len(res.results) > 0
     gravity = [c for c in res.cells if c.kind == "train" and spec.gravity(c.variant)]
     if name == "trace-cpu":  # its torque baselines: now with the flag their runs had by default
         assert len(gravity) == 9
@@ -82,4 +83,6 @@ def test_the_committed_report_is_rebuilt_with_only_new_sections(name):
     text, heads = build_report(RESULTS / name, figures=False)
     assert _sections(text) == _sections(committed)
     assert all(s in text for s in NEW_SECTIONS) and "cells_not_converged" in heads
-    assert "MuJoCo's exact" in text or name == "ablation-trace-cpu"  # no torque baseline there
+    spec = Results(RESULTS / name).spec
+    if any(spec.gravity(v) for v in spec.controllers):  # the torque baselines' gravity is said
+        assert "- the torque baselines' gravity compensation: " in text
