@@ -249,12 +249,14 @@ def headlines(
 
 
 def figure(runs: list[dict[str, Any]], threshold: float, path: Path, title: str) -> Path:
-    """Each run's evaluations against env steps and against minutes (log-scale error)."""
+    """Each run's evaluations against env steps and against minutes (an error on a log
+    scale)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    _, higher, label = se.headline_metric(runs[0]["task"])
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     colors = plt.cm.tab20(np.linspace(0, 1, 20))
     for i, r in enumerate(runs):
@@ -267,8 +269,8 @@ def figure(runs: list[dict[str, Any]], threshold: float, path: Path, title: str)
     for ax, xlabel in zip(axes, ("env steps (M)", "minutes (iterations' time)"), strict=True):
         ax.axhline(threshold, color="gray", ls=":", lw=0.8)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("train tracking error (mm), deterministic, 16 episodes")
-        ax.set_yscale("log")
+        ax.set_ylabel(f"train {label}, deterministic policy")
+        ax.set_yscale("linear" if higher else "log")  # an error spans decades
         ax.grid(alpha=0.3, which="both")
     axes[1].legend(fontsize=6, ncol=2, loc="upper right")
     fig.suptitle(title)
