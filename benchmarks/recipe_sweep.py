@@ -260,12 +260,12 @@ def figure(runs: list[dict[str, Any]], threshold: float, path: Path, title: str)
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     colors = plt.cm.tab20(np.linspace(0, 1, 20))
     for i, r in enumerate(runs):
-        label = f"{r['name']} {r['controller']} s{r['seed']}"
+        run_label = f"{r['name']} {r['controller']} s{r['seed']}"
         style = "--" if r["controller"] != "osc" else "-"
         for ax, x, scale in zip(axes, ("env_steps", "minutes"), (1e6, 1.0), strict=True):
             xs = np.array([b[x] for b in r["budgets"]]) / scale
             ys = [b["mean"] for b in r["budgets"]]
-            ax.plot(xs, ys, style, marker=".", color=colors[i % 20], lw=1, label=label)
+            ax.plot(xs, ys, style, marker=".", color=colors[i % 20], lw=1, label=run_label)
     for ax, xlabel in zip(axes, ("env steps (M)", "minutes (iterations' time)"), strict=True):
         ax.axhline(threshold, color="gray", ls=":", lw=0.8)
         ax.set_xlabel(xlabel)
