@@ -252,26 +252,28 @@ def headlines(
 
 
 def figure(runs: list[dict[str, Any]], threshold: float, path: Path, title: str) -> Path:
-    """Each run's evaluations against env steps and against minutes (log-scale error)."""
+    """Each run's evaluations against env steps and against minutes (an error on a log
+    scale)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    _, higher, label = se.headline_metric(runs[0]["task"])
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     colors = plt.cm.tab20(np.linspace(0, 1, 20))
     for i, r in enumerate(runs):
-        label = f"{r['name']} {r['controller']} s{r['seed']}"
+        run_label = f"{r['name']} {r['controller']} s{r['seed']}"
         style = "--" if r["controller"] != "osc" else "-"
         for ax, x, scale in zip(axes, ("env_steps", "minutes"), (1e6, 1.0), strict=True):
             xs = np.array([b[x] for b in r["budgets"]]) / scale
             ys = [b["mean"] for b in r["budgets"]]
-            ax.plot(xs, ys, style, marker=".", color=colors[i % 20], lw=1, label=label)
+            ax.plot(xs, ys, style, marker=".", color=colors[i % 20], lw=1, label=run_label)
     for ax, xlabel in zip(axes, ("env steps (M)", "minutes (iterations' time)"), strict=True):
         ax.axhline(threshold, color="gray", ls=":", lw=0.8)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("train tracking error (mm), deterministic, 16 episodes")
-        ax.set_yscale("log")
+        ax.set_ylabel(f"train {label}, deterministic policy")
+        ax.set_yscale("linear" if higher else "log")  # an error spans decades
         ax.grid(alpha=0.3, which="both")
     axes[1].legend(fontsize=6, ncol=2, loc="upper right")
     fig.suptitle(title)
@@ -287,8 +289,7 @@ def summary(args: argparse.Namespace) -> dict[str, Any]:
     runs = load_runs(args.out)
     if not runs:
         raise UserError(f"no runs under {args.out / 'results'}")
-    budgets = sorted({b["budget"] for r in runs for b in r["budgets"]})
-    budgets = [b for b in budgets if all(_at(r, b) == _at(r, b) for r in runs)] or budgets
+    budgets = [se._steps(b) for b in args.budgets]
     threshold = se.HEADLINES[runs[0]["task"]].threshold
     print("\n".join(table(runs, budgets, threshold)))
     result: dict[str, Any] = {
@@ -341,6 +342,12 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--overwrite", action="store_true")
     s = sub.add_parser("summary", help="the table and figure of every run so far")
     s.add_argument("--out", type=Path, default=OUT)
+    s.add_argument(
+        "--budgets",
+        nargs="+",
+        default=["200k", "300k", "400k", "500k"],
+        help="the table's budgets (nan where a run has no evaluation there)",
+    )
     s.add_argument("--headline", default=None, help="recipe of the headline figures")
     s.add_argument("--baseline", default="quick")
     s.add_argument("--figure", default="sweep_curves.png")
