@@ -11,10 +11,10 @@ their dependencies:
     accuracy   per run whose controller reads a model (OSCAR's learned one, osc_nominal's
                nominal one) and distribution: the model against MuJoCo on the policy's states
 
-Controllers are named variants (`VARIANTS`): the registered controllers, and OSCAR's Table II
-ablations as the same controller with another model variant (`oscar.dynamics.model.
-MODEL_VARIANTS`, the one table of the model switches). Every controller of a spec gets the same
-PPO settings (the preset's) and the same budget, as in the paper.
+Controllers are named variants (`oscar.experiments.variants.VARIANTS`): the registered
+controllers, and OSCAR's Table II ablations as the same controller with another model variant.
+Every controller of a spec gets the same PPO settings (the spec's recipe, or the preset's) and
+the same budget, as in the paper.
 
 Specs are built by factory functions registered in `SPECS` (`spec_names()`, `get_spec(name)`);
 a spec can also be read from a JSON file of the same fields (`load_spec`). Unknown names and
@@ -34,116 +34,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 from oscar.dataclass_dicts import from_dict
-from oscar.dynamics.model import MODEL_VARIANTS
-from oscar.errors import UserError
-from oscar.experiments.analysis.paper import TABLE_I_ROWS, TABLE_II_ROWS
-
-
-class SpecError(UserError):
-    """A spec, or a field or name in it, is not valid (the message names the valid choices)."""
-
-
-# -- controllers as a grid runs them ----------------------------------------------------------
-@dataclass(frozen=True)
-class Variant:
-    """A controller of a grid: a registered controller and, for OSCAR, its model variant (whose
-    switches are the `oscar train` flags of the paper's ablations)."""
-
-    controller: str
-    """Registered controller (`oscar.controllers.controller_names()`)."""
-    label: str
-    """Its row name in the report's tables (the paper's name where it has one)."""
-    pretrained: bool = False
-    """Start from its seed's pretraining run (`--pretrained`): OSCAR's frozen pretrained base.
-    Without one the base trains from scratch, whatever the model variant's freezing says
-    (`oscar.rl.phases.Train`)."""
-    model_variant: str | None = None
-    """OSCAR's model variant (`oscar.dynamics.model.MODEL_VARIANTS`: its residual, extrinsics
-    and base freezing); None for the other controllers."""
-    model: Literal["none", "learned", "nominal"] = "none"
-    """Which model the controller reads, measured against MuJoCo by the accuracy cells: none (the
-    baselines on MuJoCo's true model, and the joint-space controllers), learned (OSCAR),
-    nominal (osc_nominal)."""
-    gravity: Literal["links", "exact"] | None = None
-    """For a torque baseline (`reads_baseline_gravity`), the gravity it compensates whatever the
-    spec's `baseline_gravity` (`oscar.controllers.GravityModel`): the exact-gravity rows; None:
-    the spec's."""
-
-    def train_args(self) -> list[str]:
-        """The `oscar train` flags of the variant beyond --controller (none for baselines): the
-        model variant's switches that are not the flags' defaults (the extrinsics only with a
-        residual, which they feed)."""
-        if self.model_variant is None:
-            return []
-        m = MODEL_VARIANTS[self.model_variant]
-        args = ["--residual", m.residual]
-        if not m.extrinsics and m.residual != "none":
-            args.append("--no-extrinsics")
-        if not m.freeze_base:
-            args.append("--no-freeze-base")
-        return args
-
-
-def reads_baseline_gravity(controller: str) -> bool:
-    """Whether a registered controller compensates gravity on MuJoCo's true model, so that
-    `oscar train --baseline-gravity` decides whose (the torque baselines: joint_torque,
-    osc_fixed, osc); OSCAR and osc_nominal read their model's."""
-    from oscar.controllers.registry import default_config
-
-    cfg = default_config(controller)
-    return (
-        hasattr(cfg, "gravity")
-        and getattr(cfg, "model", "true") == "true"
-        and getattr(cfg, "compensation", "none") != "none"
-    )
-
-
-def _oscar(label: str, model_variant: str, pretrained: bool = True) -> Variant:
-    return Variant("oscar", label, pretrained, model_variant, model="learned")
-
-
-VARIANTS: dict[str, Variant] = {
-    "joint_position": Variant("joint_position", "Joint Position"),
-    "joint_velocity": Variant("joint_velocity", "Joint Velocity"),
-    "joint_torque": Variant("joint_torque", "Joint Torque"),
-    "ik": Variant("ik", "IK"),
-    "osc_fixed": Variant("osc_fixed", "OSC (no VICES)"),
-    "osc": Variant("osc", "OSC"),
-    "osc_nominal": Variant("osc_nominal", "OSC (nominal model)", model="nominal"),
-    "joint_torque_exact_gravity": Variant(
-        "joint_torque", "Joint Torque (exact gravity)", gravity="exact"
-    ),
-    "osc_fixed_exact_gravity": Variant(
-        "osc_fixed", "OSC (no VICES, exact gravity)", gravity="exact"
-    ),
-    "osc_exact_gravity": Variant("osc", "OSC (exact gravity)", gravity="exact"),
-    "oscar": _oscar("OSCAR", "oscar"),
-    "oscar_additive": _oscar("Additive residual", "additive_residual"),
-    "oscar_no_extrinsics": _oscar("No extrinsics", "no_extrinsics"),
-    "oscar_base_finetune": _oscar("No residual + finetune pretrain", "no_residual_finetune"),
-    "oscar_base_frozen": _oscar("No residual + freeze pretrain", "no_residual_freeze"),
-    "oscar_base_scratch": _oscar("No residual + no pretrain", "no_residual_freeze", False),
-}
-"""Variant name -> variant. The paper's seven controllers under their registry names (the
-torque baselines at the spec's `baseline_gravity`), osc_nominal (OSC on the Panda's nominal
-model, not in the paper), the torque baselines with MuJoCo's exact gravity (`*_exact_gravity`,
-not in the paper: a stronger baseline than its), and OSCAR's five Table II ablations (oscar
-itself is the sixth row)."""
-
-PAPER_CONTROLLERS = TABLE_I_ROWS
-"""Table I's seven controllers, in its row order (`oscar.experiments.analysis.paper`)."""
-ABLATIONS = TABLE_II_ROWS
-"""Table II's six variants, in its row order."""
-EXACT_GRAVITY_ROWS = ("joint_torque_exact_gravity", "osc_fixed_exact_gravity", "osc_exact_gravity")
-"""The torque baselines with MuJoCo's exact gravity, in Table I's order of their controllers."""
-
-
-def variant(name: str) -> Variant:
-    """The named variant."""
-    try:
-        return VARIANTS[name]
-    except KeyError:
-        raise SpecError(f"unknown controller {name!r}; valid: {list(VARIANTS)}") from None
+from oscar.experiments.variants import (
+    ABLATIONS,
+    EXACT_GRAVITY_ROWS,
+    PAPER_CONTROLLERS,
+    VARIANTS,
+    SpecError,
+    Variant,
+    reads_baseline_gravity,
+    variant,
+)
 
 
 # -- the parts of a spec ----------------------------------------------------------------------

@@ -11,7 +11,7 @@ from oscar.experiments.analysis.episodes import Episodes, episodes_of
 from oscar.experiments.analysis.stats import Curve, Stat, mean_curve, steps_to_fraction
 from oscar.experiments.scheduler.cells import Cell
 from oscar.experiments.scheduler.griddir import open_grid
-from oscar.experiments.specs import VARIANTS
+from oscar.experiments.variants import VARIANTS
 from oscar.tasks.registry import task_metric
 
 PHASES = {

@@ -40,7 +40,8 @@ from oscar.experiments.scheduler.griddir import (
     has_checkpoint,
 )
 from oscar.experiments.scheduler.kinds import command, owns_run
-from oscar.experiments.specs import ExperimentSpec, reads_baseline_gravity
+from oscar.experiments.specs import ExperimentSpec
+from oscar.experiments.variants import reads_baseline_gravity
 from oscar.files import write_json
 
 _IGNORED_FLAGS = {"--torch-threads": 1, "--resume": 0}
