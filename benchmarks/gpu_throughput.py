@@ -66,8 +66,15 @@ def synchronize() -> None:
 
 def warp_config(controller: str, n: int, device: str, **overrides) -> TrainConfig:
     """The `paper` preset's trace run of `controller` at n envs on the warp backend."""
-    return preset("paper", task="trace", controller=controller, num_envs=n, backend="warp",
-                  device=device, **overrides)  # fmt: skip
+    return preset(
+        "paper",
+        task="trace",
+        controller=controller,
+        num_envs=n,
+        backend="warp",
+        device=device,
+        **overrides,
+    )
 
 
 def env_steps_per_s(controller: str, n: int, steps: int, device: str = "cuda") -> float:
@@ -152,8 +159,11 @@ def main() -> None:
         print("\ntrace env on Warp's CPU device, 5 timed policy steps")
         print(f"{'controller':>10} {'envs':>6} {'env steps/s':>12}")
         for controller in ("osc", "oscar"):
-            sps = attempt(f"{controller} on the CPU device",
-                          lambda c=controller: env_steps_per_s(c, 8, 5, "cpu"), failures)  # fmt: skip
+            sps = attempt(
+                f"{controller} on the CPU device",
+                lambda c=controller: env_steps_per_s(c, 8, 5, "cpu"),
+                failures,
+            )
             print(f"{controller:>10} {8:>6} {sps:>12,.1f}")
         for failure in failures:
             print(f"failed: {failure}")

@@ -124,9 +124,11 @@ def learner_parts(steps: int) -> dict[str, float]:
         pred = model.predict(b["q"], b["qd"], b["qdd"], b["tau"], z)
         marks.append(time.perf_counter())
         count = valid.float().sum()
-        loss = (((pred.tau - b["tau"]) ** 2 / scales[0]).sum() / count
-                + ((pred.qdd - b["qdd"]) ** 2 / scales[1]).sum() / count
-                + ((pred.power - (b["qd"] * b["tau"]).sum(-1)) ** 2 / scales[2]).sum() / count)  # fmt: skip
+        loss = (
+            ((pred.tau - b["tau"]) ** 2 / scales[0]).sum() / count
+            + ((pred.qdd - b["qdd"]) ** 2 / scales[1]).sum() / count
+            + ((pred.power - (b["qd"] * b["tau"]).sum(-1)) ** 2 / scales[2]).sum() / count
+        )
         marks.append(time.perf_counter())
         learner.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -136,8 +138,16 @@ def learner_parts(steps: int) -> dict[str, float]:
         learner.optimizer.step()
         marks.append(time.perf_counter())
         if step >= 2:  # after a warm-up
-            names = ("subset", "statistics", "encoder", "predict", "losses", "backward", "clip",
-                     "adam")  # fmt: skip
+            names = (
+                "subset",
+                "statistics",
+                "encoder",
+                "predict",
+                "losses",
+                "backward",
+                "clip",
+                "adam",
+            )
             for name, a, b_ in zip(names, marks, marks[1:], strict=False):
                 acc[name].append(1e3 * (b_ - a))
     return {name: statistics.median(v) for name, v in acc.items()}
@@ -147,10 +157,11 @@ def learner_steps(steps: int, rounds: int) -> dict[int, float]:
     """Median ms of a whole `DynamicsLearner.update` with 1 and 2 shards, interleaved."""
     batch = _states(MINIBATCH, 2)
     learners = {
-        shards: DynamicsLearner(_model(), LearnerConfig(normalize_joints=True,
-                                                        max_samples=SAMPLES, shards=shards))
+        shards: DynamicsLearner(
+            _model(), LearnerConfig(normalize_joints=True, max_samples=SAMPLES, shards=shards)
+        )
         for shards in (1, 2)
-    }  # fmt: skip
+    }
     times: dict[int, list[float]] = {s: [] for s in learners}
     for _ in range(rounds):
         for shards, learner in learners.items():

@@ -50,8 +50,16 @@ def main() -> None:
     ):
         env = make_env("push", dist, EnvConfig(num_envs=n, controller="osc", seed=0))
         m = run_episodes(env, make_policy(env)).metrics
-        push_rows.append((dist, name, m["completed"].mean().item(), m["completed"].std().item(),
-                          m["goal"].mean().item(), m["fell"].mean().item()))  # fmt: skip
+        push_rows.append(
+            (
+                dist,
+                name,
+                m["completed"].mean().item(),
+                m["completed"].std().item(),
+                m["goal"].mean().item(),
+                m["fell"].mean().item(),
+            )
+        )
     head = ("task", "distribution", "controller", "policy", "completed", "std", "goal", "fell")
     print("{:>6} {:>12} {:>10} {:>9} {:>9} {:>6} {:>6} {:>6}".format(*head), f" ({n} each)")
     row = "{:>6} {:>12} {:>10} {:>9} {:>9.3f} {:>6.3f} {:>6.3f} {:>6.3f}"
@@ -67,8 +75,16 @@ def main() -> None:
     ):
         env = make_env("pour", dist, EnvConfig(num_envs=n, controller="osc", seed=0))
         m = run_episodes(env, policy).metrics
-        pour_rows.append((dist, name, m["fill_fraction"].mean().item(), m["fill_fraction"].std().item(),
-                          m["miss_fraction"].mean().item(), m["cup_upright"].mean().item()))  # fmt: skip
+        pour_rows.append(
+            (
+                dist,
+                name,
+                m["fill_fraction"].mean().item(),
+                m["fill_fraction"].std().item(),
+                m["miss_fraction"].mean().item(),
+                m["cup_upright"].mean().item(),
+            )
+        )
     head = ("task", "distribution", "controller", "policy", "filled", "std", "missed", "upright")
     print("{:>6} {:>12} {:>10} {:>9} {:>9} {:>6} {:>6} {:>7}".format(*head), f" ({n} each)")
     row = "{:>6} {:>12} {:>10} {:>9} {:>9.3f} {:>6.3f} {:>6.3f} {:>7.3f}"

@@ -59,8 +59,17 @@ def time_backend(be: SimBackend, steps: int) -> float:
     start = time.perf_counter()
     for _ in range(steps):
         be.step(ctrl, SUBSTEPS)
-        views = (be.q, be.qd, be.ee_pos, be.ee_quat, be.ee_vel, be.jacobian, be.mass_matrix,
-                 be.gravity, be.bias)  # fmt: skip
+        views = (
+            be.q,
+            be.qd,
+            be.ee_pos,
+            be.ee_quat,
+            be.ee_vel,
+            be.jacobian,
+            be.mass_matrix,
+            be.gravity,
+            be.bias,
+        )
         ctrl = views[7] + KP * (home - views[0]) - KD * views[1]
     return (time.perf_counter() - start) / steps
 
@@ -118,12 +127,16 @@ def main() -> None:
         f" substeps: {SUBSTEPS}, best of {windows} windows"
     )
     header = ("envs", "backend batch", "bare", "persistent+VEL", "backend")
-    print(f"steps/s: {header[0]:>6} {header[1]:>14} {header[2]:>9} {header[3]:>15} {header[4]:>9}"
-          f" {'ratio':>6}")  # fmt: skip
+    print(
+        f"steps/s: {header[0]:>6} {header[1]:>14} {header[2]:>9} {header[3]:>15} {header[4]:>9}"
+        f" {'ratio':>6}"
+    )
     for n, per_env, bare, persistent, backend in rows:
         layout = "per env" if per_env else "per thread"
-        print(f"         {n:>6} {layout:>14} {bare:>9,.0f} {persistent:>15,.0f} {backend:>9,.0f}"
-              f" {backend / bare:>6.3f}")  # fmt: skip
+        print(
+            f"         {n:>6} {layout:>14} {bare:>9,.0f} {persistent:>15,.0f} {backend:>9,.0f}"
+            f" {backend / bare:>6.3f}"
+        )
     for n, _, bare, persistent, _ in rows:
         print(f"persistent_vs_bare_{n} = {persistent / bare:.3f}")
     for n, _, bare, _, backend in rows:

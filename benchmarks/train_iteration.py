@@ -53,8 +53,14 @@ def main() -> None:
 
     def config(controller: str) -> TrainConfig:
         pretrained = args.pretrained if controller == "oscar" else None
-        return preset("quick", task="trace", controller=controller, num_envs=args.envs, seed=1,
-                      pretrained=pretrained)  # fmt: skip
+        return preset(
+            "quick",
+            task="trace",
+            controller=controller,
+            num_envs=args.envs,
+            seed=1,
+            pretrained=pretrained,
+        )
 
     all_samples = config("oscar")
     all_samples.dynamics.max_samples = None

@@ -188,16 +188,19 @@ def test_oscar_with_the_oracle_is_osc_with_bias_compensation(sim):
     torch.testing.assert_close(oscar.control(s, TrueDynamics(s)), osc.control(s), atol=0, rtol=0)
     # and with a model evaluated by MuJoCo at the queried q, to numerical precision
     be = sim.make_backend(4)
-    torch.testing.assert_close(oscar.control(s, sim.MujocoDynamics(be.model)), osc.control(s),
-                               atol=1e-9, rtol=0)  # fmt: skip
+    torch.testing.assert_close(
+        oscar.control(s, sim.MujocoDynamics(be.model)), osc.control(s), atol=1e-9, rtol=0
+    )
 
 
 def test_default_osc_is_regularized_at_a_singular_pose(sim):
     """The controller as configured by default (clipping off to see the raw law)."""
     s = state_at(sim, np.stack([SINGULAR_Q, sim.HOME]))
-    ctrl = make_controller("osc_fixed", OSCConfig(impedance="fixed", compensation="none",
-                                                  nullspace=False, torque_limit=(1e9,) * 7),
-                           num_envs=2)  # fmt: skip
+    ctrl = make_controller(
+        "osc_fixed",
+        OSCConfig(impedance="fixed", compensation="none", nullspace=False, torque_limit=(1e9,) * 7),
+        num_envs=2,
+    )
     delta = torch.tensor([0.05, 0.05, 0.05, 0.2, 0.2, 0.2], dtype=torch.float64).expand(2, 6)
     ctrl.set_command(ctrl.normalize_command(delta), s)
     tau = ctrl.control(s).norm(dim=-1)

@@ -29,27 +29,46 @@ RADII = (0.03, 0.04, 0.05, 0.06)
 
 
 def _spec(**kw) -> ExperimentSpec:
-    base = dict(name="episodes", description="A fixture grid.", version=1, tasks=("pour",),
-                controllers=("joint_position", "osc", "oscar"), seeds=SEEDS, pretrain=Size(4, 2),
-                train={"pour": Size(4, 2)}, eval=EvalSpec(distributions=("zero_shot",)),
-                finetune=None, accuracy=None)  # fmt: skip
+    base = dict(
+        name="episodes",
+        description="A fixture grid.",
+        version=1,
+        tasks=("pour",),
+        controllers=("joint_position", "osc", "oscar"),
+        seeds=SEEDS,
+        pretrain=Size(4, 2),
+        train={"pour": Size(4, 2)},
+        eval=EvalSpec(distributions=("zero_shot",)),
+        finetune=None,
+        accuracy=None,
+    )
     return ExperimentSpec(**{**base, **kw})
 
 
 def _eval_result(grid: GridDir, cid: str, fill: np.ndarray, params: dict) -> None:
-    per = {"env": [i % 4 for i in range(len(fill))],
-           "metrics": {"return": [0.0] * len(fill), "fill_fraction": fill.tolist()},
-           "parameters": {k: np.asarray(v).tolist() for k, v in params.items()}}  # fmt: skip
-    summary = {"fill_fraction": {"mean": float(fill.mean()), "std": float(fill.std(ddof=1))},
-               "return": {"mean": 0.0, "std": 0.0}, "episodes": len(fill), "per_episode": per}  # fmt: skip
+    per = {
+        "env": [i % 4 for i in range(len(fill))],
+        "metrics": {"return": [0.0] * len(fill), "fill_fraction": fill.tolist()},
+        "parameters": {k: np.asarray(v).tolist() for k, v in params.items()},
+    }
+    summary = {
+        "fill_fraction": {"mean": float(fill.mean()), "std": float(fill.std(ddof=1))},
+        "return": {"mean": 0.0, "std": 0.0},
+        "episodes": len(fill),
+        "per_episode": per,
+    }
     write_json(grid.result_path(cid), {"cell": cid, "eval": summary})
 
 
 def _params(rng: np.random.Generator) -> dict:
     """The cup's radius cycles through RADII (8 episodes each); everything else is noise."""
-    return {"cup_radius": np.tile(RADII, E // len(RADII)), "cup_height": rng.uniform(0.04, 0.08, E),
-            "cup_xy": rng.uniform(-0.1, 0.1, (E, 2)), "ball_density": rng.uniform(500, 1500, E),
-            "friction": rng.uniform(0, 0.3, (E, 7))}  # fmt: skip
+    return {
+        "cup_radius": np.tile(RADII, E // len(RADII)),
+        "cup_height": rng.uniform(0.04, 0.08, E),
+        "cup_xy": rng.uniform(-0.1, 0.1, (E, 2)),
+        "ball_density": rng.uniform(500, 1500, E),
+        "friction": rng.uniform(0, 0.3, (E, 7)),
+    }
 
 
 @pytest.fixture
@@ -61,8 +80,11 @@ def driven(tmp_path):
         rng = np.random.default_rng(seed)
         params = _params(rng)
         small = params["cup_radius"] < 0.045
-        fills = {"osc": np.where(small, 0.1, 0.9), "oscar": np.full(E, 0.6),
-                 "joint_position": rng.uniform(0.0, 0.05, E)}  # fmt: skip
+        fills = {
+            "osc": np.where(small, 0.1, 0.9),
+            "oscar": np.full(E, 0.6),
+            "joint_position": rng.uniform(0.0, 0.05, E),
+        }
         for ctrl, fill in fills.items():
             _eval_result(grid, f"pour/{ctrl}/s{seed}/eval-zero_shot", fill, params)
     return grid
@@ -76,13 +98,15 @@ def test_the_report_names_the_driving_parameter_and_its_strata(driven):
     assert "| pour | OSCAR | 96 | 60.0 (60.0–60.0) |" in section
     # OSC's metric is the cup radius's alone: its bins explain all of it, ranks agree
     assert "| pour | OSC | 96 | `cup_radius` (dominates) | 1.00 | +0.89 |" in section
-    noise = next(ln for ln in section.splitlines()
-                 if ln.startswith("| pour | Joint Position | 96 | `"))  # fmt: skip
+    noise = next(
+        ln for ln in section.splitlines() if ln.startswith("| pour | Joint Position | 96 | `")
+    )
     assert "dominates" not in noise and float(noise.split("|")[5]) < DOMINANT
     # Table I's mean within the radius's strata (one per value), the best in bold
     strata = section.split("Within the strata of `cup_radius` (pour):")[1]
-    assert ("| OSC | 50.0 ± 0.0 | 10.0 ± 0.0 | 10.0 ± 0.0 | **90.0 ± 0.0** | **90.0 ± 0.0** |"
-            in strata)  # fmt: skip
+    assert (
+        "| OSC | 50.0 ± 0.0 | 10.0 ± 0.0 | 10.0 ± 0.0 | **90.0 ± 0.0** | **90.0 ± 0.0** |" in strata
+    )
     assert (
         "| OSCAR | 60.0 ± 0.0 | **60.0 ± 0.0** | **60.0 ± 0.0** | 60.0 ± 0.0 | 60.0 ± 0.0 |"
         in strata
@@ -107,16 +131,22 @@ def test_variance_share_and_rank_correlation_on_closed_forms():
     assert s.label(0).startswith("< ") and s.label(3).startswith(">= ")
     # an offset between seeds is not the parameter's doing: each seed is centred first
     rng = np.random.default_rng(0)
-    recs = [Episodes(k, 100.0 * k + rng.normal(0, 1, 40), {"p": rng.uniform(0, 1, 40)})
-            for k in range(3)]  # fmt: skip
+    recs = [
+        Episodes(k, 100.0 * k + rng.normal(0, 1, 40), {"p": rng.uniform(0, 1, 40)})
+        for k in range(3)
+    ]
     fits = explain(recs)
     assert fits[0].parameter == "p" and fits[0].share < 0.2
 
 
 def _curve(steps, values, returns=None):
     returns = values if returns is None else returns
-    return {"curve": [{"env_steps": float(s), "Metric/tracking_error_mm": float(v),
-                       "mean_return": float(r)} for s, v, r in zip(steps, values, returns, strict=True)]}  # fmt: skip
+    return {
+        "curve": [
+            {"env_steps": float(s), "Metric/tracking_error_mm": float(v), "mean_return": float(r)}
+            for s, v, r in zip(steps, values, returns, strict=True)
+        ]
+    }
 
 
 def test_a_flat_curve_and_one_still_falling_are_told_apart():
@@ -144,21 +174,34 @@ def test_a_flat_curve_and_one_still_falling_are_told_apart():
 
 
 def test_headlines_of_a_three_task_grid(tmp_path):
-    spec = _spec(tasks=("trace", "pour", "push"), controllers=("osc", "oscar"),
-                 train={t: Size(4, 2) for t in ("trace", "pour", "push")},
-                 eval=EvalSpec(distributions=("zero_shot",)))  # fmt: skip
+    spec = _spec(
+        tasks=("trace", "pour", "push"),
+        controllers=("osc", "oscar"),
+        train={t: Size(4, 2) for t in ("trace", "pour", "push")},
+        eval=EvalSpec(distributions=("zero_shot",)),
+    )
     grid = prepare(spec, tmp_path / "grid")
-    zero_shot = {"trace": ("tracking_error_mm", {"osc": 30.0, "oscar": 20.0}),
-                 "pour": ("fill_fraction", {"osc": 0.2, "oscar": 0.5}),
-                 "push": ("completed", {"osc": 0.4, "oscar": 0.1})}  # fmt: skip
+    zero_shot = {
+        "trace": ("tracking_error_mm", {"osc": 30.0, "oscar": 20.0}),
+        "pour": ("fill_fraction", {"osc": 0.2, "oscar": 0.5}),
+        "push": ("completed", {"osc": 0.4, "oscar": 0.1}),
+    }
     steps = np.linspace(4096, 1e6, 100)
     flat, falling = 20 + 0 * steps, 300 - 2e-4 * steps
     for t, (key, means) in zero_shot.items():
         for ctrl, mean in means.items():
             for seed in SEEDS:
                 cid = f"{t}/{ctrl}/s{seed}/eval-zero_shot"
-                write_json(grid.result_path(cid), {"cell": cid, "eval": {
-                    key: {"mean": mean, "std": 0.0}, "return": {"mean": 0.0, "std": 0.0}}})  # fmt: skip
+                write_json(
+                    grid.result_path(cid),
+                    {
+                        "cell": cid,
+                        "eval": {
+                            key: {"mean": mean, "std": 0.0},
+                            "return": {"mean": 0.0, "std": 0.0},
+                        },
+                    },
+                )
         for seed in SEEDS:  # trace's OSC seed 3 still falling, the other train cells flat
             for ctrl in ("osc", "oscar"):
                 values = falling if (t, ctrl, seed) == ("trace", "osc", 3) else flat

@@ -98,8 +98,9 @@ def test_a_cell_killed_mid_run_resumes_to_the_same_results(straight, tmp_path):
     victim = "trace/osc_nominal/s1/train"
     run = out / "runs" / victim
     outcome = {}
-    thread = threading.Thread(target=lambda: outcome.update(
-        run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY))))  # fmt: skip
+    thread = threading.Thread(
+        target=lambda: outcome.update(run_grid(SMOKE, out, RunOptions(workers=2, only=ONLY)))
+    )
     thread.start()
     killed = False
     while thread.is_alive() and not killed:
@@ -152,8 +153,10 @@ def test_a_failed_cell_is_reported_and_blocks_only_its_dependents(tmp_path):
 
     outcome = run_grid(SMOKE, out, RunOptions(workers=2, only=only), on_finish=report)
     assert outcome["failed"] == ["trace/osc_nominal/s1/train"]
-    assert sorted(outcome["blocked"]) == ["trace/osc_nominal/s1/finetune",
-                                          "trace/osc_nominal/s1/finetune-eval"]  # fmt: skip
+    assert sorted(outcome["blocked"]) == [
+        "trace/osc_nominal/s1/finetune",
+        "trace/osc_nominal/s1/finetune-eval",
+    ]
     assert outcome["done"] == ["trace/osc_nominal/s2/train"]  # the rest of the grid went on
     state = grid.state("trace/osc_nominal/s1/train")
     assert state["status"] == "failed" and state["exit_code"] != 0 and state["error"]

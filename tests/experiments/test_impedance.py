@@ -11,8 +11,9 @@ import oscar.rl.evaluate as evaluate
 from oscar.experiments.studies import impedance
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
-pytestmark = pytest.mark.skipif(not (MODELS / "trace_osc").is_dir(),
-                                reason="no models/ folder (an installed package)")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    not (MODELS / "trace_osc").is_dir(), reason="no models/ folder (an installed package)"
+)
 
 
 def test_gains_are_the_policys_commanded_impedance(monkeypatch):
@@ -49,8 +50,14 @@ def test_a_run_that_sets_no_impedance_is_refused_by_name(tmp_path):
 
 
 def test_table_is_the_mean_and_std_over_seeds():
-    one = {"kp_pos": 100.0, "kp_pos_spread": 10.0, "kp_rot": 50.0, "zeta_pos": 1.0,
-           "zeta_rot": 0.5, "kp_pos_at_max": 0.25}  # fmt: skip
+    one = {
+        "kp_pos": 100.0,
+        "kp_pos_spread": 10.0,
+        "kp_rot": 50.0,
+        "zeta_pos": 1.0,
+        "zeta_rot": 0.5,
+        "kp_pos_at_max": 0.25,
+    }
     two = {k: 3 * v for k, v in one.items()}
     rows = impedance.table({"osc": {"train": {1: one, 2: two}}})
     assert rows[2].startswith("| osc | train | 2 | 200 ± 141 | 20 ± 14 | 100 ± 71 | 2.00 ± 1.41")

@@ -20,17 +20,34 @@ from oscar.files import write_json
 
 SEEDS = (1, 2, 3)
 ZERO_SHOT = {  # task -> controller -> per-seed eval means (in eval.json's units)
-    "trace": {"osc": [30.0, 32.0, 34.0], "joint_position": [24.0, 25.0, 26.0], "oscar": [20.0, 21.0, 22.0]},
-    "pour": {"osc": [0.01, 0.02, 0.03], "joint_position": [0.05, 0.05, 0.05], "oscar": [0.70, 0.80]},
-}  # fmt: skip
+    "trace": {
+        "osc": [30.0, 32.0, 34.0],
+        "joint_position": [24.0, 25.0, 26.0],
+        "oscar": [20.0, 21.0, 22.0],
+    },
+    "pour": {
+        "osc": [0.01, 0.02, 0.03],
+        "joint_position": [0.05, 0.05, 0.05],
+        "oscar": [0.70, 0.80],
+    },
+}
 KEYS = {"trace": "tracking_error_mm", "pour": "fill_fraction"}
 
 
 def _spec(**kw) -> ExperimentSpec:
-    base = dict(name="fixture", description="A fixture grid.", version=1, tasks=("trace", "pour"),
-                controllers=("osc", "joint_position", "oscar"), seeds=SEEDS, pretrain=Size(4, 2),
-                train={"trace": Size(4, 2), "pour": Size(4, 2)}, eval=EvalSpec(),
-                finetune=FinetuneSpec(iterations=5), accuracy=AccuracySpec())  # fmt: skip
+    base = dict(
+        name="fixture",
+        description="A fixture grid.",
+        version=1,
+        tasks=("trace", "pour"),
+        controllers=("osc", "joint_position", "oscar"),
+        seeds=SEEDS,
+        pretrain=Size(4, 2),
+        train={"trace": Size(4, 2), "pour": Size(4, 2)},
+        eval=EvalSpec(),
+        finetune=FinetuneSpec(iterations=5),
+        accuracy=AccuracySpec(),
+    )
     return ExperimentSpec(**{**base, **kw})
 
 
@@ -56,15 +73,36 @@ def comparison(tmp_path):
         for ctrl, values in rows.items():
             for seed, v in zip(SEEDS, values, strict=False):
                 _result(grid, f"{task}/{ctrl}/s{seed}/eval-zero_shot", **_eval(KEYS[task], v))
-    finetune_curve = [{"iteration": i, "env_steps": 4096 * (i + 1), "Metric/tracking_error_mm": v,
-                       "mean_return": 10.0 * i} for i, v in enumerate([100, 60, 30, 22, 20])]  # fmt: skip
+    finetune_curve = [
+        {
+            "iteration": i,
+            "env_steps": 4096 * (i + 1),
+            "Metric/tracking_error_mm": v,
+            "mean_return": 10.0 * i,
+        }
+        for i, v in enumerate([100, 60, 30, 22, 20])
+    ]
     for seed in SEEDS:
-        _result(grid, f"trace/oscar/s{seed}/finetune", curve=finetune_curve, iterations=5,
-                timing={"iteration_s": 2.0 + seed, "wall_s": 60.0})  # fmt: skip
-        _result(grid, f"trace/oscar/s{seed}/accuracy-zero_shot",
-                accuracy={"H_rel_err": 0.1 * seed, "gravity_err_nm": 1.0, "torque_nmse": 0.5})  # fmt: skip
-    write_json(grid.state_path("trace/osc/s3/finetune"), {"status": "failed", "error": "boom (exit code 1)",
-                                                          "log": "cells/trace/osc/s3/finetune/log.txt"})  # fmt: skip
+        _result(
+            grid,
+            f"trace/oscar/s{seed}/finetune",
+            curve=finetune_curve,
+            iterations=5,
+            timing={"iteration_s": 2.0 + seed, "wall_s": 60.0},
+        )
+        _result(
+            grid,
+            f"trace/oscar/s{seed}/accuracy-zero_shot",
+            accuracy={"H_rel_err": 0.1 * seed, "gravity_err_nm": 1.0, "torque_nmse": 0.5},
+        )
+    write_json(
+        grid.state_path("trace/osc/s3/finetune"),
+        {
+            "status": "failed",
+            "error": "boom (exit code 1)",
+            "log": "cells/trace/osc/s3/finetune/log.txt",
+        },
+    )
     data = grid.read_grid()
     data["sessions"] = [{"wall_s": 600.0, "executor": "local", "workers": 2}, {"wall_s": 300.0}]
     write_json(grid.root / "grid.json", data)
@@ -113,18 +151,30 @@ def test_finetune_accuracy_failed_cells_and_headlines(comparison):
     assert heads["cells_failed"] == 1 and heads["grid_wall_minutes"] == 15.0
     tail = text.rstrip().split("\n")[-len(heads) - 1 : -1]
     assert tail == [f"{k} = {v}" for k, v in heads.items()]  # the headlines end the report
-    assert list(heads)[:5] == ["cells_total", "cells_done", "cells_failed", "cells_not_converged",
-                               "grid_wall_minutes"]  # fmt: skip
+    assert list(heads)[:5] == [
+        "cells_total",
+        "cells_done",
+        "cells_failed",
+        "cells_not_converged",
+        "grid_wall_minutes",
+    ]
     assert heads["cells_not_converged"] == 3  # the finetunes' 5 points: too short to tell
 
 
 def test_table_ii_train_return_and_zero_shot_degradation(tmp_path):
-    spec = _spec(tasks=("pour",), train={"pour": Size(4, 2)}, finetune=None, layout="ablation",
-                 controllers=("oscar", "oscar_additive", "oscar_base_scratch"))  # fmt: skip
+    spec = _spec(
+        tasks=("pour",),
+        train={"pour": Size(4, 2)},
+        finetune=None,
+        layout="ablation",
+        controllers=("oscar", "oscar_additive", "oscar_base_scratch"),
+    )
     grid = prepare(spec, tmp_path / "ablation")
-    returns = {"oscar": ([840, 844, 848], [780, 782, 784]),
-               "oscar_additive": ([810, 813, 816], [700, 704, 708]),
-               "oscar_base_scratch": ([760, 760, 760], [665, 665, 665])}  # fmt: skip
+    returns = {
+        "oscar": ([840, 844, 848], [780, 782, 784]),
+        "oscar_additive": ([810, 813, 816], [700, 704, 708]),
+        "oscar_base_scratch": ([760, 760, 760], [665, 665, 665]),
+    }
     for ctrl, (train, zero) in returns.items():
         for seed, tr, zs in zip(SEEDS, train, zero, strict=True):
             _result(grid, f"pour/{ctrl}/s{seed}/eval-train", **_eval("fill_fraction", 0.5, tr))
@@ -164,10 +214,24 @@ def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
     not run shows "–", the best and Δ per column, and the headline ratio per task."""
     from oscar.experiments.analysis.summary import summary
 
-    trace = prepare(_spec(name="t", tasks=("trace",), train={"trace": Size(4, 2)},
-                          controllers=("osc", "oscar", "osc_nominal")), tmp_path / "t")  # fmt: skip
-    pour = prepare(_spec(name="p", tasks=("pour",), train={"pour": Size(4, 2)},
-                         controllers=("joint_position", "osc", "oscar")), tmp_path / "p")  # fmt: skip
+    trace = prepare(
+        _spec(
+            name="t",
+            tasks=("trace",),
+            train={"trace": Size(4, 2)},
+            controllers=("osc", "oscar", "osc_nominal"),
+        ),
+        tmp_path / "t",
+    )
+    pour = prepare(
+        _spec(
+            name="p",
+            tasks=("pour",),
+            train={"pour": Size(4, 2)},
+            controllers=("joint_position", "osc", "oscar"),
+        ),
+        tmp_path / "p",
+    )
     for seed, (osc, oscar, nominal) in zip(
         SEEDS, [(30, 20, 40), (32, 21, 42), (34, 22, 44)], strict=True
     ):
@@ -183,8 +247,10 @@ def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
     assert "| OSCAR | **21.0 ± 1.0** | 20.0 ± 2.3 | 4.0 ± 0.0 | 73.8 ± 9.2 |" in table
     assert "| OSC (nominal model) | 42.0 ± 2.0 | – | – | – |" in table
     assert "| Δ over the best baseline | +34.4 % | +18.0 % | -60.0 % |" in table
-    assert heads == {"trace_oscar_vs_best_baseline_zero_shot": round(21 / 32, 3),
-                     "pour_oscar_vs_best_baseline_zero_shot": 2.5}  # fmt: skip
+    assert heads == {
+        "trace_oscar_vs_best_baseline_zero_shot": round(21 / 32, 3),
+        "pour_oscar_vs_best_baseline_zero_shot": 2.5,
+    }
 
 
 def test_return_table_ranks_controllers_where_the_task_metric_is_zero(tmp_path):
@@ -193,14 +259,22 @@ def test_return_table_ranks_controllers_where_the_task_metric_is_zero(tmp_path):
     from oscar.experiments.analysis.results import Results
     from oscar.experiments.analysis.tables import return_table
 
-    spec = _spec(name="r", tasks=("push",), train={"push": Size(4, 2)}, finetune=None,
-                 controllers=("osc", "oscar"))  # fmt: skip
+    spec = _spec(
+        name="r",
+        tasks=("push",),
+        train={"push": Size(4, 2)},
+        finetune=None,
+        controllers=("osc", "oscar"),
+    )
     grid = prepare(spec, tmp_path / "r")
     for seed, (osc, oscar) in zip(SEEDS, [(20, 30), (22, 34), (24, 38)], strict=True):
         for ctrl, ret in (("osc", osc), ("oscar", oscar)):
             for dist in ("train", "zero_shot"):
-                _result(grid, f"push/{ctrl}/s{seed}/eval-{dist}",
-                        **_eval("completed", 0.0, ret - (dist == "zero_shot")))  # fmt: skip
+                _result(
+                    grid,
+                    f"push/{ctrl}/s{seed}/eval-{dist}",
+                    **_eval("completed", 0.0, ret - (dist == "zero_shot")),
+                )
     rows = return_table(Results(grid.root))
     assert rows[2] == "| push | OSC | 22.0 ± 2.0 | 21.0 ± 2.0 |"
     assert rows[3] == "| push | OSCAR | **34.0 ± 4.0** | **33.0 ± 4.0** |"

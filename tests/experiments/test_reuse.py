@@ -35,7 +35,13 @@ def test_normalized_command_drops_the_grid_directory_threads_and_resume(tmp_path
     b = f"oscar train --run-dir {tmp_path}/b/runs/x --torch-threads 1 --seed 1"
     assert normalized_command(a, tmp_path / "a") == normalized_command(b, tmp_path / "b")
     assert normalized_command(a, tmp_path / "a") == (
-        "oscar", "train", "--run-dir", "<grid>/runs/x", "--seed", "1")  # fmt: skip
+        "oscar",
+        "train",
+        "--run-dir",
+        "<grid>/runs/x",
+        "--seed",
+        "1",
+    )
     c = f"oscar train --run-dir {tmp_path}/b/runs/x --torch-threads 1 --seed 2"
     assert normalized_command(c, tmp_path / "b") != normalized_command(b, tmp_path / "b")
 
@@ -51,15 +57,24 @@ def test_a_baselines_train_command_recorded_without_its_gravity_reads_as_exact(t
     assert norm[0] == norm[1] != norm[2] and norm[0][-2:] == ("--baseline-gravity", "exact")
     nominal = f"oscar train --controller osc_nominal --run-dir {tmp_path}/runs/x --seed 1"
     assert normalized_command(nominal, tmp_path) == (
-        "oscar", "train", "--controller", "osc_nominal", "--run-dir", "<grid>/runs/x", "--seed", "1")  # fmt: skip
+        "oscar",
+        "train",
+        "--controller",
+        "osc_nominal",
+        "--run-dir",
+        "<grid>/runs/x",
+        "--seed",
+        "1",
+    )
 
 
 def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_results(
     source, tmp_path
 ):
     out = tmp_path / "other"
-    outcome = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, reuse=(str(source),)),
-                       on_finish=write_report)  # fmt: skip
+    outcome = run_grid(
+        OTHER, out, RunOptions(workers=2, only=ONLY, reuse=(str(source),)), on_finish=write_report
+    )
     assert outcome["done"] == [] and sorted(outcome["reused"]) == sorted([TRAIN, ACCURACY])
     mine, theirs = GridDir(out), GridDir(source)
     for cid in (TRAIN, ACCURACY):
@@ -71,8 +86,7 @@ def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_resul
     assert (mine.cell_dir(ACCURACY) / "accuracy.json").is_file()
     assert "cells copied from other grids" in (out / "report.md").read_text()
     # a rerun finds them done: nothing runs, nothing is copied again
-    again = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY,
-                                            reuse=(str(source),)))  # fmt: skip
+    again = run_grid(OTHER, out, RunOptions(workers=2, only=ONLY, reuse=(str(source),)))
     assert again["done"] == [] and sorted(again["skipped"]) == sorted([TRAIN, ACCURACY])
 
 

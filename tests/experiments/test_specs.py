@@ -28,8 +28,15 @@ from oscar.experiments.specs import (
 
 def test_the_issues_specs_are_registered_and_valid():
     names = spec_names()
-    for name in ("smoke", "trace-cpu", "pour-cpu", "push-cpu", "ablation-trace-cpu", "paper",
-                 "ablation-pour-paper"):  # fmt: skip
+    for name in (
+        "smoke",
+        "trace-cpu",
+        "pour-cpu",
+        "push-cpu",
+        "ablation-trace-cpu",
+        "paper",
+        "ablation-pour-paper",
+    ):
         assert name in names
     for name in names:
         spec = get_spec(name)
@@ -87,8 +94,15 @@ def test_smoke_expands_into_its_cells_in_dependency_order():
     assert len(ids) == len(set(ids)) == 2 + 2 * 2 * (1 + 2 + 2 + 2)  # pretrain + per run 7 cells
     assert ids[:2] == ["pretrain/s1", "pretrain/s2"]
     per_run = {i.rsplit("/", 1)[1] for i in ids if i.startswith("trace/oscar/s1/")}
-    assert per_run == {"train", "eval-train", "eval-zero_shot", "accuracy-train",
-                       "accuracy-zero_shot", "finetune", "finetune-eval"}  # fmt: skip
+    assert per_run == {
+        "train",
+        "eval-train",
+        "eval-zero_shot",
+        "accuracy-train",
+        "accuracy-zero_shot",
+        "finetune",
+        "finetune-eval",
+    }
     position = {cid: k for k, cid in enumerate(ids)}
     by_id = {c.id: c for c in cells}
     for c in cells:
@@ -108,20 +122,31 @@ def test_paper_grid_size_and_the_model_accuracy_cells():
     for c in cells:
         kinds[c.kind] = kinds.get(c.kind, 0) + 1
     runs = 3 * 8 * 3  # tasks x controllers (seven and osc_nominal) x seeds
-    assert kinds == {"pretrain": 3, "train": runs, "eval": 3 * runs, "finetune": runs,
-                     "accuracy": 3 * 2 * 3 * 2}  # (oscar, osc_nominal) x tasks x seeds x dists  # fmt: skip
+    assert kinds == {
+        "pretrain": 3,
+        "train": runs,
+        "eval": 3 * runs,
+        "finetune": runs,
+        "accuracy": 3 * 2 * 3 * 2,
+    }  # (oscar, osc_nominal) x tasks x seeds x dists
     assert {c.variant for c in cells if c.kind == "accuracy"} == {"oscar", "osc_nominal"}
     ablation = expand(get_spec("ablation-trace-cpu"))
     assert not any(c.kind == "finetune" for c in ablation)
     assert {c.variant for c in ablation if c.kind == "train" and not c.deps} == {
-        "oscar_base_scratch", "osc_nominal"}  # fmt: skip
+        "oscar_base_scratch",
+        "osc_nominal",
+    }
 
 
 def test_select_takes_the_cells_a_pattern_needs():
     cells = expand(get_spec("smoke"))
     chosen = [c.id for c in select(cells, ["trace/oscar/s1/finetune-eval"])]
-    assert chosen == ["pretrain/s1", "trace/oscar/s1/train", "trace/oscar/s1/finetune",
-                      "trace/oscar/s1/finetune-eval"]  # fmt: skip
+    assert chosen == [
+        "pretrain/s1",
+        "trace/oscar/s1/train",
+        "trace/oscar/s1/finetune",
+        "trace/oscar/s1/finetune-eval",
+    ]
     assert len(select(cells, ["pretrain/*"])) == 2 and select(cells, []) == cells
     with pytest.raises(ValueError, match="no cell matches"):
         select(cells, ["push/*"])
@@ -222,8 +247,14 @@ def test_the_v2_specs_are_the_issues():
 
     trace, pour, push = (get_spec(f"{t}-cpu-v2") for t in ("trace", "pour", "push"))
     assert trace.controllers == TABLE_I_CONTROLLERS + EXACT_GRAVITY_ROWS and len(trace.seeds) == 5
-    common = {"oscar", "osc", "osc_nominal", "osc_fixed", "osc_fixed_exact_gravity",
-              "osc_exact_gravity"}  # fmt: skip
+    common = {
+        "oscar",
+        "osc",
+        "osc_nominal",
+        "osc_fixed",
+        "osc_fixed_exact_gravity",
+        "osc_exact_gravity",
+    }
     assert set(pour.controllers) == common | {"joint_position"} and pour.seeds == (1, 2, 3)
     assert set(push.controllers) == common | {"ik"} and push.seeds == (1, 2, 3)
     recipe = get_recipe("cpu")
@@ -256,13 +287,21 @@ def _train_args(spec_name: str, variant: str, tmp_path):
 
 @pytest.mark.parametrize(
     ("spec", "variant", "gravity"),
-    [("trace-cpu-v2", "osc", "links"), ("trace-cpu-v2", "joint_torque", "links"),
-     ("trace-cpu-v2", "osc_fixed", "links"), ("trace-cpu-v2", "osc_exact_gravity", "exact"),
-     ("trace-cpu-v2", "joint_torque_exact_gravity", "exact"), ("trace-cpu-v2", "oscar", None),
-     ("trace-cpu-v2", "osc_nominal", None), ("trace-cpu-v2", "ik", None),
-     ("trace-cpu", "osc", "exact"), ("pour-cpu", "osc", "exact"), ("push-cpu", "osc", "exact"),
-     ("paper", "osc", "links")],
-)  # fmt: skip
+    [
+        ("trace-cpu-v2", "osc", "links"),
+        ("trace-cpu-v2", "joint_torque", "links"),
+        ("trace-cpu-v2", "osc_fixed", "links"),
+        ("trace-cpu-v2", "osc_exact_gravity", "exact"),
+        ("trace-cpu-v2", "joint_torque_exact_gravity", "exact"),
+        ("trace-cpu-v2", "oscar", None),
+        ("trace-cpu-v2", "osc_nominal", None),
+        ("trace-cpu-v2", "ik", None),
+        ("trace-cpu", "osc", "exact"),
+        ("pour-cpu", "osc", "exact"),
+        ("push-cpu", "osc", "exact"),
+        ("paper", "osc", "links"),
+    ],
+)
 def test_train_commands_give_the_torque_baselines_their_gravity(spec, variant, gravity, tmp_path):
     """As `oscar train` parses them: the paper's gravity for the Table I baselines of the new
     specs, exact for their extra rows and for the committed -cpu grids' baselines (what their

@@ -171,9 +171,11 @@ def test_random_policy_matches_the_projects_env(task):
                 if k.startswith(METRIC_PREFIX)
             }
             assert metrics and set(final) == {
-                *metrics, "episode_return", "episode_length",
+                *metrics,
+                "episode_return",
+                "episode_length",
                 *(f"_{k}" for k in (*metrics, "episode_return", "episode_length")),
-            }  # fmt: skip
+            }
             for key, value in metrics.items():
                 assert torch.equal(final[key][ids], value) and torch.equal(final[f"_{key}"], dones)
             returns[ids] = 0.0

@@ -71,9 +71,27 @@ def test_two_iterations_on_warp_through_the_command_then_eval_on_cpu(tmp_path):
     from oscar.rl.evaluate import evaluate
 
     run = tmp_path / "warp_osc"
-    main(["train", "--task", "trace", "--controller", "osc", "--backend", "warp",
-          "--device", "cpu", "--num-envs", "4", "--iterations", "2", "--seed", "0",
-          "--run-dir", str(run)])  # fmt: skip
+    main(
+        [
+            "train",
+            "--task",
+            "trace",
+            "--controller",
+            "osc",
+            "--backend",
+            "warp",
+            "--device",
+            "cpu",
+            "--num-envs",
+            "4",
+            "--iterations",
+            "2",
+            "--seed",
+            "0",
+            "--run-dir",
+            str(run),
+        ]
+    )
     cfg = load_config(run)
     assert (cfg.backend, cfg.device, cfg.num_envs) == ("warp", "cpu", 4)
     records = json.loads((run / "metrics.json").read_text())

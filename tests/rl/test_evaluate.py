@@ -44,14 +44,32 @@ def test_the_summary_is_that_of_the_recorded_episodes(tmp_path):
 
 def test_seed_draws_other_episodes_and_the_default_is_the_runs(tmp_path, capsys):
     default = evaluate(RELEASED, "train", episodes=2, num_envs=2, eval_file=tmp_path / "a.json")
-    same = evaluate(RELEASED, "train", episodes=2, num_envs=2, eval_file=tmp_path / "b.json",
-                    seed=load_config(RELEASED).seed)  # fmt: skip
+    same = evaluate(
+        RELEASED,
+        "train",
+        episodes=2,
+        num_envs=2,
+        eval_file=tmp_path / "b.json",
+        seed=load_config(RELEASED).seed,
+    )
     assert {k: v for k, v in same.items() if k != "checkpoint"} == {
         k: v for k, v in default.items() if k != "checkpoint"
     }
     capsys.readouterr()
-    main(["eval", str(RELEASED), "--episodes", "2", "--num-envs", "2", "--seed", "7",
-          "--eval-file", str(tmp_path / "c.json")])  # fmt: skip
+    main(
+        [
+            "eval",
+            str(RELEASED),
+            "--episodes",
+            "2",
+            "--num-envs",
+            "2",
+            "--seed",
+            "7",
+            "--eval-file",
+            str(tmp_path / "c.json"),
+        ]
+    )
     out = capsys.readouterr().out
     other = json.loads((tmp_path / "c.json").read_text())["train"]
     assert other["seed"] == 7

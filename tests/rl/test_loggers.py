@@ -17,8 +17,15 @@ TINY = PPOConfig(num_steps_per_env=4, num_mini_batches=2, num_learning_epochs=1,
 
 
 def tiny(tmp_path, logger: str) -> TrainConfig:
-    return TrainConfig(task="trace", controller="osc", num_envs=4, iterations=1, ppo=TINY,
-                       run_dir=str(tmp_path / "run"), logger=logger)  # fmt: skip
+    return TrainConfig(
+        task="trace",
+        controller="osc",
+        num_envs=4,
+        iterations=1,
+        ppo=TINY,
+        run_dir=str(tmp_path / "run"),
+        logger=logger,
+    )
 
 
 def test_none_writes_no_event_file_but_the_runs_records(tmp_path, capsys):

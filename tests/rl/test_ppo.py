@@ -105,8 +105,9 @@ def test_the_dynamics_step_runs_once_per_minibatch_on_its_samples():
     # replay: rsl_rl draws the minibatch order once, from the global generator, at its start
     torch.set_rng_state(rng)
     T = runner.env.cfg.history_length
-    for batch in runner.alg.storage.mini_batch_generator(TINY.num_mini_batches,
-                                                         TINY.num_learning_epochs):  # fmt: skip
+    for batch in runner.alg.storage.mini_batch_generator(
+        TINY.num_mini_batches, TINY.num_learning_epochs
+    ):
         twin.update(DynamicsSample.from_flat(batch.observations[DYNAMICS_GROUP].clone(), T, 7))
     after = learner.model.state_dict()
     assert not states_equal(after, before)  # the step ran, and moved the model ...
@@ -159,8 +160,13 @@ def test_a_window_length_mismatch_is_an_error_at_construction():
     T = env_cfg.history_length
     assert T != 10
     with pytest.raises(ValueError, match=f"windows of {T} steps, but .* reads 10"):
-        make_env("trace", "train", env_cfg, dynamics=DynamicsModel(short),
-                 task_cfg=task_config("trace", "train"))  # fmt: skip
+        make_env(
+            "trace",
+            "train",
+            env_cfg,
+            dynamics=DynamicsModel(short),
+            task_cfg=task_config("trace", "train"),
+        )
     cfg = config("oscar")
     setup = build_run(cfg)  # an env of T steps, its model reading T ...
     learner = DynamicsLearner(DynamicsModel(short))  # ... and a learner reading 10
@@ -185,5 +191,11 @@ def test_the_update_runs_on_its_own_thread_count_and_restores_the_callers():
     finally:
         torch.set_num_threads(previous)
     with pytest.raises(ValueError, match="update_threads"):
-        OscarRunner(runner.env, {**to_rsl_rl_dict(cfg), "algorithm": {
-            **to_rsl_rl_dict(cfg)["algorithm"], "update_threads": -1}}, None)  # fmt: skip
+        OscarRunner(
+            runner.env,
+            {
+                **to_rsl_rl_dict(cfg),
+                "algorithm": {**to_rsl_rl_dict(cfg)["algorithm"], "update_threads": -1},
+            },
+            None,
+        )

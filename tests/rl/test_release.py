@@ -43,12 +43,31 @@ def runs(tmp_path_factory):
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(oscar.rl.runner, "task_config", short_episodes)
         base = dict(num_envs=8, ppo=TINY)
-        pre = train(TrainConfig(task="pretrain", controller="oscar", phase="pretrain",
-                                iterations=1, run_dir=str(root / "pre"), **base))  # fmt: skip
-        osc = train(TrainConfig(task="trace", controller="osc", iterations=2,
-                                run_dir=str(root / "osc"), **base))  # fmt: skip
-        osr = train(TrainConfig(task="trace", controller="oscar", pretrained=str(pre),
-                                iterations=2, run_dir=str(root / "oscar"), **base))  # fmt: skip
+        pre = train(
+            TrainConfig(
+                task="pretrain",
+                controller="oscar",
+                phase="pretrain",
+                iterations=1,
+                run_dir=str(root / "pre"),
+                **base,
+            )
+        )
+        osc = train(
+            TrainConfig(
+                task="trace", controller="osc", iterations=2, run_dir=str(root / "osc"), **base
+            )
+        )
+        osr = train(
+            TrainConfig(
+                task="trace",
+                controller="oscar",
+                pretrained=str(pre),
+                iterations=2,
+                run_dir=str(root / "oscar"),
+                **base,
+            )
+        )
     return {"pre": pre, "osc": osc, "oscar": osr}
 
 
@@ -128,8 +147,13 @@ def test_a_released_directory_takes_no_training(runs, tmp_path):
     with pytest.raises(RunError, match="is a released model directory"):
         resume_run(out, 4)
     assert sorted(p.name for p in out.iterdir()) == [
-        "COMMAND", "README.md", "config.json", "model.pt", "release.json", "versions.json"
-    ]  # fmt: skip
+        "COMMAND",
+        "README.md",
+        "config.json",
+        "model.pt",
+        "release.json",
+        "versions.json",
+    ]
 
 
 def test_release_refuses_what_it_cannot_release(runs, tmp_path):
@@ -166,18 +190,30 @@ def test_the_cli_releases_and_evaluates_a_released_directory(runs, tmp_path, cap
     main(["release", str(runs["osc"]), "--out", str(out), "--command", "oscar train"])
     line = capsys.readouterr().out
     assert f"released {runs['osc']} to {out}: " in line and "model.pt (0." in line
-    main(["eval", str(out), "--episodes", "1", "--num-envs", "1",
-          "--eval-file", str(tmp_path / "e.json")])  # fmt: skip
+    main(
+        [
+            "eval",
+            str(out),
+            "--episodes",
+            "1",
+            "--num-envs",
+            "1",
+            "--eval-file",
+            str(tmp_path / "e.json"),
+        ]
+    )
     printed = capsys.readouterr().out
     summary = json.loads(printed[printed.index("{\n") :])
     assert summary["checkpoint"] == str(out / RELEASED_MODEL) and summary["episodes"] == 1
     assert not (out / "eval.json").exists()
     for argv, says in (
         (["eval", str(tmp_path / "nowhere")], f"{tmp_path / 'nowhere'} is not a run directory"),
-        (["release", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")],
-         "is not a run directory: it has no config.json"),
+        (
+            ["release", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")],
+            "is not a run directory: it has no config.json",
+        ),
         (["release", str(runs["osc"]), "--out", str(out)], f"{out} exists and is not empty"),
-    ):  # fmt: skip
+    ):
         with pytest.raises(SystemExit) as exit_info:
             main(argv)
         err = capsys.readouterr().err
@@ -202,8 +238,15 @@ def test_a_frozen_base_alone_is_released_with_its_pretrained_base(runs, tmp_path
     takes it from the pretraining run, and evaluates as the run does without it."""
     pre = tmp_path / "pre"
     shutil.copytree(runs["pre"], pre)
-    cfg = TrainConfig(task="trace", controller="oscar", pretrained=str(pre), num_envs=8,
-                      iterations=1, ppo=TINY, run_dir=str(tmp_path / "frozen"))  # fmt: skip
+    cfg = TrainConfig(
+        task="trace",
+        controller="oscar",
+        pretrained=str(pre),
+        num_envs=8,
+        iterations=1,
+        ppo=TINY,
+        run_dir=str(tmp_path / "frozen"),
+    )
     cfg.dynamics = dataclasses.replace(cfg.dynamics, residual="none", extrinsics=False)
     run = train(cfg)
     assert "dynamics_learner" not in load_checkpoint(run)[1]

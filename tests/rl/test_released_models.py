@@ -17,8 +17,9 @@ TRAINED_MM = 40.0
 """mm: a bound on a trained policy's mean tracking error on one train circle; an untrained
 policy's is several hundred mm (the demo's first iterations)."""
 
-pytestmark = pytest.mark.skipif(not (MODELS / "trace_osc").is_dir(),
-                                reason="no models/ folder (an installed package)")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    not (MODELS / "trace_osc").is_dir(), reason="no models/ folder (an installed package)"
+)
 
 
 @pytest.mark.parametrize("name", RELEASED)
@@ -36,8 +37,9 @@ def test_released_model_is_intact_and_self_contained(name):
 @pytest.mark.parametrize("name", RELEASED)
 def test_released_model_evaluates_as_a_trained_policy(name, tmp_path):
     before = sorted(p.name for p in (MODELS / name).iterdir())
-    result = evaluate(MODELS / name, "train", episodes=1, num_envs=1,
-                      eval_file=tmp_path / "eval.json")  # fmt: skip
+    result = evaluate(
+        MODELS / name, "train", episodes=1, num_envs=1, eval_file=tmp_path / "eval.json"
+    )
     assert result["tracking_error_mm"]["mean"] < TRAINED_MM
     assert (tmp_path / "eval.json").is_file()
     assert sorted(p.name for p in (MODELS / name).iterdir()) == before  # the folder untouched
@@ -52,8 +54,13 @@ def test_released_osc_evaluates_to_its_committed_numbers(tmp_path):
     machine that gives 7.884 mm here, against the committed 30.998.)"""
     distribution = "train"
     committed = json.loads((MODELS.parent / "docs/results/released/osc_eval.json").read_text())
-    result = evaluate(MODELS / "trace_osc", distribution, episodes=40, num_envs=4,
-                      eval_file=tmp_path / "eval.json")  # fmt: skip
+    result = evaluate(
+        MODELS / "trace_osc",
+        distribution,
+        episodes=40,
+        num_envs=4,
+        eval_file=tmp_path / "eval.json",
+    )
     for key in ("tracking_error_mm", "tracking_rms_mm", "return"):
         assert result[key]["mean"] == pytest.approx(committed[distribution][key]["mean"], rel=1e-6)
         per_episode = result["per_episode"]["metrics"][key]

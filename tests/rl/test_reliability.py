@@ -36,8 +36,13 @@ def oscar(*argv: str, code: str = "", mark: Path | None = None) -> subprocess.Po
     file `mark` when it holds the process at its fault)."""
     script = f"{code}\nimport sys\nfrom oscar.cli import main\nmain(sys.argv[1:])"
     env = {**os.environ, "MARK": str(mark)}
-    proc = subprocess.Popen([sys.executable, "-c", script, *argv], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script, *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     STARTED.append(proc)
     return proc
 
@@ -60,8 +65,10 @@ def wait_for(condition, what: str, proc: subprocess.Popen | None = None) -> None
     deadline = time.time() + TIMEOUT
     while not condition():
         if proc is not None and proc.poll() is not None:
-            pytest.fail(f"the process exited ({proc.returncode}) before {what}: "
-                        f"{proc.stderr.read()[-2000:]}")  # fmt: skip
+            pytest.fail(
+                f"the process exited ({proc.returncode}) before {what}: "
+                f"{proc.stderr.read()[-2000:]}"
+            )
         if time.time() > deadline:
             pytest.fail(f"timed out waiting for {what}")
         time.sleep(0.01)
@@ -83,8 +90,10 @@ def logged(run: Path, iteration: int) -> bool:
 
 
 def records(run: Path) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in TIMINGS}
-            for r in json.loads((run / "metrics.json").read_text())]  # fmt: skip
+    return [
+        {k: v for k, v in r.items() if k not in TIMINGS}
+        for r in json.loads((run / "metrics.json").read_text())
+    ]
 
 
 def same(a, b, where: str = "") -> None:
@@ -125,8 +134,9 @@ def assert_resumed_exactly(run: Path, ref: Path, extra: tuple[str, ...] = ()) ->
     assert tb == event_scalars(ref)
     left = sorted(p.name for p in run.iterdir() if p.name.startswith("."))
     assert left == [], left
-    assert {p.name for p in run.glob("model_*.pt")} == {p.name for p in ref.glob("model_*.pt")
-                                                          } | set(extra)  # fmt: skip
+    assert {p.name for p in run.glob("model_*.pt")} == {
+        p.name for p in ref.glob("model_*.pt")
+    } | set(extra)
 
 
 @pytest.fixture(scope="module")
@@ -188,8 +198,9 @@ HALT_IN_SECOND_UPDATE = textwrap.dedent("""
 """)
 
 
-def test_sigkill_in_the_first_checkpoint_write_resumes_from_the_beginning(tmp_path, reference,
-                                                                         capsys):  # fmt: skip
+def test_sigkill_in_the_first_checkpoint_write_resumes_from_the_beginning(
+    tmp_path, reference, capsys
+):
     run, mark = tmp_path / "run", tmp_path / "mark"
     proc = oscar(*RUN, "--run-dir", str(run), code=HALT_IN_FIRST_SAVE, mark=mark)
     wait_for(mark.exists, "the first checkpoint write", proc)
@@ -212,8 +223,9 @@ def test_one_process_owns_a_run_directory_and_ctrl_c_saves_and_says_how_to_resum
     tmp_path, reference, capsys
 ):
     run, mark = tmp_path / "run", tmp_path / "mark"
-    procs = [oscar(*RUN, "--run-dir", str(run), code=HALT_IN_SECOND_UPDATE, mark=mark)
-             for _ in range(2)]  # started together  # fmt: skip
+    procs = [
+        oscar(*RUN, "--run-dir", str(run), code=HALT_IN_SECOND_UPDATE, mark=mark) for _ in range(2)
+    ]  # started together
     wait_for(mark.exists, "iteration 1's update")
     pid = int((run / ".run.lock").read_text().split()[1])
     owner, other = sorted(procs, key=lambda p: p.pid != pid)
@@ -228,8 +240,10 @@ def test_one_process_owns_a_run_directory_and_ctrl_c_saves_and_says_how_to_resum
     mark.unlink()
     code, _, err = finish(owner)
     assert code == 130 and "Traceback" not in err, err
-    assert f"stopped after iteration 1 (saved: {run / 'model_1.pt'}); continue with: oscar " \
-           f"train --resume --run-dir {run}" in err  # fmt: skip
+    assert (
+        f"stopped after iteration 1 (saved: {run / 'model_1.pt'}); continue with: oscar "
+        f"train --resume --run-dir {run}" in err
+    )
     assert logged(run, 1) and not (run / ".run.lock").exists()
     main(["train", "--resume", "--run-dir", str(run)])
     assert "after 2 of 3 iterations" in capsys.readouterr().out
@@ -237,8 +251,9 @@ def test_one_process_owns_a_run_directory_and_ctrl_c_saves_and_says_how_to_resum
 
 
 # -- corrupt files ---------------------------------------------------------------------------------
-def test_a_corrupt_latest_checkpoint_is_named_and_the_newest_intact_one_used(tmp_path, reference,
-                                                                            capsys):  # fmt: skip
+def test_a_corrupt_latest_checkpoint_is_named_and_the_newest_intact_one_used(
+    tmp_path, reference, capsys
+):
     run = tmp_path / "run"
     shutil.copytree(reference, run)
     latest = run / "model_2.pt"
@@ -287,8 +302,9 @@ def test_a_finetune_of_a_run_without_checkpoints_writes_nothing(tmp_path, refere
 
 
 # -- files -----------------------------------------------------------------------------------------
-def test_run_files_have_the_umasks_mode_and_the_checkpoint_interval_is_an_option(tmp_path,
-                                                                                reference):  # fmt: skip
+def test_run_files_have_the_umasks_mode_and_the_checkpoint_interval_is_an_option(
+    tmp_path, reference
+):
     umask = os.umask(0)
     os.umask(umask)
     mode = 0o666 & ~umask  # as TensorBoard's event files, not 0600
@@ -296,10 +312,24 @@ def test_run_files_have_the_umasks_mode_and_the_checkpoint_interval_is_an_option
         if path.is_file():
             assert path.stat().st_mode & 0o777 == mode, path.name
     run = tmp_path / "run"
-    main(["train", "--num-envs", "2", "--iterations", "3", "--save-interval", "1",
-          "--run-dir", str(run)])  # fmt: skip
-    assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_0.pt", "model_1.pt",
-                                                              "model_2.pt"]  # fmt: skip
+    main(
+        [
+            "train",
+            "--num-envs",
+            "2",
+            "--iterations",
+            "3",
+            "--save-interval",
+            "1",
+            "--run-dir",
+            str(run),
+        ]
+    )
+    assert sorted(p.name for p in run.glob("model_*.pt")) == [
+        "model_0.pt",
+        "model_1.pt",
+        "model_2.pt",
+    ]
     assert json.loads((run / "config.json").read_text())["ppo"]["save_interval"] == 1
 
 

@@ -129,8 +129,17 @@ def test_cli_reports_user_errors_in_one_line(tmp_path, capsys):
     assert exit_info.value.code == 2
     assert "unknown task 'stack'; valid:" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
-        main(["train", "--controller", "oscar", "--dynamics-samples", "-1",
-              "--run-dir", str(tmp_path / "y")])  # fmt: skip
+        main(
+            [
+                "train",
+                "--controller",
+                "oscar",
+                "--dynamics-samples",
+                "-1",
+                "--run-dir",
+                str(tmp_path / "y"),
+            ]
+        )
     assert exit_info.value.code == 2
     assert "(--dynamics-samples, 0 for all) must be an integer >= 1" in capsys.readouterr().err
 
@@ -153,12 +162,28 @@ def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(t
     assert paper_pre.distribution == "train"
     assert (paper_pre.dynamics.lr, paper_pre.dynamics.steps_per_minibatch) == (1e-4, 1)
     assert not paper_pre.dynamics.lr_decay
-    for flags, expected in (([], (512, True, "multiplicative")),
-                            (["--dynamics-samples", "0", "--residual", "additive",
-                              "--normalize-dynamics", "False"], (None, False, "additive"))):  # fmt: skip
+    for flags, expected in (
+        ([], (512, True, "multiplicative")),
+        (
+            ["--dynamics-samples", "0", "--residual", "additive", "--normalize-dynamics", "False"],
+            (None, False, "additive"),
+        ),
+    ):
         run = tmp_path / f"r{len(flags)}"
-        main(["train", "--controller", "oscar", "--num-envs", "2", "--iterations", "1",
-              "--run-dir", str(run), *flags])  # fmt: skip
+        main(
+            [
+                "train",
+                "--controller",
+                "oscar",
+                "--num-envs",
+                "2",
+                "--iterations",
+                "1",
+                "--run-dir",
+                str(run),
+                *flags,
+            ]
+        )
         d = load_config(run).dynamics
         assert (d.max_samples, d.normalize_joints, d.residual) == expected
 

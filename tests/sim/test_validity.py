@@ -117,8 +117,13 @@ def test_an_arm_table_contact_is_flagged_and_the_ball_in_the_pitcher_is_not():
     """The arm presses link4 against the table (its target turned 0.05 rad into it from home):
     flagged, once the first contact's rebound has settled. Turned away (joint1 - 0.8 rad) the
     arm touches nothing static: never flagged, though the ball lies in the pitcher all along."""
-    be = MujocoCpuBackend(pitcher_scene(table=True, shelf=False), 2, home_qpos=HOME,
-                          ee_site="pitcher_site", payload_bodies=("pitcher",))  # fmt: skip
+    be = MujocoCpuBackend(
+        pitcher_scene(table=True, shelf=False),
+        2,
+        home_qpos=HOME,
+        ee_site="pitcher_site",
+        payload_bodies=("pitcher",),
+    )
     q = poses(2)
     q[1, 0] -= 0.8
     with_ball(be, q)
@@ -136,8 +141,13 @@ def test_the_declared_payload_on_a_shelf_is_not_an_arm_world_contact():
     scene with the pitcher taken for part of the arm flags it."""
     q = poses(1)
     for payloads, expected in ((("pitcher",), False), ((), True)):
-        be = MujocoCpuBackend(pitcher_scene(table=False, shelf=True), 1, home_qpos=HOME,
-                              ee_site="pitcher_site", payload_bodies=payloads)  # fmt: skip
+        be = MujocoCpuBackend(
+            pitcher_scene(table=False, shelf=True),
+            1,
+            home_qpos=HOME,
+            ee_site="pitcher_site",
+            payload_bodies=payloads,
+        )
         with_ball(be, q)
         flags = hold(be, q, 5)
         assert all(contact == [expected] for _, contact in flags), payloads
@@ -151,9 +161,14 @@ def test_the_flags_are_the_or_over_a_substep_by_substep_loop(substeps, persisten
     read after each; for fewer substeps than the history holds, for more (two batch calls),
     and on the per-thread batch; the states stay the loop's, bit for bit."""
     n = 6
-    be = MujocoCpuBackend(pitcher_scene(table=True, shelf=False), n, home_qpos=HOME,
-                          ee_site="pitcher_site", payload_bodies=("pitcher",),
-                          persistent=persistent)  # fmt: skip
+    be = MujocoCpuBackend(
+        pitcher_scene(table=True, shelf=False),
+        n,
+        home_qpos=HOME,
+        ee_site="pitcher_site",
+        payload_bodies=("pitcher",),
+        persistent=persistent,
+    )
     with_ball(be, poses(n))
     model, datas = be.env_model(0), [be.env_data(e) for e in range(n)]
     columns = {
@@ -162,7 +177,7 @@ def test_the_flags_are_the_or_over_a_substep_by_substep_loop(substeps, persisten
                 np.arange(model.sensor_adr[s], model.sensor_adr[s] + model.sensor_dim[s])
                 for s in (model.sensor(name).id for name in names)
             ]
-        )  # fmt: skip
+        )
         for key, names in (("limit", be._validity.limits), ("contact", be._validity.contacts))
     }
     rng = np.random.default_rng(substeps)
@@ -192,8 +207,12 @@ def test_checkpoints_leave_out_the_history_buffers_and_resume_exactly():
     plain = spec.copy()
     add_validity_sensors(plain, ("pitcher",))  # the same sensors, without history buffers
     width = mujoco.mj_stateSize(plain.compile(), mujoco.mjtState.mjSTATE_INTEGRATION)
-    make = lambda: MujocoCpuBackend(spec, 3, home_qpos=HOME, ee_site="pitcher_site",  # noqa: E731
-                                    payload_bodies=("pitcher",))  # fmt: skip
+
+    def make() -> MujocoCpuBackend:
+        return MujocoCpuBackend(
+            spec, 3, home_qpos=HOME, ee_site="pitcher_site", payload_bodies=("pitcher",)
+        )
+
     be = make()
     assert be.model.nhistory > 0 and be._batch.nstate > width
     with_ball(be, poses(3))

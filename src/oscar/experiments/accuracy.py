@@ -31,8 +31,9 @@ import tyro
 from oscar.dynamics.learner import normalized_mse
 
 
-def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 300,
-                   num_envs: int = 4) -> dict[str, Any]:  # fmt: skip
+def model_accuracy(
+    run: str | Path, distribution: str = "train", steps: int = 300, num_envs: int = 4
+) -> dict[str, Any]:
     """The model's errors against MuJoCo on `steps` x `num_envs` states of the run's
     deterministic policy (see the module docstring)."""
     from oscar.rl.evaluate import inference_policy
@@ -43,8 +44,10 @@ def model_accuracy(run: str | Path, distribution: str = "train", steps: int = 30
     run_dir = Path(run)
     cfg = load_config(run_dir)
     if distribution not in distributions(cfg.task):
-        raise RunError(f"unknown distribution {distribution!r} of task {cfg.task!r}; valid: "
-                       f"{list(distributions(cfg.task))}")  # fmt: skip
+        raise RunError(
+            f"unknown distribution {distribution!r} of task {cfg.task!r}; valid: "
+            f"{list(distributions(cfg.task))}"
+        )
     if steps < 1 or num_envs < 1:
         raise ValueError("steps and num_envs must be at least 1")
     path = latest_checkpoint(run_dir)

@@ -499,7 +499,7 @@ def pour_cpu_v2() -> ExperimentSpec:
             "osc_nominal",
             "osc_fixed_exact_gravity",
             "osc_exact_gravity",
-        ),  # fmt: skip
+        ),
         seeds=(1, 2, 3),
         train={"pour": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["pour"])},
         accuracy=AccuracySpec(steps=150, num_envs=4),
@@ -523,7 +523,7 @@ def push_cpu_v2() -> ExperimentSpec:
             "osc_nominal",
             "osc_fixed_exact_gravity",
             "osc_exact_gravity",
-        ),  # fmt: skip
+        ),
         seeds=(1, 2, 3),
         train={"push": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["push"])},
     )

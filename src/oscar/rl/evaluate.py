@@ -44,8 +44,13 @@ def statistics(values: torch.Tensor) -> dict[str, float]:
     """Mean, std (n - 1; 0 for one value), median and 10th / 90th percentiles of (E,) values."""
     t = values.double()
     q = torch.quantile(t, torch.tensor([0.5, 0.1, 0.9], dtype=torch.float64)).tolist()
-    return {"mean": values.mean().item(), "std": values.std().item() if t.numel() > 1 else 0.0,
-            "median": q[0], "p10": q[1], "p90": q[2]}  # fmt: skip
+    return {
+        "mean": values.mean().item(),
+        "std": values.std().item() if t.numel() > 1 else 0.0,
+        "median": q[0],
+        "p10": q[1],
+        "p90": q[2],
+    }
 
 
 def per_episode_record(ran: Episodes, count: int) -> dict[str, Any]:
@@ -55,7 +60,7 @@ def per_episode_record(ran: Episodes, count: int) -> dict[str, Any]:
         "metrics": {
             "return": ran.returns[:count].tolist(),
             **{k: v[:count].tolist() for k, v in ran.metrics.items()},
-        },  # fmt: skip
+        },
         "parameters": {k: v[:count].tolist() for k, v in ran.parameters.items()},
     }
 
@@ -68,9 +73,17 @@ def inference_policy(
     copied onto the env's device); returns `policy(obs) -> (N, A)`, the action mean clipped to
     [-1, 1]."""
     runner = setup.runner(cfg, log_dir=None)
-    runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                           "iteration": False, "dynamics": True},
-                map_location="cpu")  # fmt: skip
+    runner.load(
+        str(checkpoint),
+        load_cfg={
+            "actor": True,
+            "critic": True,
+            "optimizer": False,
+            "iteration": False,
+            "dynamics": True,
+        },
+        map_location="cpu",
+    )
     actor = runner.get_inference_policy()
     return lambda obs: actor(obs).clamp(-1.0, 1.0)
 
@@ -110,11 +123,19 @@ def evaluate(
     run_dir = Path(run)
     file = Path(eval_file) if eval_file is not None else run_dir / EVAL_FILE
     cfg = load_config(run_dir)
-    cfg = dataclasses.replace(cfg, **{k: v for k, v in (("backend", backend), ("device", device),
-                                                        ("seed", seed)) if v is not None})  # fmt: skip
+    cfg = dataclasses.replace(
+        cfg,
+        **{
+            k: v
+            for k, v in (("backend", backend), ("device", device), ("seed", seed))
+            if v is not None
+        },
+    )
     if distribution not in distributions(cfg.task):
-        raise RunError(f"unknown distribution {distribution!r} of task {cfg.task!r}; valid: "
-                       f"{list(distributions(cfg.task))}")  # fmt: skip
+        raise RunError(
+            f"unknown distribution {distribution!r} of task {cfg.task!r}; valid: "
+            f"{list(distributions(cfg.task))}"
+        )
     if episodes < 1 or num_envs < 1:
         raise RunError(f"episodes and num_envs must be at least 1, got {episodes}, {num_envs}")
     if cfg.seed < 0:

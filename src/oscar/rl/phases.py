@@ -43,8 +43,9 @@ PRETRAIN_TASK = "pretrain"
 class _Loads(Protocol):
     """What `Phase.start` needs of a runner (`oscar.rl.runner.OscarRunner`)."""
 
-    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
-             map_location: Any = None) -> Any: ...  # fmt: skip
+    def load(
+        self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: Any = None
+    ) -> Any: ...
 
 
 class Phase:
@@ -75,8 +76,10 @@ class Pretrain(Phase):
 
     def check(self, cfg: TrainConfig) -> None:
         if cfg.pretrained is not None or cfg.init_from is not None:
-            raise RunError("a pretraining run trains its base from scratch: it takes neither "
-                           "a pretrained base nor an init_from checkpoint")  # fmt: skip
+            raise RunError(
+                "a pretraining run trains its base from scratch: it takes neither "
+                "a pretrained base nor an init_from checkpoint"
+            )
 
     def model_variant(self, cfg: TrainConfig) -> ModelVariant:
         return MODEL_VARIANTS["base"]
@@ -89,8 +92,10 @@ class Train(Phase):
 
     def check(self, cfg: TrainConfig) -> None:
         if cfg.init_from is not None:
-            raise RunError("init_from is where a finetune run starts; a train run starts "
-                           "from its pretrained base (pretrained)")  # fmt: skip
+            raise RunError(
+                "init_from is where a finetune run starts; a train run starts "
+                "from its pretrained base (pretrained)"
+            )
 
     def model_variant(self, cfg: TrainConfig) -> ModelVariant:
         """The run's switches; the base is frozen only if a pretrained one is loaded (a frozen
@@ -113,8 +118,10 @@ class Finetune(Phase):
         if cfg.init_from is None:
             raise RunError("a finetune run starts from a trained run: set init_from")
         if cfg.pretrained is not None:
-            raise RunError("a finetune run's dynamics model comes with its init_from "
-                           "checkpoint: pretrained must be None")  # fmt: skip
+            raise RunError(
+                "a finetune run's dynamics model comes with its init_from "
+                "checkpoint: pretrained must be None"
+            )
 
     def start(self, runner: _Loads, cfg: TrainConfig) -> None:
         """The trained run's policy, critic, normalizers and dynamics model (with its
@@ -124,13 +131,23 @@ class Finetune(Phase):
         if source.is_dir():
             src_cfg = load_config(source)
             if (src_cfg.task, src_cfg.controller) != (cfg.task, cfg.controller):
-                raise RunError(f"{source} is a {src_cfg.task}/{src_cfg.controller} run; this "
-                               f"run is {cfg.task}/{cfg.controller}")  # fmt: skip
+                raise RunError(
+                    f"{source} is a {src_cfg.task}/{src_cfg.controller} run; this "
+                    f"run is {cfg.task}/{cfg.controller}"
+                )
         # loaded on the CPU (a run trained on a GPU finetunes anywhere), copied onto the run's
         # device by the models' load_state_dict
-        runner.load(str(path), load_cfg={"actor": True, "critic": True, "optimizer": False,
-                                         "iteration": False, "dynamics": True},
-                    map_location="cpu")  # fmt: skip
+        runner.load(
+            str(path),
+            load_cfg={
+                "actor": True,
+                "critic": True,
+                "optimizer": False,
+                "iteration": False,
+                "dynamics": True,
+            },
+            map_location="cpu",
+        )
 
 
 PHASES: dict[str, Phase] = {p.name: p for p in (Pretrain(), Train(), Finetune())}
@@ -152,12 +169,16 @@ def learner_config(cfg: TrainConfig) -> LearnerConfig:
     d = cfg.dynamics
     limit = tuple(d.velocity_mask_scale * v for v in VELOCITY_LIMIT.tolist())
     steps = cfg.iterations * cfg.ppo.num_learning_epochs * cfg.ppo.num_mini_batches
-    return LearnerConfig(lr=d.lr, normalize_joints=d.normalize_joints,
-                         max_samples=d.max_samples, velocity_limit=limit,
-                         steps_per_batch=d.steps_per_minibatch,
-                         decay_updates=steps * d.steps_per_minibatch if d.lr_decay else None,
-                         final_lr_fraction=d.final_lr_fraction,
-                         shards=d.shards)  # fmt: skip
+    return LearnerConfig(
+        lr=d.lr,
+        normalize_joints=d.normalize_joints,
+        max_samples=d.max_samples,
+        velocity_limit=limit,
+        steps_per_batch=d.steps_per_minibatch,
+        decay_updates=steps * d.steps_per_minibatch if d.lr_decay else None,
+        final_lr_fraction=d.final_lr_fraction,
+        shards=d.shards,
+    )
 
 
 def build_dynamics(
@@ -182,8 +203,10 @@ def pretrained_base(run: str | os.PathLike) -> dict[str, torch.Tensor]:
     run_dir = Path(run)
     cfg = load_config(run_dir)
     if cfg.phase != Pretrain.name:
-        raise RunError(f"--pretrained {run_dir} is a {cfg.phase!r} run ({cfg.task}/{cfg.controller}), "
-                       "not an `oscar pretrain` run")  # fmt: skip
+        raise RunError(
+            f"--pretrained {run_dir} is a {cfg.phase!r} run ({cfg.task}/{cfg.controller}), "
+            "not an `oscar pretrain` run"
+        )
     _, state = load_checkpoint(run_dir)  # on the CPU; the newest intact one
     if "dynamics_learner" not in state:
         raise RunError(f"{run_dir} has no dynamics model in its checkpoints")

@@ -142,8 +142,11 @@ def print_progress(
     session's first (`start`) and last, and every `set_progress_every`-th."""
     it = record["iteration"]
     if not _verbose and (it == start or it + 1 == total or (it + 1) % _every == 0):
-        print(progress_line(record, total, eta_seconds(records, start, total), name),
-              file=sys.stdout, flush=True)  # fmt: skip
+        print(
+            progress_line(record, total, eta_seconds(records, start, total), name),
+            file=sys.stdout,
+            flush=True,
+        )
 
 
 __all__ = [

@@ -62,8 +62,14 @@ RELEASE_FILE = "release.json"
 COMMAND_FILE = "COMMAND"
 """The command that made the released run."""
 README_FILE = "README.md"
-KEPT = ("actor_state_dict", "critic_state_dict", "dynamics_learner", "iter", "iterations_done",
-        "infos")  # fmt: skip
+KEPT = (
+    "actor_state_dict",
+    "critic_state_dict",
+    "dynamics_learner",
+    "iter",
+    "iterations_done",
+    "infos",
+)
 """The checkpoint entries a released model keeps (everything else is training state)."""
 NOT_RECORDED = "not recorded (config.json holds every setting of the run)"
 
@@ -123,8 +129,10 @@ def release_run(
             "evaluated": sorted(evals) if isinstance(evals, dict) else [],
         }
         write_json(tmp / RELEASE_FILE, info)
-        for name, text in ((COMMAND_FILE, (command.strip() if command else NOT_RECORDED) + "\n"),
-                           (README_FILE, release_readme(cfg, info, out))):  # fmt: skip
+        for name, text in (
+            (COMMAND_FILE, (command.strip() if command else NOT_RECORDED) + "\n"),
+            (README_FILE, release_readme(cfg, info, out)),
+        ):
             atomic_write(tmp / name, lambda file, text=text: Path(file).write_text(text))
         os.replace(tmp, out)  # out_dir, if it exists, is empty: the rename replaces it
     finally:
@@ -151,8 +159,10 @@ def _built_learner_state(cfg: TrainConfig) -> dict[str, Any]:
     from oscar.rl.phases import build_dynamics, learner_config
 
     if cfg.pretrained is not None and not Path(cfg.pretrained).is_dir():
-        raise RunError(f"the run's checkpoints hold no dynamics model (nothing of it trains) and "
-                       f"its pretraining run {cfg.pretrained} is gone: it cannot be released")  # fmt: skip
+        raise RunError(
+            f"the run's checkpoints hold no dynamics model (nothing of it trains) and "
+            f"its pretraining run {cfg.pretrained} is gone: it cannot be released"
+        )
     model, _ = build_dynamics(cfg)
     assert model is not None
     return DynamicsLearner(model, learner_config(cfg)).state_dict()
@@ -167,9 +177,12 @@ def released_config(cfg: TrainConfig) -> TrainConfig:
 def release_readme(cfg: TrainConfig, info: dict[str, Any], out: Path) -> str:
     """The README.md of a released directory."""
     command = info["command"].strip() if info["command"] else NOT_RECORDED
-    model = ("the actor and critic with their observation normalizers"
-             + (", and the learned dynamics model (DeLaN base, residual, extrinsics encoder) "
-                "with its learner's loss statistics" if cfg.controller == "oscar" else ""))  # fmt: skip
+    model = "the actor and critic with their observation normalizers" + (
+        ", and the learned dynamics model (DeLaN base, residual, extrinsics encoder) "
+        "with its learner's loss statistics"
+        if cfg.controller == "oscar"
+        else ""
+    )
     where = shlex.quote(str(out))
     lines = [
         f"# {out.name}: {cfg.controller} on {cfg.task}",

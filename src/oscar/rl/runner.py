@@ -205,8 +205,12 @@ class OscarRunner(OnPolicyRunner):
         if self.stop_requested:
             raise KeyboardInterrupt
         self.stop_requested = True
-        print("\noscar: stopping after this iteration, once its checkpoint is saved (Ctrl-C "
-              "again to stop at once)", file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            "\noscar: stopping after this iteration, once its checkpoint is saved (Ctrl-C "
+            "again to stop at once)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def _record(self, logged: Iteration) -> None:
         """After rsl_rl logged an iteration: its record (`records`, all of them written to
@@ -270,8 +274,13 @@ class RunSetup:
     def runner(self, cfg: TrainConfig, log_dir: str | None) -> OscarRunner:
         """rsl_rl's runner of the run, on the env's device, the learner attached to its
         algorithm."""
-        return OscarRunner(self.env, to_rsl_rl_dict(cfg), log_dir, device=str(self.env.device),
-                           dynamics_learner=self.learner)  # fmt: skip
+        return OscarRunner(
+            self.env,
+            to_rsl_rl_dict(cfg),
+            log_dir,
+            device=str(self.env.device),
+            dynamics_learner=self.learner,
+        )
 
 
 def build_run(
@@ -284,9 +293,14 @@ def build_run(
     device = backend_device(cfg.backend, cfg.device)
     model, learner = build_dynamics(cfg, device)
     dist = distribution or cfg.distribution
-    env_cfg = EnvConfig(num_envs=num_envs or cfg.num_envs, controller=cfg.controller,
-                        seed=cfg.seed, backend=cfg.backend, device=str(device),
-                        baseline_gravity=cfg.baseline_gravity)  # fmt: skip
+    env_cfg = EnvConfig(
+        num_envs=num_envs or cfg.num_envs,
+        controller=cfg.controller,
+        seed=cfg.seed,
+        backend=cfg.backend,
+        device=str(device),
+        baseline_gravity=cfg.baseline_gravity,
+    )
     env = make_env(
         cfg.task,
         dist,
@@ -320,8 +334,10 @@ def train(cfg: TrainConfig, resume: bool = False) -> Path:
     if resume:
         if cfg.run_dir is None:
             raise RunError("--resume needs the run directory (--run-dir)")
-        expect = {k: (f"{k}={getattr(cfg, k)!r}", getattr(cfg, k))
-                  for k in ("task", "controller", "seed", "num_envs")}  # fmt: skip
+        expect = {
+            k: (f"{k}={getattr(cfg, k)!r}", getattr(cfg, k))
+            for k in ("task", "controller", "seed", "num_envs")
+        }
         return resume_run(cfg.run_dir, cfg.iterations, expect=expect)
     check_config(cfg)
     phase = get_phase(cfg.phase)
@@ -370,18 +386,25 @@ def resume_run(
     run_dir = Path(run_dir)
     saved = load_config(run_dir)
     if phases is not None and saved.phase not in phases:
-        raise RunError(f"{run_dir} is a {saved.phase} run ({saved.task}/{saved.controller}): "
-                       f"continue it with `{resume_command(saved, run_dir)}`")  # fmt: skip
-    conflicts = [f"{given} (the run's {field} is {_field(saved, field)!r})"
-                 for field, (given, value) in (expect or {}).items()
-                 if not _same(field, value, _field(saved, field))]  # fmt: skip
+        raise RunError(
+            f"{run_dir} is a {saved.phase} run ({saved.task}/{saved.controller}): "
+            f"continue it with `{resume_command(saved, run_dir)}`"
+        )
+    conflicts = [
+        f"{given} (the run's {field} is {_field(saved, field)!r})"
+        for field, (given, value) in (expect or {}).items()
+        if not _same(field, value, _field(saved, field))
+    ]
     if conflicts:
-        raise RunError(f"{run_dir} continues with its own settings, not {'; '.join(conflicts)}: "
-                       "drop them, or start a new run in another --run-dir")  # fmt: skip
+        raise RunError(
+            f"{run_dir} continues with its own settings, not {'; '.join(conflicts)}: "
+            "drop them, or start a new run in another --run-dir"
+        )
     wanted = saved.iterations if iterations is None else iterations
     moved = saved.run_dir is None or not _same("init_from", str(run_dir), saved.run_dir)
-    cfg = dataclasses.replace(saved, iterations=wanted,
-                              run_dir=str(run_dir) if moved else saved.run_dir)  # fmt: skip
+    cfg = dataclasses.replace(
+        saved, iterations=wanted, run_dir=str(run_dir) if moved else saved.run_dir
+    )
     for field, value in (override or {}).items():
         cfg = _with_field(cfg, field, value)
     check_config(cfg)
@@ -393,8 +416,10 @@ def resume_run(
         found = load_checkpoint(run_dir, required=False)
         done = int(found[1].get("iterations_done", found[1]["iter"] + 1)) if found else 0
         if cfg.iterations < done:
-            raise RunError(f"--iterations {cfg.iterations}: the run in {run_dir} has done {done} "
-                           "iterations already")  # fmt: skip
+            raise RunError(
+                f"--iterations {cfg.iterations}: the run in {run_dir} has done {done} "
+                "iterations already"
+            )
         truncate_events(run_dir, done)  # what was logged after the checkpoint
         if (run_dir / METRICS_FILE).exists():
             write_json(run_dir / METRICS_FILE, read_records(run_dir, done))
@@ -404,8 +429,10 @@ def resume_run(
         if done == cfg.iterations:
             if config_to_dict(cfg) != config_to_dict(saved):
                 write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
-            print(f"{run_dir} has done all its {total}: nothing to train (--iterations N "
-                  "continues it to a total of N)")  # fmt: skip
+            print(
+                f"{run_dir} has done all its {total}: nothing to train (--iterations N "
+                "continues it to a total of N)"
+            )
             return run_dir
         runner = _build(cfg)
         if found is not None:
@@ -413,8 +440,11 @@ def resume_run(
             print(f"resuming {run_dir} after {done} of {total}, from {found[0].name}")
         else:
             phase.start(runner, cfg)
-            why = "none of its checkpoints is intact" if checkpoints(run_dir) else \
-                "it has no checkpoint yet"  # fmt: skip
+            why = (
+                "none of its checkpoints is intact"
+                if checkpoints(run_dir)
+                else "it has no checkpoint yet"
+            )
             print(f"resuming {run_dir}: {why}, so it starts from its beginning (0 of {total})")
         if config_to_dict(cfg) != config_to_dict(saved):
             write_json(run_dir / CONFIG_FILE, config_to_dict(cfg))
@@ -440,15 +470,22 @@ def _learn(cfg: TrainConfig, runner: OscarRunner, run_dir: Path) -> Path:
         finished = runner.learn_until(cfg.iterations)
     except KeyboardInterrupt:
         saved = checkpoints(run_dir)
-        kept = (f"the latest checkpoint is {saved[-1]}" if saved else
-                "no checkpoint yet, the run starts again from its beginning")  # fmt: skip
-        raise Interrupted(f"interrupted during iteration {runner.current_learning_iteration}: "
-                          f"{kept}; continue with: {again}") from None  # fmt: skip
+        kept = (
+            f"the latest checkpoint is {saved[-1]}"
+            if saved
+            else "no checkpoint yet, the run starts again from its beginning"
+        )
+        raise Interrupted(
+            f"interrupted during iteration {runner.current_learning_iteration}: "
+            f"{kept}; continue with: {again}"
+        ) from None
     summarize(run_dir, runner, time.time() - start)
     if not finished:
         last = runner.iterations_done - 1
-        raise Interrupted(f"stopped after iteration {last} (saved: {run_dir / f'model_{last}.pt'}); "
-                          f"continue with: {again}")  # fmt: skip
+        raise Interrupted(
+            f"stopped after iteration {last} (saved: {run_dir / f'model_{last}.pt'}); "
+            f"continue with: {again}"
+        )
     return run_dir
 
 
@@ -458,14 +495,17 @@ def _check_fresh(cfg: TrainConfig, run_dir: Path) -> None:
     if is_fresh(run_dir):
         return
     if not (run_dir / CONFIG_FILE).is_file():
-        raise RunError(f"run directory {run_dir} exists and is not a run directory: pass "
-                       "another --run-dir")  # fmt: skip
+        raise RunError(
+            f"run directory {run_dir} exists and is not a run directory: pass another --run-dir"
+        )
     try:
         existing = load_config(run_dir)
     except RunError:
         existing = cfg
-    raise RunError(f"run directory {run_dir} exists: pass --resume to continue it "
-                   f"(`{resume_command(existing, run_dir)}`), or another --run-dir")  # fmt: skip
+    raise RunError(
+        f"run directory {run_dir} exists: pass --resume to continue it "
+        f"(`{resume_command(existing, run_dir)}`), or another --run-dir"
+    )
 
 
 def _field(cfg: Any, field: str) -> Any:
@@ -497,8 +537,14 @@ def summarize(run_dir: Path, runner: OscarRunner, seconds: float) -> dict[str, A
         f"run {run_dir}: {runner.iterations_done} iterations, {seconds / 60:.1f} min this session"
     ]
     metrics = [m.record_key for m in task_metrics().values()]  # every task's headline metric
-    for key in ("env_steps", "mean_return", *metrics, "model/H_rel_err", "model/gravity_err_nm",
-                "steps_per_s"):  # fmt: skip
+    for key in (
+        "env_steps",
+        "mean_return",
+        *metrics,
+        "model/H_rel_err",
+        "model/gravity_err_nm",
+        "steps_per_s",
+    ):
         if key in last:
             lines.append(f"  {key:>28}: {last[key]:.4g}")
     saved = checkpoints(run_dir)

@@ -227,8 +227,13 @@ def remove_temporaries(run_dir: str | os.PathLike) -> list[Path]:
     for entry in Path(run_dir).glob(".*"):
         name = entry.name[1:]
         head, _, tail = name.rpartition(".")
-        if (entry.is_file() and not TEMP_PATTERN.match(entry.name) and len(tail) == 8
-                and head.startswith(owned) and (head.endswith(".pt") or head.endswith(".json"))):  # fmt: skip
+        if (
+            entry.is_file()
+            and not TEMP_PATTERN.match(entry.name)
+            and len(tail) == 8
+            and head.startswith(owned)
+            and (head.endswith(".pt") or head.endswith(".json"))
+        ):
             entry.unlink()
             removed.append(entry)
     return removed
@@ -259,10 +264,12 @@ class RunLock:
     def acquire(self) -> None:
         """Take the lock (see the class docstring)."""
         if is_released(self.run_dir):
-            raise RunError(f"{self.run_dir} is a released model directory ({RELEASED_MODEL}: "
-                           "weights without optimizer or env state), which no run trains in: "
-                           f"evaluate it (`oscar eval {self.run_dir}`) or finetune it into a "
-                           f"new run (`oscar finetune {self.run_dir} --run-dir NEW`)")  # fmt: skip
+            raise RunError(
+                f"{self.run_dir} is a released model directory ({RELEASED_MODEL}: "
+                "weights without optimizer or env state), which no run trains in: "
+                f"evaluate it (`oscar eval {self.run_dir}`) or finetune it into a "
+                f"new run (`oscar finetune {self.run_dir} --run-dir NEW`)"
+            )
         self.run_dir.mkdir(parents=True, exist_ok=True)
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -272,8 +279,10 @@ class RunLock:
                 owner = os.pread(fd, 512, 0).decode(errors="replace").strip() or "another process"
                 os.close(fd)
                 if err.errno in (errno.EAGAIN, errno.EACCES):
-                    raise RunError(f"run directory {self.run_dir} is in use by {owner} "
-                                   f"({self.path}): wait for it to finish or stop it") from None  # fmt: skip
+                    raise RunError(
+                        f"run directory {self.run_dir} is in use by {owner} "
+                        f"({self.path}): wait for it to finish or stop it"
+                    ) from None
                 raise
             try:  # the file may have been removed by its last owner between open and flock
                 same = os.fstat(fd).st_ino == os.stat(self.path).st_ino

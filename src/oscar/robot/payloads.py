@@ -238,5 +238,9 @@ def _pitcher_inertial(
     _pitcher_parts(body, "pitcher", radius, height, wall, mass, lid, slices, ENV_CONTYPE)
     model = ref.compile()
     i = model.body("pitcher").id
-    return (float(model.body_mass[i]), model.body_ipos[i].tolist(), model.body_iquat[i].tolist(),
-            model.body_inertia[i].tolist())  # fmt: skip
+    return (
+        float(model.body_mass[i]),
+        model.body_ipos[i].tolist(),
+        model.body_iquat[i].tolist(),
+        model.body_inertia[i].tolist(),
+    )

@@ -197,8 +197,13 @@ class SimBackend(abc.ABC):
         placements = []
         for name, (pos, quat) in (free_bodies or {}).items():
             adr = int(self.model.jnt_qposadr[self._free_joint(name)])
-            placements.append((adr, self._rows(pos, n, (3,), f"{name} pos"),
-                               self._rows(quat, n, (4,), f"{name} quat")))  # fmt: skip
+            placements.append(
+                (
+                    adr,
+                    self._rows(pos, n, (3,), f"{name} pos"),
+                    self._rows(quat, n, (4,), f"{name} quat"),
+                )
+            )
         if n == 0:
             return
         placements = [(adr, pos, _unit_rows(quat)) for adr, pos, quat in placements]

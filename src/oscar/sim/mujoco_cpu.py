@@ -105,8 +105,16 @@ class MujocoCpuBackend(MujocoViews):
             `PERSISTENT_MAX_ENVS` envs. Both step bit-identically; only the speed differs.
           the others: as `SimBackend.__init__`.
         """
-        super().__init__(spec, num_envs, ee_site, contact_bodies, payload_bodies, home_qpos,
-                         max_joint_speed, nsample=VALIDITY_SAMPLES)  # fmt: skip
+        super().__init__(
+            spec,
+            num_envs,
+            ee_site,
+            contact_bodies,
+            payload_bodies,
+            home_qpos,
+            max_joint_speed,
+            nsample=VALIDITY_SAMPLES,
+        )
         m = self.model
         self.device = torch.device("cpu")
         joint_ids, link_ids = self._arm.joint_ids, self._arm.link_ids
@@ -132,17 +140,33 @@ class MujocoCpuBackend(MujocoViews):
         self._batch = Batch(m, num_envs, nthread, persistent=persistent)
         b = self._batch
         self._qpos_np, self._qvel_np, self._ctrl_np = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        names = ("qpos", "qvel", "mocap_pos", "time", "site_xpos", "site_xquat", "xanchor",
-                 "xaxis", "M", "qfrc_bias", "subtree_com", "xpos", "xquat", "actuator_force",
-                 *(("sensordata",) if m.nsensordata else ()))  # fmt: skip
+        names = (
+            "qpos",
+            "qvel",
+            "mocap_pos",
+            "time",
+            "site_xpos",
+            "site_xquat",
+            "xanchor",
+            "xaxis",
+            "M",
+            "qfrc_bias",
+            "subtree_com",
+            "xpos",
+            "xquat",
+            "actuator_force",
+            *(("sensordata",) if m.nsensordata else ()),
+        )
         # zero-copy torch views of the batch's arrays, by MjData name (`_array`)
         self._out = {n: _torch_view(b.bind(n)) for n in names}
         self._time_np, self._history = b.bind("time"), b.bind("history")
         self._flag_index = {
             key: self._history_index(names)
-            for key, names in (("limit", self._validity.limits),
-                               ("contact", self._validity.contacts))
-        }  # fmt: skip
+            for key, names in (
+                ("limit", self._validity.limits),
+                ("contact", self._validity.contacts),
+            )
+        }
         self._state_keep = self._state_columns()
         self._limit_hit = np.zeros(num_envs, dtype=bool)
         self._world_contact = np.zeros(num_envs, dtype=bool)
@@ -195,8 +219,10 @@ class MujocoCpuBackend(MujocoViews):
         """Columns of the batch's state rows that checkpoints keep: all but the validity
         sensors' history buffers (mjSTATE_HISTORY follows time, qpos, qvel and act)."""
         m = self.model
-        before = sum(int(getattr(mujoco.mjtState, f"mjSTATE_{name}"))
-                     for name in ("TIME", "QPOS", "QVEL", "ACT"))  # fmt: skip
+        before = sum(
+            int(getattr(mujoco.mjtState, f"mjSTATE_{name}"))
+            for name in ("TIME", "QPOS", "QVEL", "ACT")
+        )
         start = mujoco.mj_stateSize(m, before)
         keep = np.ones(self._batch.nstate, dtype=bool)
         for name in (*self._validity.limits, *self._validity.contacts):
@@ -327,8 +353,10 @@ class MujocoCpuBackend(MujocoViews):
         `opt.gravity` is refused: the `gravity` view is computed with the nominal model's
         gravity (a constant), so a per-env gravity would make it silently wrong."""
         if name == "opt.gravity":
-            raise ValueError("the cpu backend's gravity view assumes the model's own opt.gravity:"
-                             " a per-env gravity is not supported (the warp backend's is)")  # fmt: skip
+            raise ValueError(
+                "the cpu backend's gravity view assumes the model's own opt.gravity:"
+                " a per-env gravity is not supported (the warp backend's is)"
+            )
         return self._batch.expand(name)
 
     def _masses_written(self, ids: np.ndarray) -> None:

@@ -82,16 +82,20 @@ def backend_device(name: str, device: str | torch.device | None = None) -> torch
     fixed = FIXED_DEVICE.get(name)
     if fixed is not None:
         if device is not None and device.type != fixed:
-            raise UserError(f"the {name} backend runs on device {fixed!r} only, not "
-                             f"{str(device)!r}; valid backends for a GPU: "
-                             f"{[b for b in backend_names() if b not in FIXED_DEVICE]}")  # fmt: skip
+            raise UserError(
+                f"the {name} backend runs on device {fixed!r} only, not "
+                f"{str(device)!r}; valid backends for a GPU: "
+                f"{[b for b in backend_names() if b not in FIXED_DEVICE]}"
+            )
         return torch.device(fixed)
     if device is None:
         return torch.device("cuda", 0) if cuda_available() else torch.device("cpu")
     if device.type == "cuda":
         if not cuda_available():
-            raise UserError(f"device {str(device)!r} is not available: no CUDA GPU that both "
-                             "torch and Warp see; valid here: ['cpu']")  # fmt: skip
+            raise UserError(
+                f"device {str(device)!r} is not available: no CUDA GPU that both "
+                "torch and Warp see; valid here: ['cpu']"
+            )
         index = 0 if device.index is None else device.index
         if index >= torch.cuda.device_count():
             valid = ["cpu", *(f"cuda:{i}" for i in range(torch.cuda.device_count()))]

@@ -106,8 +106,14 @@ def add_polyline(
         if scene.ngeom >= scene.maxgeom:
             break
         geom = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
-                            np.eye(3).reshape(-1), color)  # fmt: skip
+        mujoco.mjv_initGeom(
+            geom,
+            mujoco.mjtGeom.mjGEOM_CAPSULE,
+            np.zeros(3),
+            np.zeros(3),
+            np.eye(3).reshape(-1),
+            color,
+        )
         mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
         scene.ngeom += 1
         added += 1
@@ -131,8 +137,11 @@ def simplify_polyline(points: np.ndarray, tolerance: float) -> np.ndarray:
         between = points[start + 1 : end] - a
         if length > 0:
             off = np.linalg.norm(np.cross(between, chord / length), axis=1)
-            off = np.where((between @ chord < 0) | (between @ chord > length**2),
-                           np.linalg.norm(between, axis=1), off)  # fmt: skip
+            off = np.where(
+                (between @ chord < 0) | (between @ chord > length**2),
+                np.linalg.norm(between, axis=1),
+                off,
+            )
         else:
             off = np.linalg.norm(between, axis=1)
         if (off > tolerance).any():

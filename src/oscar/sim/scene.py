@@ -101,8 +101,9 @@ def validity_bodies(model: mujoco.MjModel, payload_bodies: Sequence[str] = ()) -
     names = [m.body(i).name for i in range(m.nbody)]
     unknown = [name for name in payload_bodies if name not in names]
     if unknown:
-        raise KeyError(f"payload bodies {unknown} are not in the scene; bodies: "
-                       f"{[n for n in names if n]}")  # fmt: skip
+        raise KeyError(
+            f"payload bodies {unknown} are not in the scene; bodies: {[n for n in names if n]}"
+        )
     payloads = {names.index(name) for name in payload_bodies}
     links = {m.body(name).id for name in LINK_NAMES[1:]}
 
@@ -121,8 +122,10 @@ def validity_bodies(model: mujoco.MjModel, payload_bodies: Sequence[str] = ()) -
         if not any(m.body_jntnum[b] for b in welded) and not payloads & set(welded):
             arm.append(body)
     geoms = {b: np.flatnonzero(m.geom_bodyid == b) for b in (*arm, *static)}
-    explicit = {frozenset((int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])))
-                for g1, g2 in zip(m.pair_geom1, m.pair_geom2, strict=True)}  # fmt: skip
+    explicit = {
+        frozenset((int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])))
+        for g1, g2 in zip(m.pair_geom1, m.pair_geom2, strict=True)
+    }
     pairs = []
     for a in arm:
         for s in static:
@@ -245,8 +248,10 @@ def find_arm(model: mujoco.MjModel, ee_site: str, home_qpos: np.ndarray | None) 
     """
     m = model
     joint_ids = np.array([m.joint(n).id for n in JOINT_NAMES])
-    if not (np.array_equal(m.jnt_qposadr[joint_ids], np.arange(7))
-            and np.array_equal(m.jnt_dofadr[joint_ids], np.arange(7))):  # fmt: skip
+    if not (
+        np.array_equal(m.jnt_qposadr[joint_ids], np.arange(7))
+        and np.array_equal(m.jnt_dofadr[joint_ids], np.arange(7))
+    ):
         raise ValueError("the arm's joints must be the scene's first 7 qpos and dofs")
     if m.nu < 7:
         raise ValueError(f"the scene needs the arm's 7 actuators, it has {m.nu}")

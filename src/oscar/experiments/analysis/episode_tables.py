@@ -90,8 +90,15 @@ def explain_table(res: Results, phase: str) -> tuple[list[str], dict[str, list[s
                 dominant.setdefault(t, []).append(best.parameter)
     if not rows:
         return ["No evaluation on this distribution recorded its episodes."], {}
-    head = ["task", "controller", "episodes", "parameter", "variance share", "Spearman ρ",
-            "next (share)"]  # fmt: skip
+    head = [
+        "task",
+        "controller",
+        "episodes",
+        "parameter",
+        "variance share",
+        "Spearman ρ",
+        "next (share)",
+    ]
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head), *rows], dominant
 
 
@@ -108,12 +115,19 @@ def strata_table(res: Results, phase: str, task: str, parameter: str) -> list[st
     strata = Strata.of(parameter, x)
     labels = strata.assign(x)
     stats = {v: stratum_stats(r, strata) for v, r in records.items() if r}
-    head = ["controller", "all episodes", *[
-        f"`{parameter}` {strata.label(k)} ({int((labels == k).sum())} ep.)"
-        for k in range(strata.count)]]  # fmt: skip
+    head = [
+        "controller",
+        "all episodes",
+        *[
+            f"`{parameter}` {strata.label(k)} ({int((labels == k).sum())} ep.)"
+            for k in range(strata.count)
+        ],
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    best = [bold_best({v: s[k] for v, s in stats.items()}, m.higher_is_better)
-            for k in range(strata.count)]  # fmt: skip
+    best = [
+        bold_best({v: s[k] for v, s in stats.items()}, m.higher_is_better)
+        for k in range(strata.count)
+    ]
     for v, per in stats.items():
         overall = res.metric(task, v, phase)[0]
         row = [variant_label(v), overall.text(1, len(spec.seeds)) if overall else "–"]
@@ -131,8 +145,10 @@ def _strata_reading(
     m = task_metric(task)
     overall = {v: res.metric(task, v, phase)[0] for v in stats}
     winner = best_variant(overall, m.higher_is_better)
-    per_stratum = [best_variant({v: s[k] for v, s in stats.items()}, m.higher_is_better)
-                   for k in range(strata.count)]  # fmt: skip
+    per_stratum = [
+        best_variant({v: s[k] for v, s in stats.items()}, m.higher_is_better)
+        for k in range(strata.count)
+    ]
     out = [
         "Best in each stratum: "
         + "; ".join(
@@ -191,8 +207,9 @@ def episode_sections(res: Results) -> list[str]:
         f"need {MIN_EPISODES} pooled episodes or more.",
     ]
     phases = episode_phases(res)
-    if not any(res.episodes(t, v, p) for t in res.spec.tasks for v in res.spec.controllers
-               for p in phases):  # fmt: skip
+    if not any(
+        res.episodes(t, v, p) for t in res.spec.tasks for v in res.spec.controllers for p in phases
+    ):
         return lines + [
             "",
             "No evaluation of this grid recorded its episodes (eval.json's `per_episode`; "
