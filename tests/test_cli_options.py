@@ -23,6 +23,7 @@ CHOICES = {  # str fields: a valid value that no preset has
     "backend": "cpu",  # the only backend every install has: the preset's too
     "device": "cpu",
     "ppo.activation": "tanh",
+    "dynamics.sample_state": "midpoint",
 }
 
 

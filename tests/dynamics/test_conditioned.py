@@ -3,19 +3,24 @@ env's step: evaluated once per policy step, on the window the step's sample reco
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from oscar.dynamics.model import DynamicsModel, model_variant
 from oscar.tasks import EnvConfig, make_env
 
 
-def test_an_oscar_step_evaluates_the_model_once_on_the_window_it_records():
+@pytest.mark.parametrize("sample_state", ["end", "midpoint"])
+def test_an_oscar_step_evaluates_the_model_once_on_the_window_it_records(sample_state):
     """Per policy step the learned model runs once: one encoder pass over the history window
     (the buffer's own view, not a copy) and one pass for H, c and g, whose latent is the
-    encoder's of the very window the step's dynamics sample stores."""
+    encoder's of the very window the step's dynamics sample stores, whichever state the sample
+    holds (the controller's terms are of the step's start state; the learner evaluates the
+    model afresh at the sample's own state)."""
     torch.manual_seed(0)
     model = DynamicsModel(model_variant("oscar"))
-    env = make_env("trace", "train", EnvConfig(num_envs=4, controller="oscar", seed=0), model)
+    cfg = EnvConfig(num_envs=4, controller="oscar", seed=0, sample_state=sample_state)
+    env = make_env("trace", "train", cfg, model)
     calls: dict[str, list] = {"encode": [], "dynamics": []}
     encode, dynamics = model.encode, model.dynamics
 

@@ -1,7 +1,6 @@
 """The `arm` pretraining distribution's start poses, and the base scorer of
 benchmarks/pretrain_quality.py against MuJoCo's own M and g."""
 
-import dataclasses
 import importlib.util
 import math
 from pathlib import Path
@@ -13,7 +12,7 @@ import torch
 
 from oscar.controllers.rotations import quat_angle, quat_from_rotvec, quat_mul
 from oscar.robot.panda import JOINT_LOWER, JOINT_UPPER
-from oscar.tasks import EnvConfig, make_env
+from oscar.tasks import EnvConfig, default_sample_state, make_env
 from oscar.tasks.pretrain import PretrainEnv, pretrain_config, uniform_poses
 
 BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "pretrain_quality.py"
@@ -139,13 +138,12 @@ def test_arm_samples_hold_the_steps_midpoint_state_where_the_rigid_body_model_ho
     the midpoint the rigid-body equation with MuJoCo's own M and bias is met by the step's
     finite-difference acceleration and held torque several times better than at the end state,
     on every joint (random actions, samples in a constraint left out)."""
-    assert pretrain_config("arm").sample_state == "midpoint"
-    assert pretrain_config("workspace").sample_state == "end"
-    with pytest.raises(ValueError, match="sample_state 'start'.*'end', 'midpoint'"):
-        dataclasses.replace(pretrain_config("arm"), sample_state="start")
-    envs = {name: make_env("pretrain", name, EnvConfig(num_envs=8, controller="osc", seed=3,
-                                                        nthread=1))  # fmt: skip
-            for name in ("arm", "workspace")}  # fmt: skip
+    assert default_sample_state("pretrain", "arm") == "midpoint"
+    assert default_sample_state("pretrain", "workspace") == "end"
+    configs = {name: EnvConfig(num_envs=8, controller="osc", seed=3, nthread=1,
+                               sample_state=default_sample_state("pretrain", name))
+               for name in ("arm", "workspace")}  # fmt: skip
+    envs = {name: make_env("pretrain", name, cfg) for name, cfg in configs.items()}
     generator = torch.Generator().manual_seed(0)
     mid, end = [], []
     for step in range(30):

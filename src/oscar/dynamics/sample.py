@@ -2,8 +2,9 @@
 
 One sample per env and policy step, batch-first, for n joints and a history window of T steps:
 
-    q        (B, n)      rad      joint positions at the end of the step
-    qd       (B, n)      rad/s    joint velocities at the end of the step
+    q        (B, n)      rad      joint positions at the end of the step, or the mean of its
+                                  start and end (the env's `EnvConfig.sample_state`)
+    qd       (B, n)      rad/s    joint velocities, at the same point of the step as q
     qdd      (B, n)      rad/s^2  the step's joint-acceleration estimate (the training target)
     tau      (B, n)      N m      the torque applied, held over the step
     valid    (B,)        bool     False where the sample is garbage (a diverged step, the first
@@ -66,9 +67,9 @@ class DynamicsSample:
     """A batch of dynamics samples (see the module docstring for the fields and the layout)."""
 
     q: torch.Tensor
-    """(B, n) rad, at the end of the step."""
+    """(B, n) rad, at the end of the step or its midpoint (`EnvConfig.sample_state`)."""
     qd: torch.Tensor
-    """(B, n) rad/s, at the end of the step."""
+    """(B, n) rad/s, at the same point of the step as `q`."""
     qdd: torch.Tensor
     """(B, n) rad/s^2, the step's acceleration estimate."""
     tau: torch.Tensor

@@ -113,6 +113,12 @@ class DynamicsTrainConfig:
     faster samples are clamping artifacts; MuJoCo does not clamp, so faster samples are valid
     physics and only absurd ones are dropped (docs/results/notes.md, "Normalized dynamics
     losses", gives the share kept at 1.0)."""
+    sample_state: Literal["end", "midpoint"] | None = None
+    """The joint state the env's dynamics samples hold (`oscar.tasks.EnvConfig.sample_state`):
+    "end", the step's end, or "midpoint", the means of its start and end q and qd, the state
+    the step's finite-difference acceleration belongs to; None: the distribution's
+    (`oscar.tasks.default_sample_state`: the pretraining task's arm distribution "midpoint",
+    every other "end"). Configs saved before this field load with None."""
 
 
 @dataclass
@@ -232,6 +238,10 @@ RANGES: dict[str, Valid] = {
     "dynamics.final_lr_fraction": number(0, 1),
     "dynamics.shards": integer(1),
     "dynamics.velocity_mask_scale": number(0, low_open=True),
+    "dynamics.sample_state": Valid(
+        "one of ['end', 'midpoint'] or None (the distribution's)",
+        lambda v: v is None or (isinstance(v, str) and v in ("end", "midpoint")),
+    ),
 }
 """`TrainConfig` field (dotted: "ppo.gamma") -> its valid values, for every field with a range;
 the `Literal` and `bool` fields' choices come from their annotations (`valid_values`), and the

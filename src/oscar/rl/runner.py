@@ -82,7 +82,14 @@ from oscar.rl.runs import (
     versions,
 )
 from oscar.sim.registry import backend_device
-from oscar.tasks import EnvConfig, TaskEnv, make_env, task_config, task_metrics
+from oscar.tasks import (
+    EnvConfig,
+    TaskEnv,
+    default_sample_state,
+    make_env,
+    task_config,
+    task_metrics,
+)
 
 
 # -- the runner -----------------------------------------------------------------------------------
@@ -284,9 +291,11 @@ def build_run(
     device = backend_device(cfg.backend, cfg.device)
     model, learner = build_dynamics(cfg, device)
     dist = distribution or cfg.distribution
+    sample_state = cfg.dynamics.sample_state or default_sample_state(cfg.task, dist)
     env_cfg = EnvConfig(num_envs=num_envs or cfg.num_envs, controller=cfg.controller,
                         seed=cfg.seed, backend=cfg.backend, device=str(device),
-                        baseline_gravity=cfg.baseline_gravity)  # fmt: skip
+                        baseline_gravity=cfg.baseline_gravity,
+                        sample_state=sample_state)  # fmt: skip
     env = make_env(
         cfg.task,
         dist,

@@ -13,6 +13,7 @@ from oscar.tasks.dynamics_source import StepDynamics, dynamics_source_names
 from oscar.tasks.episodes import Episodes, run_episodes
 from oscar.tasks.registry import (
     TaskMetric,
+    default_sample_state,
     distributions,
     make_env,
     task_config,
@@ -29,6 +30,7 @@ __all__ = [
     "TaskEnv",
     "TaskMetric",
     "StepDynamics",
+    "default_sample_state",
     "distributions",
     "dynamics_source_names",
     "env_device",

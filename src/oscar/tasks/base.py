@@ -39,7 +39,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import mujoco
 import numpy as np
@@ -71,6 +71,11 @@ from oscar.tasks.dynamics_source import (
     make_dynamics_source,
     resolve_dynamics_source,
 )
+
+SampleState = Literal["end", "midpoint"]
+"""Which state a dynamics sample holds (`EnvConfig.sample_state`)."""
+SAMPLE_STATES: tuple[str, ...] = ("end", "midpoint")
+"""The valid `EnvConfig.sample_state` values."""
 
 
 @dataclass
@@ -118,6 +123,13 @@ class EnvConfig:
     env builds their named variant (`controller_config` None): the arm's links alone, as the
     paper gives them, or MuJoCo's exact gravity of the arm and its payload
     (`oscar.controllers.GravityModel`)."""
+    sample_state: SampleState = "end"
+    """The joint state q, qd each dynamics sample holds beside the step's acceleration estimate
+    and its held torque: "end", the state at the step's end, or "midpoint", the means of the
+    step's start and end q and qd. With `accel_smoothing` 1 the estimate is the finite
+    difference of qd over the step, its mean acceleration, which belongs to the midpoint (to
+    second order in the step) rather than to the end, half a step later (docs/results/notes.md,
+    "What limits the base's H error")."""
 
 
 @dataclass
@@ -201,13 +213,16 @@ class TaskEnv(VecEnv, abc.ABC):
             other controllers (`oscar.tasks.dynamics_source`).
 
         Raises:
-          ValueError: a bad size, gravity model or dynamics source (naming the valid ones),
-            checked before the scene is built.
+          ValueError: a bad size, sample state, gravity model or dynamics source (naming the
+            valid ones), checked before the scene is built.
         """
         if cfg.num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {cfg.num_envs}")
         if cfg.frame_stack < 1 or cfg.substeps < 1 or task.episode_length < 2:
             raise ValueError("frame_stack and substeps must be >= 1 and episode_length >= 2")
+        if cfg.sample_state not in SAMPLE_STATES:
+            raise ValueError(f"unknown sample_state {cfg.sample_state!r}; valid: "
+                             f"{list(SAMPLE_STATES)}")  # fmt: skip
         self.cfg = cfg
         self.task = task
         self.num_envs = cfg.num_envs
@@ -374,8 +389,11 @@ class TaskEnv(VecEnv, abc.ABC):
         tau = be.applied_torque.clone()
         qdd = self.accel.update(be.qd)
         self.history.push(q0, qd0, tau)
+        q, qd = be.q.float(), be.qd.float()  # the step's end state
+        if self.cfg.sample_state == "midpoint":
+            q, qd = (q0.float() + q) / 2, (qd0.float() + qd) / 2
         self.dynamics_sample = DynamicsSample(
-            q=be.q.float(), qd=be.qd.float(), qdd=qdd.float(), tau=tau.float(),
+            q=q, qd=qd, qdd=qdd.float(), tau=tau.float(),
             valid=~be.diverged,  # a diverged step's sample is garbage
             history=window.float(),
             joint_limit=be.arm_limit_hit.clone(), arm_world_contact=be.arm_world_contact.clone(),

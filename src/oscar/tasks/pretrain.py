@@ -19,8 +19,8 @@ Three distributions:
                episode) start from a pose drawn uniformly over the joint ranges instead of near
                the default pose, with their segments moved rigidly to start at that pose's tool
                pose: the arm moves about wherever it started rather than back to the tasks'
-               workspace; each dynamics sample holds the step's midpoint state
-               (`PretrainTaskConfig.sample_state`)
+               workspace; its runs' dynamics samples hold the step's midpoint state
+               (`PRETRAIN_SAMPLE_STATES`, `oscar.tasks.base.EnvConfig.sample_state`)
 
 A task-space motion leaves most of the joint space unvisited: the tool's path fixes six of the
 seven joints and the OSC resolves the seventh toward the default pose, so a motion in the tasks'
@@ -31,25 +31,31 @@ base" and "A base that knows the whole arm").
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Literal
 
 import mujoco
 import torch
-from tensordict import TensorDict
 
 from oscar.controllers.rotations import quat_conj, quat_mul
 from oscar.robot.panda import DEFAULT_QPOS, JOINT_LOWER, JOINT_UPPER
 from oscar.sim.randomization import joint_randomization
+from oscar.tasks.base import SampleState
 from oscar.tasks.trace.config import TraceTaskConfig
 from oscar.tasks.trace.env import TraceEnv
 from oscar.tasks.trace.paths import StraightConfig
 
 PRETRAIN_DISTRIBUTIONS = ("train", "workspace", "arm")
 """The pretraining task's distributions (module docstring)."""
-SAMPLE_STATES = ("end", "midpoint")
-"""Which state a dynamics sample holds (`PretrainTaskConfig.sample_state`)."""
+PRETRAIN_SAMPLE_STATES: dict[str, SampleState] = {
+    "train": "end",
+    "workspace": "end",
+    "arm": "midpoint",
+}
+"""Distribution -> the state its runs' dynamics samples hold where the run names none
+(`oscar.tasks.base.EnvConfig.sample_state`, `oscar.tasks.registry.default_sample_state`): the
+arm motion's base is fitted to the step's midpoint state, the state its finite-difference
+acceleration belongs to; `train` and `workspace` keep the end state their released bases
+were fitted to."""
 MAX_POSE_DRAWS = 100
 """Draws of a start pose before `PretrainEnv` gives up finding one where the arm touches
 nothing."""
@@ -68,20 +74,8 @@ class PretrainTaskConfig(TraceTaskConfig):
     reset_margin: float = 0.05
     """The fraction of each joint's range left out at each end by the episodes that start
     anywhere."""
-    sample_state: Literal["end", "midpoint"] = "end"
-    """The state q, qd each dynamics sample holds beside the step's acceleration estimate (the
-    finite difference of qd over the step: its mean acceleration, the torque held) and torque:
-    "end", the step's end (every task's sample, `oscar.dynamics.sample`), or "midpoint", the
-    means of its start and end q and qd, the state that mean acceleration belongs to (to second
-    order in the step). At the end state the sample is half a step off: fitted offline on a
-    pretraining policy's motion, a base's uniform-state H error was 0.34 with it against 0.24
-    at the midpoint and 0.22 with MuJoCo's own end-state acceleration (docs/results/notes.md,
-    "What limits the base's H error")."""
 
     def __post_init__(self) -> None:
-        if self.sample_state not in SAMPLE_STATES:
-            raise ValueError(f"unknown sample_state {self.sample_state!r}; valid: "
-                             f"{list(SAMPLE_STATES)}")  # fmt: skip
         if not 0.0 <= self.anywhere_fraction <= 1.0:
             raise ValueError(f"anywhere_fraction must be in [0, 1], got {self.anywhere_fraction}")
         if not 0.0 <= self.reset_margin < 0.5:
@@ -98,8 +92,7 @@ def uniform_poses(n: int, margin: float, generator: torch.Generator) -> torch.Te
 
 class PretrainEnv(TraceEnv):
     """The pretraining task's env: `TraceEnv` whose episodes may start anywhere in the joint
-    ranges (`PretrainTaskConfig.anywhere_fraction`) and whose dynamics samples may hold the
-    step's midpoint state (`PretrainTaskConfig.sample_state`)."""
+    ranges (`PretrainTaskConfig.anywhere_fraction`)."""
 
     task: PretrainTaskConfig
     _probe: tuple[mujoco.MjModel, mujoco.MjData] | None = None
@@ -118,17 +111,6 @@ class PretrainEnv(TraceEnv):
         super()._reset_task(env_ids)
         if anywhere.numel():
             self.anchor_paths(anywhere)
-
-    def _step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        if self.task.sample_state == "end":
-            return super()._step(actions)
-        q0, qd0 = self.backend.q.float().clone(), self.backend.qd.float().clone()
-        obs, reward, dones, extras = super()._step(actions)
-        # the sample's q, qd are the step's end, taken before any reset of the step
-        s = self.dynamics_sample
-        self.dynamics_sample = dataclasses.replace(s, q=(q0 + s.q) / 2, qd=(qd0 + s.qd) / 2)
-        obs["dynamics"] = self.dynamics_sample.to_flat()  # obs is the env's own `_obs`
-        return obs, reward, dones, extras
 
     def anchor_paths(self, env_ids: torch.Tensor) -> None:
         """Move the paths of envs `env_ids` rigidly (a translation, and a rotation of their
@@ -187,7 +169,6 @@ def pretrain_config(distribution: str = "train") -> PretrainTaskConfig:
         distribution=distribution,
         episode_length=200 if distribution == "arm" else 400,
         anywhere_fraction=0.5 if distribution == "arm" else 0.0,
-        sample_state="midpoint" if distribution == "arm" else "end",
         default_qpos=tuple(DEFAULT_QPOS["pretrain"]),
         path=path,
         payload=False,

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
-from oscar.tasks.base import EnvConfig, TaskConfig, TaskEnv
+from oscar.tasks.base import EnvConfig, SampleState, TaskConfig, TaskEnv
 from oscar.tasks.dynamics_source import DynamicsRequest
 from oscar.tasks.pour.config import pour_config
 from oscar.tasks.pour.env import PourEnv
-from oscar.tasks.pretrain import PRETRAIN_DISTRIBUTIONS, PretrainEnv, pretrain_config
+from oscar.tasks.pretrain import (
+    PRETRAIN_DISTRIBUTIONS,
+    PRETRAIN_SAMPLE_STATES,
+    PretrainEnv,
+    pretrain_config,
+)
 from oscar.tasks.push.config import push_config
 from oscar.tasks.push.env import PushEnv
 from oscar.tasks.trace.config import trace_config
@@ -51,11 +56,19 @@ class TaskEntry:
     """The valid distribution names."""
     metric: TaskMetric | None = None
     """Its headline metric (None: the pretraining task, whose product is the model)."""
+    sample_states: Mapping[str, SampleState] = field(default_factory=dict)
+    """Distribution -> the state its runs' dynamics samples hold where the run names none
+    (`EnvConfig.sample_state`); a distribution not in it: "end"."""
 
 
 _PHASES = ("train", "zero_shot", "finetune")
 TASKS: dict[str, TaskEntry] = {
-    "pretrain": TaskEntry(PretrainEnv, pretrain_config, PRETRAIN_DISTRIBUTIONS),
+    "pretrain": TaskEntry(
+        PretrainEnv,
+        pretrain_config,
+        PRETRAIN_DISTRIBUTIONS,
+        sample_states=PRETRAIN_SAMPLE_STATES,
+    ),
     "trace": TaskEntry(
         TraceEnv,
         trace_config,
@@ -121,6 +134,18 @@ def task_config(task: str, distribution: str = "train") -> TaskConfig:
     return entry.config(distribution)
 
 
+def default_sample_state(task: str, distribution: str) -> SampleState:
+    """The state the dynamics samples of a run of `task`'s `distribution` hold where the run
+    names none (`EnvConfig.sample_state`): the distribution's entry in the task's
+    `TaskEntry.sample_states`, else "end"."""
+    entry = _entry(task)
+    if distribution not in entry.distributions:
+        raise ValueError(
+            f"unknown distribution {distribution!r} of task {task!r}; valid: {list(entry.distributions)}"
+        )
+    return entry.sample_states.get(distribution, "end")
+
+
 def make_env(
     task: str,
     distribution: str = "train",
@@ -133,7 +158,8 @@ def make_env(
     Args:
       task: one of `task_names()`.
       distribution: one of `distributions(task)`.
-      env: env options (size, controller, seed...); defaults if None.
+      env: env options (size, controller, seed...); if None the defaults, with the
+        distribution's sample state (`default_sample_state`).
       dynamics: the dynamics source for a controller that reads a model: a name of
         `oscar.tasks.dynamics_source.dynamics_source_names()`, a learned model, or None for the
         controller's default (see `TaskEnv`).
@@ -141,4 +167,6 @@ def make_env(
     """
     entry = _entry(task)
     cfg = task_cfg if task_cfg is not None else task_config(task, distribution)
-    return entry.env_class(env or EnvConfig(), cfg, dynamics)
+    if env is None:
+        env = EnvConfig(sample_state=default_sample_state(task, distribution))
+    return entry.env_class(env, cfg, dynamics)
