@@ -8,7 +8,8 @@ one), the deterministic policy runs `steps` policy steps on a distribution, and 
                                                                 the controller sees
     torque_nmse    mean_j MSE_j / Var_j(tau)  of  tau_hat = H_hat qdd + c_hat + g_hat  against
                    the applied torque tau, on the env's dynamics samples (q, qd at the step's
-                   end, qdd its acceleration estimate, the history before it: what the learner
+                   end or midpoint, as the run's samples hold them: `EnvConfig.sample_state`;
+                   qdd its acceleration estimate, the history before it: what the learner
                    trains on), clean samples only (`DynamicsSample.clean`)
 
 with M and g MuJoCo's (armature, randomized offsets and payload included). The paper could not
