@@ -1,8 +1,8 @@
 """The valid values of config fields, and the one check that enforces them.
 
 A `Valid` says in words what a field may hold and tests a value; `integer`, `number`, `choice`
-and `layers` build the common ones, and `from_type` derives the choices of a `Literal` or `bool`
-field from its annotation. `check` raises the `UserError` every range error is: it names the
+and `layers` build the common ones, and `from_type` derives the choices of a `Literal` (or
+`Literal | None`) or `bool` field from its annotation. `check` raises the `UserError` every range error is: it names the
 field, the command-line option that sets it where there is one, the value and the range
 (`"ppo.gamma (--ppo.gamma) must be a number >= 0 and <= 1, got 1.5"`).
 
@@ -77,11 +77,17 @@ def layers() -> Valid:
 
 
 def from_type(hint: Any) -> Valid | None:
-    """The choices of a `Literal[...]` or `bool` annotation (None for any other type)."""
+    """The choices of a `Literal[...]`, `Literal[...] | None` or `bool` annotation (None for any
+    other type)."""
     if hint is bool:
         return choice((True, False))
     if typing.get_origin(hint) is Literal:
         return choice(typing.get_args(hint))
+    args = typing.get_args(hint)
+    if type(None) in args and len(args) == 2:  # X | None
+        (inner,) = (a for a in args if a is not type(None))
+        if typing.get_origin(inner) is Literal:
+            return choice((*typing.get_args(inner), None))
     return None
 
 

@@ -8,7 +8,17 @@ import numpy as np
 import pytest
 import torch
 
+from oscar.dynamics.learner import DynamicsLearner, LearnerConfig
 from oscar.dynamics.model import DynamicsModel, model_variant
+from oscar.errors import UserError
+from oscar.rl.config import (
+    DynamicsTrainConfig,
+    TrainConfig,
+    check_ranges,
+    config_from_dict,
+    config_to_dict,
+)
+from oscar.rl.runner import build_run
 from oscar.tasks import EnvConfig, default_sample_state, make_env, task_config
 
 
@@ -113,8 +123,6 @@ def test_the_online_learner_fits_the_model_at_the_samples_state():
     loss on a midpoint sample is the model's H qdd + c + g at the sample's q, qd (evaluated
     afresh, not the controller's terms of the step's start state), and differs from the loss at
     the end state."""
-    from oscar.dynamics.learner import DynamicsLearner, LearnerConfig
-
     torch.manual_seed(0)
     model = DynamicsModel(model_variant("oscar"))
     envs = trace_envs("oscar", n=4, dynamics=model)
@@ -136,3 +144,23 @@ def test_the_online_learner_fits_the_model_at_the_samples_state():
         losses[state] = learner.losses(s)["inverse"].item()
         assert losses[state] == pytest.approx(expected.item(), rel=1e-5)
     assert losses["midpoint"] != pytest.approx(losses["end"], rel=1e-3)
+
+
+def test_a_runs_sample_state_is_its_configs_else_its_distributions():
+    """A run's env takes `dynamics.sample_state` where the config names one, else its
+    distribution's (a saved config without the field loads None: the state it ran with); a
+    value not among the choices stops the run's check, naming them."""
+    saved = config_to_dict(TrainConfig())
+    del saved["dynamics"]["sample_state"]
+    assert config_from_dict(saved).dynamics.sample_state is None
+    cases = {("trace", "train", None): "end", ("pretrain", "arm", None): "midpoint",
+             ("pretrain", "workspace", None): "end", ("trace", "train", "midpoint"): "midpoint",
+             ("pretrain", "arm", "end"): "end"}  # fmt: skip
+    for (task, dist, state), expected in cases.items():
+        cfg = TrainConfig(task=task, distribution=dist, controller="osc", num_envs=2,
+                          dynamics=DynamicsTrainConfig(sample_state=state))  # fmt: skip
+        check_ranges(cfg)
+        assert build_run(cfg).env.cfg.sample_state == expected, (task, dist, state)
+    bad = TrainConfig(dynamics=DynamicsTrainConfig(sample_state="start"))
+    with pytest.raises(UserError, match=r"sample_state must be one of \['end', 'midpoint', None\]"):
+        check_ranges(bad)

@@ -238,10 +238,6 @@ RANGES: dict[str, Valid] = {
     "dynamics.final_lr_fraction": number(0, 1),
     "dynamics.shards": integer(1),
     "dynamics.velocity_mask_scale": number(0, low_open=True),
-    "dynamics.sample_state": Valid(
-        "one of ['end', 'midpoint'] or None (the distribution's)",
-        lambda v: v is None or (isinstance(v, str) and v in ("end", "midpoint")),
-    ),
 }
 """`TrainConfig` field (dotted: "ppo.gamma") -> its valid values, for every field with a range;
 the `Literal` and `bool` fields' choices come from their annotations (`valid_values`), and the
