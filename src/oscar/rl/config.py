@@ -113,6 +113,12 @@ class DynamicsTrainConfig:
     faster samples are clamping artifacts; MuJoCo does not clamp, so faster samples are valid
     physics and only absurd ones are dropped (docs/results/notes.md, "Normalized dynamics
     losses", gives the share kept at 1.0)."""
+    sample_state: Literal["end", "midpoint"] | None = None
+    """The joint state the env's dynamics samples hold (`oscar.tasks.EnvConfig.sample_state`):
+    "end", the step's end, or "midpoint", the means of its start and end q and qd, the state
+    the step's finite-difference acceleration belongs to; None: the distribution's
+    (`oscar.tasks.default_sample_state`: the pretraining task's arm distribution "midpoint",
+    every other "end"). Configs saved before this field load with None."""
 
 
 @dataclass
