@@ -81,16 +81,30 @@ class Samples:
         return {k: v[keep] for k, v in self.tensors.items()}
 
 
-def record_step(rec: dict[str, list], be, start: tuple[torch.Tensor, torch.Tensor],
-                qdd: torch.Tensor, clean: torch.Tensor) -> None:  # fmt: skip
+def record_step(
+    rec: dict[str, list],
+    be,
+    start: tuple[torch.Tensor, torch.Tensor],
+    qdd: torch.Tensor,
+    clean: torch.Tensor,
+) -> None:
     """Append one step's sample of backend `be` (its state at the step's end; `start`, its q
     and qd at the step's start)."""
     tau = be.applied_torque.clone()
     mass = be.mass_matrix.clone()
     true = torch.linalg.solve(mass, (tau - be.bias).unsqueeze(-1)).squeeze(-1)
-    for key, value in (("q", be.q), ("qd", be.qd), ("q0", start[0]), ("qd0", start[1]),
-                       ("qdd", qdd), ("qdd_true", true),
-                       ("tau", tau), ("H", mass), ("g", be.gravity), ("clean", clean)):  # fmt: skip
+    for key, value in (
+        ("q", be.q),
+        ("qd", be.qd),
+        ("q0", start[0]),
+        ("qd0", start[1]),
+        ("qdd", qdd),
+        ("qdd_true", true),
+        ("tau", tau),
+        ("H", mass),
+        ("g", be.gravity),
+        ("clean", clean),
+    ):
         rec[key].append(value.clone())
 
 
@@ -110,9 +124,17 @@ def pretrain_samples(policy_dir: Path, distribution: str, envs: int, steps: int)
     torch.manual_seed(cfg.seed)
     setup = build_run(replace(cfg, pretrained=None), num_envs=envs, distribution=distribution)
     runner = setup.runner(cfg, log_dir=None)
-    runner.load(str(latest_checkpoint(policy_dir)), load_cfg={"actor": True, "critic": False,
-                "optimizer": False, "iteration": False, "dynamics": True},
-                map_location="cpu")  # fmt: skip
+    runner.load(
+        str(latest_checkpoint(policy_dir)),
+        load_cfg={
+            "actor": True,
+            "critic": False,
+            "optimizer": False,
+            "iteration": False,
+            "dynamics": True,
+        },
+        map_location="cpu",
+    )
     actor = runner.get_inference_policy()
     env, rec = setup.env, {k: [] for k in KEYS}
     obs = env.get_observations()
@@ -159,8 +181,10 @@ def signal(data: dict[str, torch.Tensor]) -> dict[str, float | np.ndarray]:
     inertial = (data["H"].double() @ data["qdd_true"].double().unsqueeze(-1)).squeeze(-1)
     share = inertial.pow(2).mean(0).sqrt() / data["tau"].double().pow(2).mean(0).sqrt()
     err = (data["qdd"] - data["qdd_true"]).double().pow(2).mean().sqrt()
-    return {"inertial_share": share.numpy(),
-            "estimate_rel_err": float(err / data["qdd_true"].double().pow(2).mean().sqrt())}  # fmt: skip
+    return {
+        "inertial_share": share.numpy(),
+        "estimate_rel_err": float(err / data["qdd_true"].double().pow(2).mean().sqrt()),
+    }
 
 
 def h_and_g(model: DynamicsModel, q: torch.Tensor, mass: np.ndarray, grav: np.ndarray) -> str:
@@ -170,8 +194,9 @@ def h_and_g(model: DynamicsModel, q: torch.Tensor, mass: np.ndarray, grav: np.nd
     return f"{sc['H_rel_err']:.3f} {sc['gravity_rms_nm']:5.2f}"
 
 
-def run_fit(spec: str, sets: dict[str, Samples], uniform: dict[str, tuple],
-            checkpoints: int) -> None:  # fmt: skip
+def run_fit(
+    spec: str, sets: dict[str, Samples], uniform: dict[str, tuple], checkpoints: int
+) -> None:
     """One fit `SET:WIDTHxDEPTH:STEPS[:TARGET]`, its errors printed at `checkpoints` points."""
     name, size, steps_s, *rest = spec.split(":")
     width, depth = (int(x) for x in size.split("x"))
@@ -188,15 +213,21 @@ def run_fit(spec: str, sets: dict[str, Samples], uniform: dict[str, tuple],
     evals = {}
     for label, part in (("train", train), ("held-out", held)):
         pick = torch.randperm(len(part["q"]), generator=torch.Generator().manual_seed(0))[:2000]
-        evals[label] = (part["q"][pick], part["H"][pick].double().numpy(),
-                        part["g"][pick].double().numpy())  # fmt: skip
+        evals[label] = (
+            part["q"][pick],
+            part["H"][pick].double().numpy(),
+            part["g"][pick].double().numpy(),
+        )
     evals |= uniform
     torch.manual_seed(0)
     model = DynamicsModel(model_variant("base", base=DelanConfig(hidden=width, depth=depth)))
-    learner = LearnerConfig(lr=3e-3, normalize_joints=True,
-                            velocity_limit=tuple((10.0 * VELOCITY_LIMIT).tolist()))  # fmt: skip
-    print(f"fit {spec}: {len(dataset['q'])} training samples of {len(train_envs)} envs, "
-          f"{sum(p.numel() for p in model.parameters())} parameters")  # fmt: skip
+    learner = LearnerConfig(
+        lr=3e-3, normalize_joints=True, velocity_limit=tuple((10.0 * VELOCITY_LIMIT).tolist())
+    )
+    print(
+        f"fit {spec}: {len(dataset['q'])} training samples of {len(train_envs)} envs, "
+        f"{sum(p.numel() for p in model.parameters())} parameters"
+    )
     print(f"{'step':>6} {'s':>5}  " + "  ".join(f"{k:>10} H, g" for k in evals))
     marks = {math.ceil(steps * (i + 1) / checkpoints) for i in range(checkpoints)}
     start = time.time()
@@ -208,8 +239,13 @@ def run_fit(spec: str, sets: dict[str, Samples], uniform: dict[str, tuple],
             model.train()
             print(f"{step:>6} {time.time() - start:5.0f}  {row}", flush=True)
 
-    fit(model, dataset, FitConfig(steps=steps, batch_size=512, final_lr_fraction=0.01),
-        learner, callback=report)  # fmt: skip
+    fit(
+        model,
+        dataset,
+        FitConfig(steps=steps, batch_size=512, final_lr_fraction=0.01),
+        learner,
+        callback=report,
+    )
 
 
 def main() -> None:
@@ -234,8 +270,10 @@ def main() -> None:
             or parts[0] not in ("pretrain", "joint")
             or (len(parts) == 4 and parts[3] not in TARGETS)
         ):
-            parser.error(f"--fit {spec}: SET:WIDTHxDEPTH:STEPS[:TARGET], SET one of pretrain, "
-                         f"joint, TARGET one of {list(TARGETS)}")  # fmt: skip
+            parser.error(
+                f"--fit {spec}: SET:WIDTHxDEPTH:STEPS[:TARGET], SET one of pretrain, "
+                f"joint, TARGET one of {list(TARGETS)}"
+            )
     torch.set_num_threads(1)
     print(f"load average {os.getloadavg()[0]:.2f}")
     needed = {spec.split(":")[0] for spec in args.fit}
@@ -251,9 +289,11 @@ def main() -> None:
         clean = t["clean"]
         sig = signal({k: v[clean] for k, v in t.items()})
         share = " ".join(f"{x:.2f}" for x in sig["inertial_share"])
-        print(f"set {name}: {len(clean)} samples, {1 - float(clean.float().mean()):.3f} masked, "
-              f"RMS(M qdd) / RMS(tau) by joint {share}, qdd estimate's relative RMS error "
-              f"{sig['estimate_rel_err']:.2f}, {time.time() - start:.0f} s")  # fmt: skip
+        print(
+            f"set {name}: {len(clean)} samples, {1 - float(clean.float().mean()):.3f} masked, "
+            f"RMS(M qdd) / RMS(tau) by joint {share}, qdd estimate's relative RMS error "
+            f"{sig['estimate_rel_err']:.2f}, {time.time() - start:.0f} s"
+        )
     arm, uniform = pretraining_arm(), {}
     for margin in MARGINS:
         q = uniform_states(2000, margin)

@@ -137,8 +137,9 @@ def expert_states(task: str, distribution: str, num_envs: int = 8, every: int = 
     return np.concatenate(qs)
 
 
-def score(h_hat: np.ndarray, g_hat: np.ndarray, mass: np.ndarray,
-          grav: np.ndarray) -> dict[str, Any]:  # fmt: skip
+def score(
+    h_hat: np.ndarray, g_hat: np.ndarray, mass: np.ndarray, grav: np.ndarray
+) -> dict[str, Any]:
     """A base's H_hat (B, 7, 7) and g_hat (B, 7) against the true M and g at the same B states
     (module docstring): "H_rel_err", "gravity_rms_nm" and "gravity_mae_nm"
     (the mean absolute error, floats), "H_row_rel_err" and
@@ -148,7 +149,7 @@ def score(h_hat: np.ndarray, g_hat: np.ndarray, mass: np.ndarray,
     return {
         "H_rel_err": float(
             (np.linalg.norm(err_h, axis=(1, 2)) / np.linalg.norm(mass, axis=(1, 2))).mean()
-        ),  # fmt: skip
+        ),
         "gravity_rms_nm": float(np.sqrt((err_g**2).mean())),
         "gravity_mae_nm": float(np.abs(err_g).mean()),
         "H_row_rel_err": (np.linalg.norm(err_h, axis=2) / np.linalg.norm(mass, axis=2)).mean(0),
@@ -196,20 +197,25 @@ def headline(scores: dict[str, dict[str, Any]]) -> dict[str, float]:
 def print_scores(base: Path, scores: dict[str, dict[str, Any]]) -> None:
     """The per-set table, per joint and (15 % margin) per entry of H."""
     print(f"base {base} against the bare arm's M and g")
-    print(f"{'states':>16} {'n':>5} {'H rel err':>10} {'g RMS N m':>10}  H row err by joint | "
-          f"g RMS by joint (N m)")  # fmt: skip
+    print(
+        f"{'states':>16} {'n':>5} {'H rel err':>10} {'g RMS N m':>10}  H row err by joint | "
+        f"g RMS by joint (N m)"
+    )
     for name, sc in scores.items():
         rows = " ".join(f"{x:.2f}" for x in sc["H_row_rel_err"])
         grav = " ".join(f"{x:.2f}" for x in sc["gravity_rms_nm_joint"])
-        print(f"{name:>16} {sc['states']:>5} {sc['H_rel_err']:>10.3f} "
-              f"{sc['gravity_rms_nm']:>10.2f}  {rows} | {grav}")  # fmt: skip
+        print(
+            f"{name:>16} {sc['states']:>5} {sc['H_rel_err']:>10.3f} "
+            f"{sc['gravity_rms_nm']:>10.2f}  {rows} | {grav}"
+        )
     print("H entry errors on uniform_15 (RMS error / RMS diagonal):")
     for row in scores["uniform_15"]["H_entry_rel_err"]:
         print("   " + " ".join(f"{x:5.2f}" for x in row))
 
 
-def base_error_on_trace_states(base_run: Path, trace_run: Path, steps: int = 300,
-                               num_envs: int = 4) -> dict[str, float]:  # fmt: skip
+def base_error_on_trace_states(
+    base_run: Path, trace_run: Path, steps: int = 300, num_envs: int = 4
+) -> dict[str, float]:
     """The base of `base_run` against the bare arm's M and g at the joint states the
     deterministic policy of `trace_run` visits on trace's train distribution."""
     from oscar.rl.evaluate import inference_policy
@@ -218,8 +224,9 @@ def base_error_on_trace_states(base_run: Path, trace_run: Path, steps: int = 300
 
     cfg = load_config(trace_run)
     torch.manual_seed(cfg.seed)
-    setup = build_run(dataclasses.replace(cfg, pretrained=None), num_envs=num_envs,
-                      distribution="train")  # fmt: skip
+    setup = build_run(
+        dataclasses.replace(cfg, pretrained=None), num_envs=num_envs, distribution="train"
+    )
     policy = inference_policy(setup, cfg, latest_checkpoint(trace_run))
     env = setup.env
     qs = []
@@ -230,29 +237,50 @@ def base_error_on_trace_states(base_run: Path, trace_run: Path, steps: int = 300
             qs.append(env.backend.q.clone())
     q = torch.cat(qs).double().numpy()
     sc = score_states(load_base(base_run), pretraining_arm(), q)
-    return {"H_rel_err": sc["H_rel_err"], "gravity_err_nm": sc["gravity_mae_nm"],
-            "states": len(q)}  # fmt: skip
+    return {"H_rel_err": sc["H_rel_err"], "gravity_err_nm": sc["gravity_mae_nm"], "states": len(q)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a quarter of the iterations")
-    parser.add_argument("--full", action="store_true", help="also the full quick pretraining, "
-                        "timed and scored")  # fmt: skip
-    parser.add_argument("--distribution", default=None, help="with --full: the pretraining "
-                        "distribution (the quick preset's if not given)")  # fmt: skip
-    parser.add_argument("--dynamics", nargs="*", default=[], metavar="FIELD=VALUE",
-                        help="with --full: the quick preset's pretraining learner with these "
-                        "DynamicsTrainConfig fields changed (e.g. steps_per_minibatch=8)")  # fmt: skip
-    parser.add_argument("--iterations", type=int, default=None, help="with --full: the "
-                        "pretraining's iterations (the quick preset's if not given)")  # fmt: skip
-    parser.add_argument("--base", type=Path, default=None, help="score this pretraining run or "
-                        "released base instead of a new full pretraining")  # fmt: skip
+    parser.add_argument(
+        "--full", action="store_true", help="also the full quick pretraining, timed and scored"
+    )
+    parser.add_argument(
+        "--distribution",
+        default=None,
+        help="with --full: the pretraining distribution (the quick preset's if not given)",
+    )
+    parser.add_argument(
+        "--dynamics",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="with --full: the quick preset's pretraining learner with these "
+        "DynamicsTrainConfig fields changed (e.g. steps_per_minibatch=8)",
+    )
+    parser.add_argument(
+        "--iterations",
+        type=int,
+        default=None,
+        help="with --full: the pretraining's iterations (the quick preset's if not given)",
+    )
+    parser.add_argument(
+        "--base",
+        type=Path,
+        default=None,
+        help="score this pretraining run or released base instead of a new full pretraining",
+    )
     parser.add_argument("--no-demo", action="store_true", help="skip the demo's pretraining")
-    parser.add_argument("--trace-run", type=Path, default=Path("models/trace_osc"),
-                        help="the trace policy whose states the base is also scored on")  # fmt: skip
-    parser.add_argument("--out", type=Path, default=None, help="where the runs go (a "
-                        "temporary folder if not given)")  # fmt: skip
+    parser.add_argument(
+        "--trace-run",
+        type=Path,
+        default=Path("models/trace_osc"),
+        help="the trace policy whose states the base is also scored on",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="where the runs go (a temporary folder if not given)"
+    )
     args = parser.parse_args()
     if (args.full or args.base) and not (args.trace_run / "config.json").is_file():
         parser.error(f"--trace-run {args.trace_run} is not a run or released model directory")
@@ -286,11 +314,14 @@ def main() -> None:
             overrides["iterations"] = args.iterations
         load = os.getloadavg()[0]
         start = time.time()
-        base = Path(train(run_config("quick", PRETRAIN_TASK, run_dir=str(out / "full"),
-                                     **overrides)))  # fmt: skip
+        base = Path(
+            train(run_config("quick", PRETRAIN_TASK, run_dir=str(out / "full"), **overrides))
+        )
         keys["pretrain_minutes"] = (time.time() - start) / 60
-        print(f"full quick pretraining: {keys['pretrain_minutes']:.1f} min, load average "
-              f"{load:.2f} -> {os.getloadavg()[0]:.2f}")  # fmt: skip
+        print(
+            f"full quick pretraining: {keys['pretrain_minutes']:.1f} min, load average "
+            f"{load:.2f} -> {os.getloadavg()[0]:.2f}"
+        )
     if base is not None:
         arm, model = pretraining_arm(), load_base(base)
         scores = {name: score_states(model, arm, q) for name, q in state_sets().items()}
@@ -298,8 +329,10 @@ def main() -> None:
         keys |= headline(scores)
         keys |= {f"expert_{n}_H_rel_err": scores[n]["H_rel_err"] for n in EXPERTS}
         trace = base_error_on_trace_states(base, args.trace_run)
-        print(f"base {base} on {trace['states']} states of {args.trace_run}: H rel err "
-              f"{trace['H_rel_err']:.3f}, gravity err {trace['gravity_err_nm']:.2f} N m")  # fmt: skip
+        print(
+            f"base {base} on {trace['states']} states of {args.trace_run}: H rel err "
+            f"{trace['H_rel_err']:.3f}, gravity err {trace['gravity_err_nm']:.2f} N m"
+        )
         keys["base_H_rel_err_on_trace_states"] = trace["H_rel_err"]
     for key, value in keys.items():
         print(f"{key} = {value:.3f}")
@@ -316,14 +349,20 @@ def demo_pretraining(quick_run: bool, out: Path) -> dict[str, float]:
     minutes = (time.time() - start) / 60
     records = json.loads((Path(run) / "metrics.json").read_text())
     n = len(records)
-    print(f"demo pretraining: {quick.num_envs} envs x {n} iterations, {minutes:.1f} min, load "
-          f"average {load:.2f} -> {os.getloadavg()[0]:.2f}")  # fmt: skip
-    print(f"{'iteration':>9} {'H rel err':>10} {'gravity err N m':>16} {'masked':>7}  (mean of "
-          f"the 5 iterations up to it)")  # fmt: skip
+    print(
+        f"demo pretraining: {quick.num_envs} envs x {n} iterations, {minutes:.1f} min, load "
+        f"average {load:.2f} -> {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"{'iteration':>9} {'H rel err':>10} {'gravity err N m':>16} {'masked':>7}  (mean of "
+        f"the 5 iterations up to it)"
+    )
     for it in [c for c in CHECKPOINTS if c <= n] + ([n] if n not in CHECKPOINTS else []):
-        print(f"{it:>9} {window_mean(records, 'model/H_rel_err', it - 5, it):>10.3f} "
-              f"{window_mean(records, 'model/gravity_err_nm', it - 5, it):>16.2f} "
-              f"{window_mean(records, 'dynamics/masked', it - 5, it):>7.3f}")  # fmt: skip
+        print(
+            f"{it:>9} {window_mean(records, 'model/H_rel_err', it - 5, it):>10.3f} "
+            f"{window_mean(records, 'model/gravity_err_nm', it - 5, it):>16.2f} "
+            f"{window_mean(records, 'dynamics/masked', it - 5, it):>7.3f}"
+        )
     return {
         "pretrain_H_rel_err_final": window_mean(records, "model/H_rel_err", n - 5, n),
         "pretrain_gravity_err_nm_final": window_mean(records, "model/gravity_err_nm", n - 5, n),

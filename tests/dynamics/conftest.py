@@ -43,11 +43,15 @@ def _make_model(
     factor = kw.pop("factor", "free")
     torch.manual_seed(seed)
     cfg = DynamicsModelConfig(
-        residual_net=ResidualConfig(factor=factor, gain_output=residual_gain, activation=activation,
-                                    hidden=32 if small else 64),
+        residual_net=ResidualConfig(
+            factor=factor,
+            gain_output=residual_gain,
+            activation=activation,
+            hidden=32 if small else 64,
+        ),
         **kw,
         **overrides,
-    )  # fmt: skip
+    )
     cfg.base.activation = activation
     if small:
         cfg.base.hidden = 48

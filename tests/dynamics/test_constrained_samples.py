@@ -55,11 +55,18 @@ def limit_motion(
         qdd = (be.qd - previous) / (4 * be.timestep)
         previous = be.qd.clone()
         if step >= settle:  # what the env records (oscar.tasks.base.TaskEnv._step)
-            rows.append(DynamicsSample(
-                q=be.q.float(), qd=be.qd.float(), qdd=qdd.float(), tau=be.applied_torque.float(),
-                valid=~be.diverged, history=torch.zeros(n, 1, 28),
-                joint_limit=be.arm_limit_hit.clone(), arm_world_contact=be.arm_world_contact.clone(),
-            ))  # fmt: skip
+            rows.append(
+                DynamicsSample(
+                    q=be.q.float(),
+                    qd=be.qd.float(),
+                    qdd=qdd.float(),
+                    tau=be.applied_torque.float(),
+                    valid=~be.diverged,
+                    history=torch.zeros(n, 1, 28),
+                    joint_limit=be.arm_limit_hit.clone(),
+                    arm_world_contact=be.arm_world_contact.clone(),
+                )
+            )
             gravity.append(be.gravity.clone())
     names = ("q", "qd", "qdd", "tau", "valid", "history", "joint_limit", "arm_world_contact")
     data = DynamicsSample(**{k: torch.cat([getattr(r, k) for r in rows]) for k in names})
@@ -100,6 +107,8 @@ def test_with_the_mask_a_base_learns_gravity_that_it_misses_without(motion):
     data, gravity = motion
     masked = fitted_gravity_error(data, gravity, mask=True)
     unmasked = fitted_gravity_error(data, gravity, mask=False)
-    assert masked[:, J4].mean() < BOUND < unmasked[:, J4].mean(), (masked[:, J4].mean(),
-                                                                   unmasked[:, J4].mean())  # fmt: skip
+    assert masked[:, J4].mean() < BOUND < unmasked[:, J4].mean(), (
+        masked[:, J4].mean(),
+        unmasked[:, J4].mean(),
+    )
     assert masked.mean() < unmasked.mean()

@@ -169,8 +169,9 @@ def test_steps_per_batch_is_that_many_updates_with_statistics_counted_once(
     statistics count the batch once."""
     cfg = dict(lr=1e-3, normalize_joints=True, max_samples=48)
     batch = batch_of(random_states)
-    multi = DynamicsLearner(make_model("base", dtype=torch.float32),
-                            LearnerConfig(**cfg, steps_per_batch=3))  # fmt: skip
+    multi = DynamicsLearner(
+        make_model("base", dtype=torch.float32), LearnerConfig(**cfg, steps_per_batch=3)
+    )
     single = DynamicsLearner(make_model("base", dtype=torch.float32), LearnerConfig(**cfg))
     first = multi.update(batch)
     outs = [single.update(batch) for _ in range(3)]
@@ -178,10 +179,13 @@ def test_steps_per_batch_is_that_many_updates_with_statistics_counted_once(
     assert multi.updates == single.updates == 3
     assert multi.stats["tau"].count == 48 and single.stats["tau"].count == 3 * 48  # subsets
     # normalization aside (no statistics), the same three steps bit for bit
-    a = DynamicsLearner(make_model("base", dtype=torch.float32),
-                        LearnerConfig(lr=1e-3, max_samples=48, steps_per_batch=3))  # fmt: skip
-    b = DynamicsLearner(make_model("base", dtype=torch.float32),
-                        LearnerConfig(lr=1e-3, max_samples=48))  # fmt: skip
+    a = DynamicsLearner(
+        make_model("base", dtype=torch.float32),
+        LearnerConfig(lr=1e-3, max_samples=48, steps_per_batch=3),
+    )
+    b = DynamicsLearner(
+        make_model("base", dtype=torch.float32), LearnerConfig(lr=1e-3, max_samples=48)
+    )
     a.update(batch)
     for _ in range(3):
         b.update(batch)
@@ -227,8 +231,9 @@ def test_sharded_steps_are_the_same_steps_to_float_rounding(variant, make_model,
     hist = torch.randn(64, model.encoder.config.history_length, 28)
     mask = torch.rand(64, generator=torch.Generator().manual_seed(0)) > 0.3
     batch = {**batch_of(random_states), "history": hist, "mask": mask}
-    learners = [DynamicsLearner(copy.deepcopy(model), LearnerConfig(**cfg, shards=s))
-                for s in (1, 3, 3)]  # fmt: skip
+    learners = [
+        DynamicsLearner(copy.deepcopy(model), LearnerConfig(**cfg, shards=s)) for s in (1, 3, 3)
+    ]
     for _ in range(4):
         one, three, again = (learner.update(batch) for learner in learners)
         assert one.keys() == three.keys()

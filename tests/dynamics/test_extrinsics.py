@@ -92,8 +92,9 @@ def test_latent_has_no_q_derivative_and_still_learns(make_model, random_states, 
     learner = DynamicsLearner(model, LearnerConfig(lr=1e-3, velocity_limit=None))
     enc_before = [p.detach().clone() for p in model.encoder.parameters()]
     learner.update({"q": q, "qd": qd, "qdd": qdd, "tau": tau, "history": hist})
-    changed = [not torch.equal(a, b) for a, b in zip(enc_before, model.encoder.parameters(),
-                                                      strict=True)]  # fmt: skip
+    changed = [
+        not torch.equal(a, b) for a, b in zip(enc_before, model.encoder.parameters(), strict=True)
+    ]
     assert all(changed)
 
 

@@ -29,8 +29,12 @@ def test_a_two_joint_model_fits_with_the_stock_learner_config():
     model = DynamicsModel(DynamicsModelConfig(num_joints=2))
     data = TwoLinkArm().sample(256, torch.Generator().manual_seed(0))
     seen = []
-    result = fit(model, data, FitConfig(steps=5, batch_size=32),
-                 callback=lambda k, t, losses: seen.append((k, losses["loss"])))  # fmt: skip
+    result = fit(
+        model,
+        data,
+        FitConfig(steps=5, batch_size=32),
+        callback=lambda k, t, losses: seen.append((k, losses["loss"])),
+    )
     assert result.steps == 5 and [k for k, _ in seen] == [1, 2, 3, 4, 5]
     assert all(math.isfinite(loss) for _, loss in seen) and result.losses["valid"] == 1.0
     lr = result.learner.optimizer.param_groups[0]["lr"]  # the last step's: f = 4 / 5
@@ -49,8 +53,12 @@ def test_a_sample_dataset_and_a_time_budget(make_model, random_states):
 
 def test_bad_requests_are_reported(make_model):
     model = make_model("base", dtype=torch.float32)
-    data = {"q": torch.zeros(4, 7), "qd": torch.zeros(4, 7), "qdd": torch.zeros(4, 7),
-            "tau": torch.zeros(3, 7)}  # fmt: skip
+    data = {
+        "q": torch.zeros(4, 7),
+        "qd": torch.zeros(4, 7),
+        "qdd": torch.zeros(4, 7),
+        "tau": torch.zeros(3, 7),
+    }
     with pytest.raises(ValueError, match="needs a budget"):
         fit(model, data, FitConfig())
     with pytest.raises(ValueError, match="differ in length"):

@@ -20,10 +20,12 @@ NO_RANDOMIZATION = JointRandomization(fixed(0.0), fixed(0.0), fixed(0.0), fixed(
 
 
 def _env(payload: bool, controller: str = "osc_nominal"):
-    cfg = dataclasses.replace(task_config("trace", "train"), payload=payload,
-                              joints=NO_RANDOMIZATION)  # fmt: skip
-    return make_env("trace", "train", EnvConfig(num_envs=N, controller=controller, seed=3),
-                    task_cfg=cfg)  # fmt: skip
+    cfg = dataclasses.replace(
+        task_config("trace", "train"), payload=payload, joints=NO_RANDOMIZATION
+    )
+    return make_env(
+        "trace", "train", EnvConfig(num_envs=N, controller=controller, seed=3), task_cfg=cfg
+    )
 
 
 def _random_state(env, seed: int = 0) -> None:
@@ -53,8 +55,9 @@ def test_equals_mujoco_on_the_bare_arm_without_randomization():
             nominal.mass_matrix(be.q.clone()), be.mass_matrix, rtol=0, atol=1e-12
         )
         torch.testing.assert_close(nominal.gravity(be.q.clone()), be.gravity, rtol=0, atol=1e-12)
-        torch.testing.assert_close(nominal.coriolis(be.q.clone(), be.qd.clone()),
-                                   be.bias - be.gravity, rtol=0, atol=1e-12)  # fmt: skip
+        torch.testing.assert_close(
+            nominal.coriolis(be.q.clone(), be.qd.clone()), be.bias - be.gravity, rtol=0, atol=1e-12
+        )
 
 
 def test_differs_from_mujoco_by_the_payloads_rigid_body_terms():

@@ -10,8 +10,12 @@ from oscar.dynamics.sample import DynamicsSample
 from oscar.tasks import EnvConfig, make_env
 from oscar.tasks.base import masked_fractions
 
-KEYS = ("dynamics/masked_diverged", "dynamics/masked_joint_limit",
-        "dynamics/masked_arm_world_contact", "dynamics/masked")  # fmt: skip
+KEYS = (
+    "dynamics/masked_diverged",
+    "dynamics/masked_joint_limit",
+    "dynamics/masked_arm_world_contact",
+    "dynamics/masked",
+)
 
 
 def pretrain_env(n: int = 4):

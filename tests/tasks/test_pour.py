@@ -167,8 +167,12 @@ def test_cup_sizes_and_ball_densities_are_drawn_fresh_at_every_reset():
     first = (env.cup_radius.clone(), env.cup_height.clone(), env.ball_density.clone())
     for _ in range(3):
         env.step(torch.zeros(6, env.num_actions))
-    for before, now, rng in zip(first, (env.cup_radius, env.cup_height, env.ball_density),
-                                (t.cup_radius, t.cup_height, t.ball_density), strict=True):  # fmt: skip
+    for before, now, rng in zip(
+        first,
+        (env.cup_radius, env.cup_height, env.ball_density),
+        (t.cup_radius, t.cup_height, t.ball_density),
+        strict=True,
+    ):
         assert rng.contains(now) and now.unique().numel() == 6 and not torch.equal(before, now)
     wall0 = be.model.geom("cup_wall0").id
     torch.testing.assert_close(

@@ -65,8 +65,9 @@ def test_arm_episodes_start_anywhere_in_the_joint_ranges_touching_nothing():
         data = env.backend.env_data(int(i))
         mujoco.mj_forward(env.backend.env_model(0), data)
         assert data.ncon == 0, f"env {i} starts in contact at {q[i]}"
-    default = make_env("pretrain", "workspace", EnvConfig(num_envs=64, controller="osc", seed=1,
-                                                          nthread=1))  # fmt: skip
+    default = make_env(
+        "pretrain", "workspace", EnvConfig(num_envs=64, controller="osc", seed=1, nthread=1)
+    )
     assert not starts_anywhere(default).any()
     env.step(torch.zeros(env.num_envs, env.num_actions))
     assert np.abs(env.backend.q.cpu().numpy() - q).max() < 0.05  # one 20 ms step from rest
@@ -91,10 +92,18 @@ def test_arm_paths_start_at_the_tool_and_keep_their_shape():
     torch.testing.assert_close(env.path_pos[:, 0], ee_pos)
     assert (quat_angle(env.path_quat[:, 0], ee_quat) < 1e-6).all()
     torch.testing.assert_close(env.path_pos - env.path_pos[:, :1], pos - pos[:, :1])
-    torch.testing.assert_close(quat_angle(env.path_quat[:, 1:], env.path_quat[:, :-1]),
-                               quat_angle(quat[:, 1:], quat[:, :-1]), atol=1e-6, rtol=0)  # fmt: skip
-    torch.testing.assert_close(quat_angle(env.path_quat, env.path_quat[:, :1].expand_as(quat)),
-                               quat_angle(quat, quat[:, :1].expand_as(quat)), atol=1e-6, rtol=0)  # fmt: skip
+    torch.testing.assert_close(
+        quat_angle(env.path_quat[:, 1:], env.path_quat[:, :-1]),
+        quat_angle(quat[:, 1:], quat[:, :-1]),
+        atol=1e-6,
+        rtol=0,
+    )
+    torch.testing.assert_close(
+        quat_angle(env.path_quat, env.path_quat[:, :1].expand_as(quat)),
+        quat_angle(quat, quat[:, :1].expand_as(quat)),
+        atol=1e-6,
+        rtol=0,
+    )
 
 
 def test_scorer_gives_mujocos_own_model_zero_and_known_errors():
@@ -140,9 +149,16 @@ def test_arm_samples_hold_the_steps_midpoint_state_where_the_rigid_body_model_ho
     on every joint (random actions, samples in a constraint left out)."""
     assert default_sample_state("pretrain", "arm") == "midpoint"
     assert default_sample_state("pretrain", "workspace") == "end"
-    configs = {name: EnvConfig(num_envs=8, controller="osc", seed=3, nthread=1,
-                               sample_state=default_sample_state("pretrain", name))
-               for name in ("arm", "workspace")}  # fmt: skip
+    configs = {
+        name: EnvConfig(
+            num_envs=8,
+            controller="osc",
+            seed=3,
+            nthread=1,
+            sample_state=default_sample_state("pretrain", name),
+        )
+        for name in ("arm", "workspace")
+    }
     envs = {name: make_env("pretrain", name, cfg) for name, cfg in configs.items()}
     generator = torch.Generator().manual_seed(0)
     mid, end = [], []
@@ -164,9 +180,13 @@ def test_arm_samples_hold_the_steps_midpoint_state_where_the_rigid_body_model_ho
                 continue
             qdd, tau = s.qdd.double().numpy()[keep], s.tau.double().numpy()[keep]
             model = be.env_model(0)
-            mid.append(rigid_body_residual(model, s.q.double().numpy()[keep],
-                                           s.qd.double().numpy()[keep], qdd, tau))  # fmt: skip
-            end.append(rigid_body_residual(model, be.q.numpy()[keep], be.qd.numpy()[keep], qdd,
-                                           tau))  # fmt: skip
+            mid.append(
+                rigid_body_residual(
+                    model, s.q.double().numpy()[keep], s.qd.double().numpy()[keep], qdd, tau
+                )
+            )
+            end.append(
+                rigid_body_residual(model, be.q.numpy()[keep], be.qd.numpy()[keep], qdd, tau)
+            )
     mid_rms, end_rms = (np.sqrt((np.concatenate(r) ** 2).mean(0)) for r in (mid, end))
     assert (mid_rms < 0.4 * end_rms).all(), (mid_rms, end_rms)

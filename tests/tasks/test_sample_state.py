@@ -49,7 +49,7 @@ def trace_envs(controller: str, n: int = 6, seed: int = 4, **kwargs) -> dict:
             EnvConfig(num_envs=n, controller=controller, seed=seed, nthread=1, sample_state=state),
             task_cfg=task,
             **kwargs,
-        )  # fmt: skip
+        )
         for state in ("end", "midpoint")
     }
 
@@ -99,8 +99,9 @@ def test_an_unknown_sample_state_is_refused_before_the_env_is_built(monkeypatch)
     """A bad sample state is a ValueError naming the valid ones, raised before the scene is
     built."""
     built = []
-    monkeypatch.setattr("oscar.tasks.trace.env.TraceEnv._build_scene",
-                        lambda self, panda: built.append(panda))  # fmt: skip
+    monkeypatch.setattr(
+        "oscar.tasks.trace.env.TraceEnv._build_scene", lambda self, panda: built.append(panda)
+    )
     with pytest.raises(ValueError, match=r"sample_state 'start'; valid: \['end', 'midpoint'\]"):
         make_env("trace", "train", EnvConfig(num_envs=2, sample_state="start"))
     assert not built
@@ -110,8 +111,13 @@ def test_the_distributions_sample_states():
     """The pretraining task's arm distribution records midpoint samples, every other
     distribution end samples; an env built without a config takes its distribution's."""
     assert default_sample_state("pretrain", "arm") == "midpoint"
-    for task, dist in (("pretrain", "train"), ("pretrain", "workspace"), ("trace", "train"),
-                       ("push", "zero_shot"), ("pour", "finetune")):  # fmt: skip
+    for task, dist in (
+        ("pretrain", "train"),
+        ("pretrain", "workspace"),
+        ("trace", "train"),
+        ("push", "zero_shot"),
+        ("pour", "finetune"),
+    ):
         assert default_sample_state(task, dist) == "end"
     with pytest.raises(ValueError, match="unknown distribution 'arm' of task 'trace'"):
         default_sample_state("trace", "arm")
@@ -153,12 +159,21 @@ def test_a_runs_sample_state_is_its_configs_else_its_distributions():
     saved = config_to_dict(TrainConfig())
     del saved["dynamics"]["sample_state"]
     assert config_from_dict(saved).dynamics.sample_state is None
-    cases = {("trace", "train", None): "end", ("pretrain", "arm", None): "midpoint",
-             ("pretrain", "workspace", None): "end", ("trace", "train", "midpoint"): "midpoint",
-             ("pretrain", "arm", "end"): "end"}  # fmt: skip
+    cases = {
+        ("trace", "train", None): "end",
+        ("pretrain", "arm", None): "midpoint",
+        ("pretrain", "workspace", None): "end",
+        ("trace", "train", "midpoint"): "midpoint",
+        ("pretrain", "arm", "end"): "end",
+    }
     for (task, dist, state), expected in cases.items():
-        cfg = TrainConfig(task=task, distribution=dist, controller="osc", num_envs=2,
-                          dynamics=DynamicsTrainConfig(sample_state=state))  # fmt: skip
+        cfg = TrainConfig(
+            task=task,
+            distribution=dist,
+            controller="osc",
+            num_envs=2,
+            dynamics=DynamicsTrainConfig(sample_state=state),
+        )
         check_ranges(cfg)
         assert build_run(cfg).env.cfg.sample_state == expected, (task, dist, state)
     bad = TrainConfig(dynamics=DynamicsTrainConfig(sample_state="start"))

@@ -27,8 +27,12 @@ from oscar.tasks.trace.scene import build_trace_scene
 
 def trace_env(distribution: str, n: int, legacy: bool = False, seed: int = 0):
     task = trace_config(distribution)
-    return make_env("trace", distribution, EnvConfig(num_envs=n, controller="osc", seed=seed),
-                    task_cfg=trace_legacy(task) if legacy else task)  # fmt: skip
+    return make_env(
+        "trace",
+        distribution,
+        EnvConfig(num_envs=n, controller="osc", seed=seed),
+        task_cfg=trace_legacy(task) if legacy else task,
+    )
 
 
 def ball_in_pitcher_frame(env) -> torch.Tensor:
@@ -122,8 +126,12 @@ def test_legacy_constructions_are_the_earlier_scenes():
     new = build_trace_scene(trace_config("train"), PandaConfig()).spec.compile()
     assert sum(new.geom_bodyid == new.body("pitcher").id) == 18
     for field in ("body_mass", "body_ipos", "body_inertia"):  # the same mass distribution
-        np.testing.assert_allclose(getattr(new, field)[new.body("pitcher").id],
-                                   getattr(model, field)[pitcher], rtol=1e-12, atol=1e-15)  # fmt: skip
+        np.testing.assert_allclose(
+            getattr(new, field)[new.body("pitcher").id],
+            getattr(model, field)[pitcher],
+            rtol=1e-12,
+            atol=1e-15,
+        )
     assert pour_legacy(pour_config("train")).pitcher_slices == 32
 
 
@@ -131,8 +139,9 @@ def test_scripted_pour_fills_the_cup_as_in_the_legacy_scene():
     n = 8
     fills = []
     for task in (pour_config("train"), pour_legacy(pour_config("train"))):
-        env = make_env("pour", "train", EnvConfig(num_envs=n, controller="osc", seed=1),
-                       task_cfg=task)  # fmt: skip
+        env = make_env(
+            "pour", "train", EnvConfig(num_envs=n, controller="osc", seed=1), task_cfg=task
+        )
         fills.append(run_episodes(env, pour_expert).metrics["fill_fraction"])
     new, old = fills
     noise = math.sqrt((new.var() + old.var()).item() / n)  # standard error of the difference

@@ -37,10 +37,14 @@ def pair(task: str) -> dict[str, TaskEnv]:
     """An env of `task` (train distribution, OSC) on each backend, with one seed."""
     cfg = dataclasses.replace(task_config(task, "train"), episode_length=EPISODE)
     return {
-        backend: make_env(task, "train", EnvConfig(num_envs=N, controller="osc", seed=5,
-                                                   backend=backend, device="cpu"), task_cfg=cfg)
+        backend: make_env(
+            task,
+            "train",
+            EnvConfig(num_envs=N, controller="osc", seed=5, backend=backend, device="cpu"),
+            task_cfg=cfg,
+        )
         for backend in ("cpu", "warp")
-    }  # fmt: skip
+    }
 
 
 @pytest.fixture(scope="module", params=["trace", "push", "pour"])

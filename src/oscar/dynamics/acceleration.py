@@ -81,16 +81,18 @@ class AccelerationEstimator:
             self.steps[ids] = -1
         else:
             if tuple(qd.shape) != (ids.numel(), self.num_joints):
-                raise ValueError(f"qd must have shape ({ids.numel()}, {self.num_joints}), "
-                                 f"got {tuple(qd.shape)}")  # fmt: skip
+                raise ValueError(
+                    f"qd must have shape ({ids.numel()}, {self.num_joints}), got {tuple(qd.shape)}"
+                )
             self._prev[ids] = qd.to(self._prev.dtype)
             self.steps[ids] = 0
 
     def update(self, qd: torch.Tensor) -> torch.Tensor:
         """Take the new qd (N, n) rad/s and return the new estimate (N, n) rad/s^2 (a copy)."""
         if tuple(qd.shape) != (self.num_envs, self.num_joints):
-            raise ValueError(f"qd must have shape ({self.num_envs}, {self.num_joints}), "
-                             f"got {tuple(qd.shape)}")  # fmt: skip
+            raise ValueError(
+                f"qd must have shape ({self.num_envs}, {self.num_joints}), got {tuple(qd.shape)}"
+            )
         qd = qd.to(self._prev.dtype)
         fresh = (self.steps < 0).unsqueeze(-1)
         prev = torch.where(fresh, qd, self._prev)

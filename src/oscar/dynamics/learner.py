@@ -108,8 +108,14 @@ class LearnerConfig:
     thread."""
 
     def validate(self) -> None:
-        for name in ("lr", "weight_decay", "max_grad_norm", "inverse_weight", "forward_weight",
-                     "power_weight"):  # fmt: skip
+        for name in (
+            "lr",
+            "weight_decay",
+            "max_grad_norm",
+            "inverse_weight",
+            "forward_weight",
+            "power_weight",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.max_samples is not None and self.max_samples < 1:
@@ -221,14 +227,22 @@ class DynamicsLearner:
     # -- batches --------------------------------------------------------------------------
     def _batch(self, batch: Batch) -> dict[str, torch.Tensor]:
         if isinstance(batch, DynamicsSample):
-            batch = {"q": batch.q, "qd": batch.qd, "qdd": batch.qdd, "tau": batch.tau,
-                     "mask": batch.valid, "history": batch.history,
-                     "joint_limit": batch.joint_limit,
-                     "arm_world_contact": batch.arm_world_contact}  # fmt: skip
+            batch = {
+                "q": batch.q,
+                "qd": batch.qd,
+                "qdd": batch.qdd,
+                "tau": batch.tau,
+                "mask": batch.valid,
+                "history": batch.history,
+                "joint_limit": batch.joint_limit,
+                "arm_world_contact": batch.arm_world_contact,
+            }
         missing = [k for k in BATCH_KEYS if k not in batch]
         if missing:
-            raise KeyError(f"batch is missing {missing}; needs {list(BATCH_KEYS)}, optional "
-                           f"{list(OPTIONAL_KEYS)}")  # fmt: skip
+            raise KeyError(
+                f"batch is missing {missing}; needs {list(BATCH_KEYS)}, optional "
+                f"{list(OPTIONAL_KEYS)}"
+            )
         unknown = [k for k in batch if k not in BATCH_KEYS + OPTIONAL_KEYS]
         if unknown:
             raise KeyError(
@@ -286,8 +300,11 @@ class DynamicsLearner:
             self.stats["qdd"].update(b["qdd"], w)
             self.stats["power"].update((b["qd"] * b["tau"]).sum(-1, keepdim=True), w)
         if self.config.normalize_joints:
-            scales = (self.stats["tau"].variance(), self.stats["qdd"].variance(),
-                      self.stats["power"].variance())  # fmt: skip
+            scales = (
+                self.stats["tau"].variance(),
+                self.stats["qdd"].variance(),
+                self.stats["power"].variance(),
+            )
         else:
             one = b["q"].new_ones(1)
             scales = (one, one, one)

@@ -113,8 +113,12 @@ class ModelVariant:
         if self.residual == "none":
             kw: dict[str, Any] = {"freeze_base": self.freeze_base}
         else:
-            kw = {"use_residual": True, "residual": self.residual,
-                  "use_extrinsics": self.extrinsics, "freeze_base": self.freeze_base}  # fmt: skip
+            kw = {
+                "use_residual": True,
+                "residual": self.residual,
+                "use_extrinsics": self.extrinsics,
+                "freeze_base": self.freeze_base,
+            }
         return DynamicsModelConfig(**{**kw, **overrides})
 
 

@@ -150,10 +150,15 @@ class DynamicsSample:
         """The samples of flat rows (B, width); every float field is a view of `flat`."""
         width = cls.width(history_length, num_joints)
         if flat.ndim != 2 or flat.shape[-1] != width:
-            earlier = [cls.width(history_length, num_joints, k)
-                       for k in range(FLAT_LAYOUT_SINCE, len(FLAT_LAYOUT))]  # fmt: skip
-            hint = " (rows of an earlier layout: read them with pad_flat)" if (
-                flat.ndim == 2 and flat.shape[-1] in earlier) else ""  # fmt: skip
+            earlier = [
+                cls.width(history_length, num_joints, k)
+                for k in range(FLAT_LAYOUT_SINCE, len(FLAT_LAYOUT))
+            ]
+            hint = (
+                " (rows of an earlier layout: read them with pad_flat)"
+                if (flat.ndim == 2 and flat.shape[-1] in earlier)
+                else ""
+            )
             raise ValueError(
                 f"flat dynamics samples must have shape (B, {width}) for history_length "
                 f"{history_length} and {num_joints} joints, got {tuple(flat.shape)}{hint}"

@@ -221,8 +221,9 @@ class TaskEnv(VecEnv, abc.ABC):
         if cfg.frame_stack < 1 or cfg.substeps < 1 or task.episode_length < 2:
             raise ValueError("frame_stack and substeps must be >= 1 and episode_length >= 2")
         if cfg.sample_state not in SAMPLE_STATES:
-            raise ValueError(f"unknown sample_state {cfg.sample_state!r}; valid: "
-                             f"{list(SAMPLE_STATES)}")  # fmt: skip
+            raise ValueError(
+                f"unknown sample_state {cfg.sample_state!r}; valid: {list(SAMPLE_STATES)}"
+            )
         self.cfg = cfg
         self.task = task
         self.num_envs = cfg.num_envs
@@ -240,8 +241,10 @@ class TaskEnv(VecEnv, abc.ABC):
             if "rest_qpos" in fields:
                 ctrl_cfg = dataclasses.replace(ctrl_cfg, rest_qpos=tuple(task.default_qpos))
             if cfg.baseline_gravity not in GRAVITY_MODELS:
-                raise ValueError(f"unknown baseline_gravity {cfg.baseline_gravity!r}; valid: "
-                                 f"{list(GRAVITY_MODELS)}")  # fmt: skip
+                raise ValueError(
+                    f"unknown baseline_gravity {cfg.baseline_gravity!r}; valid: "
+                    f"{list(GRAVITY_MODELS)}"
+                )
             if "gravity" in fields:
                 ctrl_cfg = dataclasses.replace(ctrl_cfg, gravity=cfg.baseline_gravity)
         self.controller: Controller = make_controller(
@@ -393,11 +396,15 @@ class TaskEnv(VecEnv, abc.ABC):
         if self.cfg.sample_state == "midpoint":
             q, qd = (q0.float() + q) / 2, (qd0.float() + qd) / 2
         self.dynamics_sample = DynamicsSample(
-            q=q, qd=qd, qdd=qdd.float(), tau=tau.float(),
+            q=q,
+            qd=qd,
+            qdd=qdd.float(),
+            tau=tau.float(),
             valid=~be.diverged,  # a diverged step's sample is garbage
             history=window.float(),
-            joint_limit=be.arm_limit_hit.clone(), arm_world_contact=be.arm_world_contact.clone(),
-        )  # fmt: skip
+            joint_limit=be.arm_limit_hit.clone(),
+            arm_world_contact=be.arm_world_contact.clone(),
+        )
         self.episode_length_buf += 1
         self._advance()
         reward, terms = self._rewards()
@@ -517,8 +524,12 @@ class TaskEnv(VecEnv, abc.ABC):
             obs = obs.clone(recurse=False)  # the caller's state stays as it is
             obs["dynamics"] = DynamicsSample.pad_flat(obs["dynamics"], self.cfg.history_length, 7)
             state = {**state, "env": {**state["env"], "_obs": obs}}
-        for obj, key in ((self, "env"), (self.controller, "controller"), (self.history, "history"),
-                         (self.accel, "accel")):  # fmt: skip
+        for obj, key in (
+            (self, "env"),
+            (self.controller, "controller"),
+            (self.history, "history"),
+            (self.accel, "accel"),
+        ):
             load_state(obj, state[key], self.device)
         self.generator.set_state(state["generator"].cpu())
         self.num_diverged = state["num_diverged"]

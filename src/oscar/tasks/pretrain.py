@@ -142,8 +142,10 @@ class PretrainEnv(TraceEnv):
                     break
                 poses[i] = uniform_poses(1, self.task.reset_margin, self.generator)[0]
             else:
-                raise RuntimeError(f"no start pose without contact in {MAX_POSE_DRAWS} draws "
-                                   f"(reset_margin {self.task.reset_margin})")  # fmt: skip
+                raise RuntimeError(
+                    f"no start pose without contact in {MAX_POSE_DRAWS} draws "
+                    f"(reset_margin {self.task.reset_margin})"
+                )
         return poses
 
 
@@ -151,8 +153,9 @@ def pretrain_config(distribution: str = "train") -> PretrainTaskConfig:
     """The pretraining distribution `distribution` (`PRETRAIN_DISTRIBUTIONS`): straight
     segments, 400-step episodes (`arm`: 200)."""
     if distribution not in PRETRAIN_DISTRIBUTIONS:
-        raise ValueError(f"unknown pretrain distribution {distribution!r}; valid: "
-                         f"{list(PRETRAIN_DISTRIBUTIONS)}")  # fmt: skip
+        raise ValueError(
+            f"unknown pretrain distribution {distribution!r}; valid: {list(PRETRAIN_DISTRIBUTIONS)}"
+        )
     path = (
         StraightConfig()
         if distribution == "train"

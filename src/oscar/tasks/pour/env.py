@@ -270,8 +270,11 @@ class PourEnv(TaskEnv):
         """Resize the cups of some envs now (n,) m (resets draw them from the task's ranges);
         the cups keep their poses."""
         ids = torch.as_tensor(env_ids, dtype=torch.long).to(self.device)
-        self._write_cup(ids, torch.as_tensor(radius, dtype=torch.float64).expand(ids.numel()),
-                        torch.as_tensor(height, dtype=torch.float64).expand(ids.numel()))  # fmt: skip
+        self._write_cup(
+            ids,
+            torch.as_tensor(radius, dtype=torch.float64).expand(ids.numel()),
+            torch.as_tensor(height, dtype=torch.float64).expand(ids.numel()),
+        )
         self.backend.commit_model(ids)
         self.backend.forward(ids)
         self._advance()
@@ -334,8 +337,12 @@ class PourEnv(TaskEnv):
         `cup_height` (n,) m, `cup_xy` (n, 2) m the cup's start position on the table (world
         frame), `ball_density` (n,) kg/m^3."""
         out = super().episode_parameters(env_ids)
-        out.update(cup_radius=self.cup_radius[env_ids], cup_height=self.cup_height[env_ids],
-                   cup_xy=self.cup_start_xy[env_ids], ball_density=self.ball_density[env_ids])  # fmt: skip
+        out.update(
+            cup_radius=self.cup_radius[env_ids],
+            cup_height=self.cup_height[env_ids],
+            cup_xy=self.cup_start_xy[env_ids],
+            ball_density=self.ball_density[env_ids],
+        )
         return out
 
     def _task_observations(self) -> dict[str, torch.Tensor]:

@@ -137,5 +137,9 @@ def build_push_scene(task: PushTaskConfig, panda: PandaConfig) -> Scene:
     )
     sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = 2, 3, 1  # force, net, one
     add_lookat_camera(spec, "path", np.array([0.75, -0.5, 1.7]), np.array([-0.1, 0.0, 1.0]))
-    return Scene(spec, ee_site="weight_site", contact_bodies=("weight", "puck", *ARM_BODIES),
-                 payload_bodies=("weight",))  # fmt: skip
+    return Scene(
+        spec,
+        ee_site="weight_site",
+        contact_bodies=("weight", "puck", *ARM_BODIES),
+        payload_bodies=("weight",),
+    )
