@@ -124,17 +124,7 @@ def pretrain_samples(policy_dir: Path, distribution: str, envs: int, steps: int)
     torch.manual_seed(cfg.seed)
     setup = build_run(replace(cfg, pretrained=None), num_envs=envs, distribution=distribution)
     runner = setup.runner(cfg, log_dir=None)
-    runner.load(
-        str(latest_checkpoint(policy_dir)),
-        load_cfg={
-            "actor": True,
-            "critic": False,
-            "optimizer": False,
-            "iteration": False,
-            "dynamics": True,
-        },
-        map_location="cpu",
-    )
+    runner.load_weights(str(latest_checkpoint(policy_dir)), critic=False)
     actor = runner.get_inference_policy()
     env, rec = setup.env, {k: [] for k in KEYS}
     obs = env.get_observations()

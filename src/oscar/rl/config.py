@@ -282,7 +282,7 @@ def check_ranges(cfg: TrainConfig, options: Mapping[str, str] | None = None) -> 
     command-line option of each field (dotted) for the message."""
     options = options or {}
     for path in config_fields():
-        check_value(path, _get(cfg, path), options.get(path))
+        check_value(path, get_field(cfg, path), options.get(path))
     ppo = cfg.ppo
     samples = cfg.num_envs * ppo.num_steps_per_env
     if ppo.num_mini_batches > samples:
@@ -295,7 +295,8 @@ def check_ranges(cfg: TrainConfig, options: Mapping[str, str] | None = None) -> 
         )
 
 
-def _get(cfg: Any, path: str) -> Any:
+def get_field(cfg: Any, path: str) -> Any:
+    """A config's value at a dotted field name ("dynamics.residual")."""
     for name in path.split("."):
         cfg = getattr(cfg, name)
     return cfg

@@ -73,17 +73,7 @@ def inference_policy(
     copied onto the env's device); returns `policy(obs) -> (N, A)`, the action mean clipped to
     [-1, 1]."""
     runner = setup.runner(cfg, log_dir=None)
-    runner.load(
-        str(checkpoint),
-        load_cfg={
-            "actor": True,
-            "critic": True,
-            "optimizer": False,
-            "iteration": False,
-            "dynamics": True,
-        },
-        map_location="cpu",
-    )
+    runner.load_weights(str(checkpoint))
     actor = runner.get_inference_policy()
     return lambda obs: actor(obs).clamp(-1.0, 1.0)
 

@@ -135,19 +135,7 @@ class Finetune(Phase):
                     f"{source} is a {src_cfg.task}/{src_cfg.controller} run; this "
                     f"run is {cfg.task}/{cfg.controller}"
                 )
-        # loaded on the CPU (a run trained on a GPU finetunes anywhere), copied onto the run's
-        # device by the models' load_state_dict
-        runner.load(
-            str(path),
-            load_cfg={
-                "actor": True,
-                "critic": True,
-                "optimizer": False,
-                "iteration": False,
-                "dynamics": True,
-            },
-            map_location="cpu",
-        )
+        runner.load_weights(str(path))
 
 
 PHASES: dict[str, Phase] = {p.name: p for p in (Pretrain(), Train(), Finetune())}

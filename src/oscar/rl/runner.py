@@ -51,7 +51,7 @@ from oscar.dynamics.learner import DynamicsLearner, relative_frobenius
 from oscar.dynamics.model import DynamicsModel
 from oscar.errors import Interrupted, warn
 from oscar.files import atomic_write, check_dir_path, write_json
-from oscar.rl.config import TrainConfig, check_ranges, config_to_dict, to_rsl_rl_dict
+from oscar.rl.config import TrainConfig, check_ranges, config_to_dict, get_field, to_rsl_rl_dict
 from oscar.rl.loggers import check_logger
 from oscar.rl.phases import build_dynamics, get_phase
 from oscar.rl.ppo import LEARNER_KEY, OscarPPO
@@ -157,6 +157,20 @@ class OscarRunner(OnPolicyRunner):
             return self.load_state(read_checkpoint(path), load_cfg, strict)
         loaded = torch.load(path, weights_only=False, map_location=map_location)
         return self.load_state(loaded, load_cfg, strict)
+
+    def load_weights(self, path: str, critic: bool = True) -> dict:
+        """Load a checkpoint's networks and dynamics model only (the actor, the critic unless
+        `critic` is False, the model): not its optimizer, iteration count, env or RNG states,
+        as a finetuning, evaluation or study starts from a trained run. Read onto the CPU (a
+        run trained on a GPU loads anywhere); the models copy it onto their device."""
+        load_cfg = {
+            "actor": True,
+            "critic": critic,
+            "optimizer": False,
+            "iteration": False,
+            "dynamics": True,
+        }
+        return self.load(path, load_cfg=load_cfg, map_location="cpu")
 
     def load_state(self, loaded: dict, load_cfg: dict | None = None, strict: bool = True) -> dict:
         """Load a checkpoint's contents; with the default `load_cfg` (everything) also the env,
@@ -400,9 +414,9 @@ def resume_run(
             f"continue it with `{resume_command(saved, run_dir)}`"
         )
     conflicts = [
-        f"{given} (the run's {field} is {_field(saved, field)!r})"
+        f"{given} (the run's {field} is {get_field(saved, field)!r})"
         for field, (given, value) in (expect or {}).items()
-        if not _same(field, value, _field(saved, field))
+        if not _same(field, value, get_field(saved, field))
     ]
     if conflicts:
         raise RunError(
@@ -515,13 +529,6 @@ def _check_fresh(cfg: TrainConfig, run_dir: Path) -> None:
         f"run directory {run_dir} exists: pass --resume to continue it "
         f"(`{resume_command(existing, run_dir)}`), or another --run-dir"
     )
-
-
-def _field(cfg: Any, field: str) -> Any:
-    """A config's value at a dotted field name ("dynamics.residual")."""
-    for name in field.split("."):
-        cfg = getattr(cfg, name)
-    return cfg
 
 
 def _with_field(cfg: Any, field: str, value: Any) -> Any:

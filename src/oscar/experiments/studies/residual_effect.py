@@ -52,16 +52,7 @@ def main() -> None:
     setup = build_run(cfg, num_envs=envs, distribution=args.distribution)
     env, model = setup.env, setup.model
     runner = setup.runner(cfg, log_dir=None)
-    runner.load(
-        str(path),
-        load_cfg={
-            "actor": True,
-            "critic": True,
-            "optimizer": False,
-            "iteration": False,
-            "dynamics": True,
-        },
-    )
+    runner.load_weights(str(path))
     policy = runner.get_inference_policy()
     if model.residual is None:
         raise SystemExit(f"{run} trains no residual: nothing to compare with the base")
