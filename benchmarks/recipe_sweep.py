@@ -192,15 +192,20 @@ def settings_of(recipe: Recipe) -> dict[str, Any]:
 
 def runs_of(runs: list[dict[str, Any]], recipe: str, controller: str) -> list[dict[str, Any]]:
     """The runs of `controller` whose settings are the registered recipe's (whatever their
-    sweep name), one per seed (the first), by seed."""
+    sweep name), one per seed (the longest, the first of equal length), by seed."""
     want = settings_of(get_recipe(recipe))
     out: dict[int, dict[str, Any]] = {}
     for r in runs:
         have = {"num_envs": r["num_envs"], **r["ppo"]}
         have.pop("save_interval", None)
         if r["controller"] == controller and have == want:
-            out.setdefault(r["seed"], r)
+            if r["seed"] not in out or _last(r) > _last(out[r["seed"]]):
+                out[r["seed"]] = r
     return [out[s] for s in sorted(out)]
+
+
+def _last(r: dict[str, Any]) -> int:
+    return r["budgets"][-1]["env_steps"]
 
 
 def headlines(

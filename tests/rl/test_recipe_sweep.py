@@ -87,7 +87,7 @@ def _run(sweep, recipe, seed, at_500k, minutes_to, steps_to, steps_90, last_step
         "ppo": {**settings, "save_interval": 10**9},
         "controller": "osc",
         "seed": seed,
-        "budgets": [{"budget": 500_000, "mean": at_500k, "minutes": 1.0}],
+        "budgets": [{"budget": 500_000, "env_steps": 500_000, "mean": at_500k, "minutes": 1.0}],
         "minutes_to_threshold": minutes_to,
         "steps_to_threshold": steps_to,
         "steps_to_90pct": steps_90,
@@ -101,6 +101,9 @@ def test_headlines_are_the_means_and_ratio_of_the_runs_with_each_recipes_setting
         _run(sweep, "cpu", 2, 10.0, math.nan, math.nan, 4.8e5),
         _run(sweep, "quick", 1, 30.0, 6.0, 1.6e6, 1e6, last_step=2e6),
     ]
+    runs[-1]["budgets"].append({"budget": 2_000_000, "env_steps": 2_000_000, "mean": 8.0})
+    shorter = _run(sweep, "quick", 1, 30.0, math.nan, math.nan, 4e5)  # seed 1's longer run counts
+    runs.insert(0, shorter)
     other = _run(sweep, "cpu", 3, 100.0, 1.0, 1e5, 1e5)
     other["ppo"]["gamma"] = 0.5  # not the cpu recipe's settings: not among its runs
     runs.append(other)

@@ -13,7 +13,7 @@ line takes `oscar train --recipe NAME` and every PPO setting as `--ppo.<field>`
                  PandaPickCubeCartesian): 16 steps per env, 8 epochs x 8 minibatches, lr 5e-4,
                  entropy 5e-3, discount 0.97; 256 envs (module constant `PLAYGROUND`)
     cpu          the CPU recipe the recipe sweep selected on the baselines (OSC and OSC with
-                 fixed gains, trace, train distribution) from `playground`: 8 steps per env,
+                 fixed gains, trace, train distribution) from `playground`: 16 steps per env,
                  4 epochs x 4 minibatches, lr 5e-4 adaptive, entropy 5e-3, discount 0.97;
                  256 envs (module constant `CPU`; docs/results/recipe-sweep/); the `-cpu`
                  experiment specs' recipe
@@ -81,14 +81,13 @@ def playground_recipe() -> Recipe:
     return Recipe(num_envs=256, ppo=PPOConfig(**PLAYGROUND))
 
 
-CPU = {**PLAYGROUND, "num_steps_per_env": 8, "num_learning_epochs": 4, "num_mini_batches": 4}
+CPU = {**PLAYGROUND, "num_learning_epochs": 4, "num_mini_batches": 4}
 """The PPO fields the `cpu` recipe sets (the other fields are `PPOConfig`'s defaults, the
-original's): `PLAYGROUND`'s learning rate 5e-4, entropy 5e-3 and discount 0.97 with 8 steps per
-env and the original's 4 epochs x 4 minibatches. The recipe sweep's choice
+original's): `PLAYGROUND`'s 16 steps per env, learning rate 5e-4, entropy 5e-3 and discount
+0.97 with the original's 4 epochs x 4 minibatches. The recipe sweep's choice
 (docs/results/recipe-sweep/), searched one setting at a time from `PLAYGROUND` on the
 baselines' (OSC, OSC with fixed gains) train tracking error at 500k env steps and wall time:
-half the epochs cost half the update for the same error, and the shorter rollout (more,
-smaller updates per env step at the same cost) lowered the error."""
+half the epochs cost half the update for the same error on both baselines."""
 
 CPU_NUM_ENVS = 256
 """The `cpu` recipe's env count."""
