@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from pretrain_quality import pretraining_arm, score, true_dynamics, uniform_states
+from pretrain_quality import pretraining_arm, score_model, true_dynamics, uniform_states
 
 from oscar.dynamics.acceleration import AccelerationEstimator
 from oscar.dynamics.delan import DelanConfig
@@ -178,9 +178,8 @@ def signal(data: dict[str, torch.Tensor]) -> dict[str, float | np.ndarray]:
 
 
 def h_and_g(model: DynamicsModel, q: torch.Tensor, mass: np.ndarray, grav: np.ndarray) -> str:
-    with torch.no_grad():
-        h, g = model.mass_matrix(q.to(model.dtype)), model.gravity(q.to(model.dtype))
-    sc = score(h.double().numpy(), g.double().numpy(), mass, grav)
+    """The H error and gravity RMS of `score_model`, as one table cell."""
+    sc = score_model(model, q, mass, grav)
     return f"{sc['H_rel_err']:.3f} {sc['gravity_rms_nm']:5.2f}"
 
 

@@ -166,13 +166,20 @@ def load_base(run: Path) -> DynamicsModel:
     return model.eval()
 
 
-def score_states(model: DynamicsModel, arm: mujoco.MjModel, q: np.ndarray) -> dict[str, Any]:
-    """`score` of the base `model` at the joint states q (B, 7) rad against `arm`'s M and g."""
-    mass, grav = true_dynamics(arm, q)
-    qt = torch.from_numpy(q).to(model.dtype)
+def score_model(
+    model: DynamicsModel, q: torch.Tensor, mass: np.ndarray, grav: np.ndarray
+) -> dict[str, Any]:
+    """`score` of the base `model` at the joint states q (B, 7) rad against the true M and g
+    at them (`true_dynamics`)."""
+    q = q.to(model.dtype)
     with torch.no_grad():
-        h_hat, g_hat = model.mass_matrix(qt), model.gravity(qt)
+        h_hat, g_hat = model.mass_matrix(q), model.gravity(q)
     return score(h_hat.double().numpy(), g_hat.double().numpy(), mass, grav)
+
+
+def score_states(model: DynamicsModel, arm: mujoco.MjModel, q: np.ndarray) -> dict[str, Any]:
+    """`score_model` at the joint states q (B, 7) rad against `arm`'s M and g."""
+    return score_model(model, torch.from_numpy(q), *true_dynamics(arm, q))
 
 
 def state_sets() -> dict[str, np.ndarray]:

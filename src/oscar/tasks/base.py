@@ -39,7 +39,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, get_args
 
 import mujoco
 import numpy as np
@@ -74,8 +74,8 @@ from oscar.tasks.dynamics_source import (
 
 SampleState = Literal["end", "midpoint"]
 """Which state a dynamics sample holds (`EnvConfig.sample_state`)."""
-SAMPLE_STATES: tuple[str, ...] = ("end", "midpoint")
-"""The valid `EnvConfig.sample_state` values."""
+SAMPLE_STATES: tuple[str, ...] = get_args(SampleState)
+"""The valid `EnvConfig.sample_state` values (`SampleState`'s)."""
 
 
 @dataclass
