@@ -100,12 +100,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         ["--task", args.task, "--controller", args.controller, "--recipes", args.base]
         + ["--seeds", str(args.seed), "--budgets", *args.budgets]
     )
-    runs = Path(tempfile.mkdtemp(prefix="recipe_sweep_"))
+    keep = args.keep_runs is not None
+    runs = Path(args.keep_runs) if keep else Path(tempfile.mkdtemp(prefix="recipe_sweep_"))
+    runs.mkdir(parents=True, exist_ok=True)
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     try:
         result = se.train_budgets(bench_args, args.name, args.seed, runs, settings=recipe)
     finally:
-        shutil.rmtree(runs, ignore_errors=True)
+        if not keep:
+            shutil.rmtree(runs, ignore_errors=True)
     record = {
         "name": args.name,
         "task": args.task,
@@ -345,6 +348,11 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--budgets", nargs="+", default=["200k", "300k", "400k", "500k"])
     r.add_argument("--out", type=Path, default=OUT)
     r.add_argument("--overwrite", action="store_true")
+    r.add_argument(
+        "--keep-runs",
+        metavar="DIR",
+        help="keep the run's directory (checkpoints, metrics) under DIR instead of removing it",
+    )
     s = sub.add_parser("summary", help="the table and figure of every run so far")
     s.add_argument("--out", type=Path, default=OUT)
     s.add_argument(

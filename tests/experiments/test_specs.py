@@ -3,6 +3,7 @@ expansion into cells in dependency order."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
@@ -13,8 +14,10 @@ from oscar.experiments.specs import (
     ABLATIONS,
     EXACT_GRAVITY_ROWS,
     PAPER_CONTROLLERS,
-    PROVISIONAL_TRAIN_ENV_STEPS,
+    PRETRAIN_ARM,
+    PROVISIONAL_TASKS,
     TABLE_I_CONTROLLERS,
+    TRAIN_ENV_STEPS,
     VARIANTS,
     SpecError,
     Variant,
@@ -240,13 +243,18 @@ def test_a_variants_train_flags_give_its_model_variant(name):
 
 
 def test_the_v2_specs_are_the_issues():
-    """trace: every controller, 5 seeds; pour and push: OSCAR, OSC, osc_nominal, fixed-gain OSC,
+    """trace: every controller, 3 seeds; pour and push: OSCAR, OSC, osc_nominal, fixed-gain OSC,
     the old grid's best other baseline and the exact-gravity rows of theirs, 3 seeds; the `cpu`
-    recipe at budgets of at least the provisional env steps, 32 episodes, finetuning on 4 envs."""
+    recipe at budgets of at least the measured env steps (trace) or the provisional ones, 32
+    episodes, finetuning on 4 envs, each seed's base pretrained on the whole arm."""
     from oscar.rl.recipes import get_recipe
 
     trace, pour, push = (get_spec(f"{t}-cpu-v2") for t in ("trace", "pour", "push"))
-    assert trace.controllers == TABLE_I_CONTROLLERS + EXACT_GRAVITY_ROWS and len(trace.seeds) == 5
+    assert trace.controllers == TABLE_I_CONTROLLERS + EXACT_GRAVITY_ROWS and trace.seeds == (
+        1,
+        2,
+        3,
+    )
     common = {
         "oscar",
         "osc",
@@ -257,20 +265,48 @@ def test_the_v2_specs_are_the_issues():
     }
     assert set(pour.controllers) == common | {"joint_position"} and pour.seeds == (1, 2, 3)
     assert set(push.controllers) == common | {"ik"} and push.seeds == (1, 2, 3)
+    assert TRAIN_ENV_STEPS["trace"] >= 1_500_000  # OSC's 90 % point, 1.44-1.50 M, rounded up
+    assert PROVISIONAL_TASKS == {"pour", "push"}
     recipe = get_recipe("cpu")
     per_iteration = recipe.num_envs * recipe.ppo.num_steps_per_env
     for spec in (trace, pour, push):
         (task,) = spec.tasks
         size = spec.train[task]
-        assert spec.recipe == "cpu" and spec.provisional and spec.baseline_gravity == "links"
+        assert spec.recipe == "cpu" and spec.baseline_gravity == "links"
+        assert spec.provisional == (task in PROVISIONAL_TASKS)
         assert size.num_envs == recipe.num_envs
-        steps = PROVISIONAL_TRAIN_ENV_STEPS[task]
+        steps = TRAIN_ENV_STEPS[task]
         assert (size.iterations - 1) * per_iteration < steps <= size.iterations * per_iteration
         assert spec.eval.episodes >= 32 and "zero_shot" in spec.eval.distributions
         assert spec.finetune.num_envs == 4 and spec.finetune.episodes >= 32
-        assert spec.pretrain == get_spec("trace-cpu").pretrain  # the same pretraining per seed
+        assert spec.pretrain == PRETRAIN_ARM and spec.pretrain_distribution == "arm"
         train = next(c for c in expand(spec) if c.kind == "train")
         assert env_steps(spec, train) == size.iterations * per_iteration  # the recipe's rollout
+
+
+def test_pretrain_cells_pass_the_specs_distribution_as_oscar_pretrain_parses_it(tmp_path):
+    """The v2 specs' bases are pretrained on the whole arm, as models/pretrain_arm's COMMAND
+    says; the committed -cpu specs pass no distribution (the preset's, what their cells ran)."""
+    import tyro
+
+    from oscar.cli import PretrainArgs
+
+    for name, wanted in (("trace-cpu-v2", "arm"), ("trace-cpu", None)):
+        spec = get_spec(name)
+        cell = {c.id: c for c in expand(spec)}["pretrain/s1"]
+        argv = command(cell, spec, GridDir(tmp_path), threads=1, resume=False).argv
+        args = tyro.cli(PretrainArgs, args=list(argv[1:]))
+        assert args.distribution == wanted
+        assert (args.num_envs, args.iterations) == (
+            spec.pretrain.num_envs,
+            spec.pretrain.iterations,
+        )
+    released = (Path(__file__).parents[2] / "models/pretrain_arm/COMMAND").read_text()
+    assert (
+        "--distribution arm" in released and f"--iterations {PRETRAIN_ARM.iterations}" in released
+    )
+    with pytest.raises(SpecError, match=r"unknown pretrain_distribution 'hand'; valid: \['train'"):
+        spec_from_dict({**spec_to_dict(get_spec("trace-cpu-v2")), "pretrain_distribution": "hand"})
 
 
 def _train_args(spec_name: str, variant: str, tmp_path):

@@ -120,6 +120,9 @@ class ExperimentSpec:
     """Task -> size of its training runs."""
     pretrain: Size | None = None
     """Size of each seed's pretraining run (needed if a controller is `pretrained`)."""
+    pretrain_distribution: str | None = None
+    """The `--distribution` of each seed's pretraining run (`oscar.tasks.distributions
+    ("pretrain")`: "arm" is the base of the whole arm); None: the preset's."""
     eval: EvalSpec = field(default_factory=EvalSpec)
     """Evaluation of the trained runs."""
     finetune: FinetuneSpec | None = None
@@ -218,6 +221,12 @@ def validate(spec: ExperimentSpec) -> ExperimentSpec:
             raise SpecError(f"{where}: num_envs and iterations must be >= 1, got {size}")
     if spec.pretrain is None and any(VARIANTS[c].pretrained for c in spec.controllers):
         raise SpecError("a pretrained controller needs the spec's pretrain size")
+    if spec.pretrain_distribution is not None:
+        valid = list(distributions("pretrain"))
+        if spec.pretrain_distribution not in valid:
+            raise SpecError(
+                f"unknown pretrain_distribution {spec.pretrain_distribution!r}; valid: {valid}"
+            )
     for task in spec.tasks:
         valid = list(distributions(task))
         wanted = list(spec.eval.distributions)
@@ -429,13 +438,19 @@ def ablation_pour_paper() -> ExperimentSpec:
     )
 
 
-PROVISIONAL_TRAIN_ENV_STEPS = {"trace": 1_000_000, "pour": 1_500_000, "push": 2_000_000}
-"""Task -> env steps of each train run of the -cpu-v2 specs: provisional, until OSC's steps
-to 90 % of its final train level on the `cpu` recipe (`benchmarks/sample_efficiency.py`,
-rounded up) decide them; the specs' version is bumped then."""
-PROVISIONAL_FINETUNE_ITERATIONS = 24
-"""Finetune iterations (each 1024 steps per env, 4 envs) of the -cpu-v2 specs: provisional, as
-the train budgets are."""
+TRAIN_ENV_STEPS = {"trace": 1_500_000, "pour": 1_500_000, "push": 2_000_000}
+"""Task -> env steps of each train run of the -cpu-v2 specs: OSC's env steps to 90 % of its
+final train level on the `cpu` recipe, rounded up (trace: 1.44-1.50 M over seeds 1-2 of 2 M-step
+runs, docs/results/recipe-sweep/, "OSC to 2 M env steps"); provisional for the tasks in
+`PROVISIONAL_TASKS`, whose runs have not been measured."""
+PROVISIONAL_TASKS = frozenset({"pour", "push"})
+"""Tasks whose -cpu-v2 budgets are placeholders: their specs say `provisional`."""
+FINETUNE_ITERATIONS = 24
+"""Finetune iterations (each 1024 steps per env, 4 envs) of the -cpu-v2 specs: where OSC's
+trace finetune curves have flattened (docs/results/recipe-sweep/, "Finetune on 4 envs")."""
+PRETRAIN_ARM = Size(256, 300)
+"""Each seed's pretraining in the -cpu-v2 specs: the base of the whole arm (the `arm`
+distribution), as `models/pretrain_arm` was trained."""
 V2_RECIPE = "cpu"
 """The recipe the -cpu-v2 specs train with (`oscar.rl.recipes`)."""
 
@@ -455,30 +470,32 @@ _V2 = """
 The comparison at convergence (issue 28): trained on the `cpu` recipe, the torque baselines
 with the paper's gravity (the arm's links alone) and, as extra rows, MuJoCo's exact gravity;
 32 evaluation episodes per cell and distribution, each recording its drawn parameters;
-finetuning as the paper has it, with 4 envs. The train budgets (`PROVISIONAL_TRAIN_ENV_STEPS`)
-and the finetune iterations are provisional (`provisional`): OSC's steps to 90 % of its final
-train level on the recipe decide them."""
+finetuning as the paper has it, with 4 envs; each seed's base pretrained on the whole arm
+(`PRETRAIN_ARM`). The train budgets are OSC's env steps to 90 % of its final train level on the
+recipe (`TRAIN_ENV_STEPS`); where not yet measured (`PROVISIONAL_TASKS`) the spec says
+`provisional`."""
 
 
 def trace_cpu_v2() -> ExperimentSpec:
     """Path tracing at convergence: the seven controllers, osc_nominal and the torque baselines
-    with exact gravity, 5 seeds; pretraining per seed as trace-cpu's, training on the `cpu`
-    recipe, evaluation on the train and zero-shot distributions, finetuning and its
-    evaluation."""
+    with exact gravity, 3 seeds (5 do not fit the grid's 3 hours on two cores); pretraining per
+    seed on the whole arm, training on the `cpu` recipe, evaluation on the train and zero-shot
+    distributions, finetuning and its evaluation."""
     return ExperimentSpec(
         name="trace-cpu-v2",
         description=_doc(trace_cpu_v2) + _V2,
-        version=1,
+        version=2,
         tasks=("trace",),
         controllers=TABLE_I_CONTROLLERS + EXACT_GRAVITY_ROWS,
-        seeds=(1, 2, 3, 4, 5),
-        pretrain=Size(128, 80),
-        train={"trace": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["trace"])},
+        seeds=(1, 2, 3),
+        pretrain=PRETRAIN_ARM,
+        pretrain_distribution="arm",
+        train={"trace": recipe_size(V2_RECIPE, TRAIN_ENV_STEPS["trace"])},
         eval=EvalSpec(episodes=32, num_envs=8),
-        finetune=FinetuneSpec(iterations=PROVISIONAL_FINETUNE_ITERATIONS, num_envs=4, episodes=32),
+        finetune=FinetuneSpec(iterations=FINETUNE_ITERATIONS, num_envs=4, episodes=32),
         accuracy=AccuracySpec(steps=300, num_envs=4),
         recipe=V2_RECIPE,
-        provisional=True,
+        provisional="trace" in PROVISIONAL_TASKS,
     )
 
 
@@ -501,7 +518,8 @@ def pour_cpu_v2() -> ExperimentSpec:
             "osc_exact_gravity",
         ),
         seeds=(1, 2, 3),
-        train={"pour": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["pour"])},
+        train={"pour": recipe_size(V2_RECIPE, TRAIN_ENV_STEPS["pour"])},
+        provisional="pour" in PROVISIONAL_TASKS,
         accuracy=AccuracySpec(steps=150, num_envs=4),
     )
 
@@ -525,7 +543,8 @@ def push_cpu_v2() -> ExperimentSpec:
             "osc_exact_gravity",
         ),
         seeds=(1, 2, 3),
-        train={"push": recipe_size(V2_RECIPE, PROVISIONAL_TRAIN_ENV_STEPS["push"])},
+        train={"push": recipe_size(V2_RECIPE, TRAIN_ENV_STEPS["push"])},
+        provisional="push" in PROVISIONAL_TASKS,
     )
 
 

@@ -77,6 +77,8 @@ class CommandInput:
 def pretrain_command(c: CommandInput) -> Command:
     size = c.spec.pretrain
     assert size is not None
+    dist = c.spec.pretrain_distribution
+    distribution = ["--distribution", dist] if dist is not None else []
     return Command(
         CLI_ENTRY,
         (
@@ -86,6 +88,7 @@ def pretrain_command(c: CommandInput) -> Command:
             str(size.num_envs),
             "--iterations",
             str(size.iterations),
+            *distribution,
             *c.resumed(),
         ),
     )
