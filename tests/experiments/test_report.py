@@ -161,6 +161,34 @@ def test_finetune_accuracy_failed_cells_and_headlines(comparison):
     assert heads["cells_not_converged"] == 3  # the finetunes' 5 points: too short to tell
 
 
+def test_the_finetune_distribution_before_and_after_finetuning_are_separate_tables(tmp_path):
+    """A spec that also evaluates its trained runs on the finetune distribution shows them as
+    their own table, before the finetuned runs' table; neither reads the other's cells."""
+    spec = _spec(
+        tasks=("trace",),
+        train={"trace": Size(4, 2)},
+        eval=EvalSpec(distributions=("train", "zero_shot", "finetune")),
+    )
+    grid = prepare(spec, tmp_path / "grid")
+    before = {"osc": [40.0, 44.0, 42.0], "oscar": [50.0, 52.0, 54.0]}
+    after = {"osc": [47.0, 49.0, 51.0], "oscar": [45.0, 45.0, 45.0]}
+    for ctrl in before:
+        for seed, b, a in zip(SEEDS, before[ctrl], after[ctrl], strict=True):
+            _result(grid, f"trace/{ctrl}/s{seed}/eval-finetune", **_eval(KEYS["trace"], b, 1.0))
+            _result(grid, f"trace/{ctrl}/s{seed}/finetune-eval", **_eval(KEYS["trace"], a, 2.0))
+    text, _ = build_report(grid.root, figures=False)
+    start = text.split("## The task metric on the finetune distribution, before finetuning")[1]
+    start = start.split("Sources:")[0]
+    end = text.split("## The task metric on the finetune distribution, after finetuning")[1]
+    end = end.split("Sources:")[0]
+    assert text.index("before finetuning") < text.index("after finetuning")
+    assert "| OSC | **42.0 ± 2.0** |" in start and "| OSCAR | 52.0 ± 2.0 |" in start
+    assert "| OSC | 49.0 ± 2.0 | – |" in end and "| OSCAR | **45.0 ± 0.0** | – |" in end
+    returns = text.split("## Episode return")[1].split("##")[0]
+    assert "finetune distribution, before finetuning ↑" in returns
+    assert "| trace | OSC | – | – | 1.0 ± 0.0 | 2.0 ± 0.0 |" in returns
+
+
 def test_table_ii_train_return_and_zero_shot_degradation(tmp_path):
     spec = _spec(
         tasks=("pour",),

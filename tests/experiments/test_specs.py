@@ -279,6 +279,7 @@ def test_the_v2_specs_are_the_issues():
         assert (size.iterations - 1) * per_iteration < steps <= size.iterations * per_iteration
         assert spec.eval.episodes >= 32 and "zero_shot" in spec.eval.distributions
         assert spec.finetune.num_envs == 4 and spec.finetune.episodes >= 32
+        assert spec.finetune.distribution in spec.eval.distributions  # before finetuning too
         assert spec.pretrain == PRETRAIN_ARM and spec.pretrain_distribution == "arm"
         train = next(c for c in expand(spec) if c.kind == "train")
         assert env_steps(spec, train) == size.iterations * per_iteration  # the recipe's rollout

@@ -470,7 +470,8 @@ _V2 = """
 The comparison at convergence (issue 28): trained on the `cpu` recipe, the torque baselines
 with the paper's gravity (the arm's links alone) and, as extra rows, MuJoCo's exact gravity;
 32 evaluation episodes per cell and distribution, each recording its drawn parameters;
-finetuning as the paper has it, with 4 envs; each seed's base pretrained on the whole arm
+finetuning as the paper has it, with 4 envs, the trained runs also evaluated on the finetune
+distribution before it (what finetuning starts from); each seed's base pretrained on the whole arm
 (`PRETRAIN_ARM`). The train budgets are OSC's env steps to 90 % of its final train level on the
 recipe (`TRAIN_ENV_STEPS`); where not yet measured (`PROVISIONAL_TASKS`) the spec says
 `provisional`."""
@@ -491,7 +492,7 @@ def trace_cpu_v2() -> ExperimentSpec:
         pretrain=PRETRAIN_ARM,
         pretrain_distribution="arm",
         train={"trace": recipe_size(V2_RECIPE, TRAIN_ENV_STEPS["trace"])},
-        eval=EvalSpec(episodes=32, num_envs=8),
+        eval=EvalSpec(distributions=("train", "zero_shot", "finetune"), episodes=32, num_envs=8),
         finetune=FinetuneSpec(iterations=FINETUNE_ITERATIONS, num_envs=4, episodes=32),
         accuracy=AccuracySpec(steps=300, num_envs=4),
         recipe=V2_RECIPE,

@@ -17,10 +17,14 @@ from oscar.tasks.registry import task_metric
 PHASES = {
     "train": "the train distribution",
     "zero_shot": "the zero-shot distribution",
+    "finetune_start": "the finetune distribution, before finetuning",
     "finetune": "the finetune distribution, after finetuning",
 }
 """The evaluation phases a grid's tables show: the train and zero-shot distributions of the
-trained runs, and the finetune distribution of the finetuned runs."""
+trained runs, the finetune distribution of the trained runs (where the spec evaluates them
+there: what finetuning starts from) and of the finetuned runs."""
+PHASE_CELLS = {"finetune_start": "eval-finetune", "finetune": "finetune-eval"}
+"""Phase -> the name of its evaluation cells, where it is not `eval-<phase>`."""
 
 
 class Results:
@@ -37,8 +41,8 @@ class Results:
         return self.by_id.get(f"{task}/{variant}/s{seed}/{name}")
 
     def phase_cells(self, task: str, variant: str, phase: str) -> list[tuple[Cell, dict]]:
-        """The finished evaluation cells of a phase (train, zero_shot, finetune), by seed."""
-        name = "finetune-eval" if phase == "finetune" else f"eval-{phase}"
+        """The finished evaluation cells of a phase (`PHASES`), by seed."""
+        name = PHASE_CELLS.get(phase, f"eval-{phase}")
         out = []
         for seed in self.spec.seeds:
             c = self.cell(task, variant, seed, name)

@@ -152,6 +152,7 @@ def return_table(res: Results) -> list[str]:
     where the task metric cannot give one (no controller completing a task at a small budget)."""
     spec = res.spec
     phases = [p for p in ("train", "zero_shot") if p in spec.eval.distributions]
+    phases += ["finetune_start"] if "finetune" in spec.eval.distributions else []
     phases += ["finetune"] if spec.finetune else []
     head = ["task", "controller", *[f"{PHASES[p].removeprefix('the ')} ↑" for p in phases]]
     rows = []
