@@ -97,7 +97,7 @@ CASES = {  # name: (argv, what the line says)
     "finetune resumes a train run": (["finetune", "{tmp}", "--resume", "--run-dir", "{run}"],
                                      "{run} is a train run (trace/osc): continue it with"),
     "recipe": (["train", "--recipe", "fast", "--run-dir", "{new}"],
-               "unknown recipe 'fast'; valid: ['quick', 'playground', 'cpu']"),
+               "unknown recipe 'fast'; valid: ['original', 'playground', 'cpu']"),
     "ppo range": (["pretrain", "--ppo.learning-rate", "0", "--run-dir", "{new}"],
                   "ppo.learning_rate (--ppo.learning-rate) must be a number > 0 and <= 1, got 0.0"),
     "ppo minibatches": (["train", "--num-envs", "2", "--ppo.num-steps-per-env", "4",

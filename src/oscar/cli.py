@@ -96,7 +96,8 @@ class _RunCommand:
     config."""
 
     preset: Literal["quick", "paper"] = "quick"
-    """quick: small sizes for a CPU; paper: 2048 envs and the original's iterations (a GPU)."""
+    """quick: small sizes for a CPU, the `cpu` recipe's PPO in training (the original's in
+    pretraining); paper: 2048 envs and the original's PPO and iterations (a GPU)."""
     resume: bool = False
     """Continue the run in --run-dir where it stopped: from its newest intact checkpoint (from
     its beginning if it has none), up to its own total unless --iterations is given (it becomes
@@ -108,8 +109,8 @@ class _RunCommand:
     iteration instead of the one line: `oscar.rl.progress`)."""
     recipe: str | None = None
     """A named recipe's env count and PPO settings in place of the preset's (`oscar.rl.recipes`:
-    quick, playground); --num-envs and --ppo.* replace the recipe's. The preset's iterations
-    stay: at a shorter rollout the same iterations are fewer env steps."""
+    original, playground, cpu); --num-envs and --ppo.* replace the recipe's. The preset's
+    iterations stay: at another rollout length the same iterations are other env steps."""
     ppo: PPOOptions = field(default_factory=PPOOptions)
     """PPO settings (`oscar.rl.config.PPOConfig`), each replacing the recipe's or the preset's.
     With --resume each must be the run's (as must --recipe's): a resumed run keeps the PPO it

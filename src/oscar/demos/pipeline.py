@@ -51,8 +51,9 @@ class QuickConfig:
     pretrain_iterations: int = 80
     """PPO iterations of the pretraining run (the quick preset's pretraining learner and motion:
     its error over these iterations, `benchmarks/pretrain_quality.py`)."""
-    train_iterations: int = 40
-    """PPO iterations of each task training run."""
+    train_iterations: int = 80
+    """PPO iterations of each task training run (the quick preset's 16 steps per env: 80 x 128
+    envs x 16 steps, 164k env steps)."""
     eval_episodes: int = 4
     """Evaluation episodes per distribution."""
     seed: int = 1

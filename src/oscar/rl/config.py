@@ -1,8 +1,9 @@
 """Typed training configuration and its one conversion to rsl_rl's dict.
 
 Defaults are the original OSCAR's PPO (`docs/oscar-original.md` section 5). Presets are
-functions returning fresh configs: `quick` (small sizes for a CPU) and `paper` (2048 envs and the
-original's epoch counts, for a GPU: the warp backend where CUDA is available).
+functions returning fresh configs: `quick` (small sizes for a CPU, the `cpu` recipe's PPO in the
+task phase, the original's in pretraining) and `paper` (2048 envs and the original's PPO and
+epoch counts, for a GPU: the warp backend where CUDA is available).
 
 Action bounds: the policy is rsl_rl's Gaussian with a learned state-independent std (initial 1,
 as the original's sigma); the env clips commands to [-1, 1] (the controllers map [-1, 1] onto
@@ -303,38 +304,59 @@ def get_field(cfg: Any, path: str) -> Any:
 
 
 QUICK_DYNAMICS_SAMPLES = 512
-"""Samples per online dynamics step in the quick preset's task phase (of a 2048 minibatch)."""
+"""Samples per online dynamics step of the quick preset (of each PPO minibatch: 1024 samples in
+the task phase, 2048 in pretraining)."""
+
+QUICK_ITERATIONS = 120
+"""Iterations of the quick preset's task phase: 120 x 256 envs x 16 steps, 0.49 M env steps (the
+budget of the 60 iterations of 32 steps the preset had on the original's PPO)."""
 
 
 def quick_preset(**overrides: Any) -> TrainConfig:
-    """A small run for a CPU: 256 envs, 32-step horizon, 60 iterations (~0.5 M steps); a
-    pretraining run 100 iterations.
+    """A small run for a CPU: 256 envs, the `cpu` recipe's PPO, 120 iterations (~0.5 M steps);
+    a pretraining run the original's PPO, 100 iterations.
 
-    The task phase trains OSCAR's residual and encoder with per-joint normalized losses
-    (`DynamicsTrainConfig.normalize_joints`), on a random 512 of each 2048-sample PPO
-    minibatch (docs/results/notes.md, "Learned-dynamics speed";
-    `oscar.experiments.studies.dynamics_subsampling`).
+    The task phase (train, and finetune's sizes before `finetune_ppo`) takes the `cpu` recipe
+    (`oscar.rl.recipes.cpu_recipe`, read from there so that the two cannot differ): 256 envs x
+    16 steps per env, 4 epochs x 4 minibatches, lr 5e-4 adaptive at KL 0.016, entropy 5e-3,
+    discount 0.97 (docs/results/recipe-sweep/). It trains OSCAR's residual and encoder with
+    per-joint normalized losses (`DynamicsTrainConfig.normalize_joints`), one step on a random
+    512 of each PPO minibatch (docs/results/notes.md, "Learned-dynamics speed";
+    `oscar.experiments.studies.dynamics_subsampling`). The recipe's minibatches are 1024
+    samples (256 x 16 / 4) where the original's PPO on 256 envs makes 2048, so the online
+    learner takes twice as many steps per env step as on the original's PPO (one per
+    minibatch, as every run on the recipe).
 
     The pretraining phase, where the model is the product and the policy only provides motion,
-    departs from the original's one step at 1e-4 per minibatch (`quick_pretrain_dynamics`, each
-    departure measured at the demo's pretraining size in docs/results/notes.md, "Pretraining the
-    base"): per-joint normalized losses, 4 learner steps on a random 512 of each minibatch, the
-    learning rate decaying from 3e-3 over the run; and the `workspace` distribution of the
-    pretraining task, whose motion reaches the states of all three tasks
-    (`oscar.tasks.pretrain`)."""
+    keeps the original's PPO (`PPOConfig`'s defaults: 32 steps per env, lr 3e-4, discount 0.99,
+    no entropy bonus) on 256 envs, so that `models/pretrain` and `models/pretrain_arm` come
+    from their commands, and departs from the original's one learner step at 1e-4 per
+    minibatch (`quick_pretrain_dynamics`, each departure measured at the demo's pretraining
+    size in docs/results/notes.md, "Pretraining the base"): per-joint normalized losses, 4
+    learner steps on a random 512 of each minibatch, the learning rate decaying from 3e-3 over
+    the run; and the `workspace` distribution of the pretraining task, whose motion reaches the
+    states of all three tasks (`oscar.tasks.pretrain`)."""
     if overrides.get("phase") == "pretrain":
-        defaults = {
+        defaults: dict[str, Any] = {
+            "num_envs": 256,
+            "ppo": PPOConfig(),
             "dynamics": quick_pretrain_dynamics(),
             "distribution": "workspace",
             "iterations": QUICK_PRETRAIN_ITERATIONS,
         }
     else:
+        from oscar.rl.recipes import cpu_recipe
+
+        recipe = cpu_recipe()
         defaults = {
+            "num_envs": recipe.num_envs,
+            "ppo": recipe.ppo,
+            "iterations": QUICK_ITERATIONS,
             "dynamics": DynamicsTrainConfig(
                 normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES
-            )
+            ),
         }
-    return _override(TrainConfig(num_envs=256, iterations=60), {**defaults, **overrides})
+    return _override(TrainConfig(), {**defaults, **overrides})
 
 
 QUICK_PRETRAIN_ITERATIONS = 100
@@ -354,8 +376,9 @@ def quick_pretrain_dynamics() -> DynamicsTrainConfig:
 
 
 def paper_preset(**overrides: Any) -> TrainConfig:
-    """The original's scale, for a GPU: 2048 envs, 4000 iterations (8000 for pour and push), on
-    the warp backend where CUDA is available (`oscar.sim.default_backend`), else on cpu."""
+    """The original's scale and PPO (`PPOConfig`'s defaults, in every phase), for a GPU: 2048
+    envs, 4000 iterations (8000 for pour and push), on the warp backend where CUDA is available
+    (`oscar.sim.default_backend`), else on cpu."""
     from oscar.sim.registry import default_backend
 
     cfg = TrainConfig(num_envs=2048, iterations=4000, backend=default_backend())
