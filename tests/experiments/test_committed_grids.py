@@ -1,8 +1,9 @@
 """The grids committed under docs/results still load, run and report as they did: their
-registered specs (pinned to the exact gravity their cells ran with) are the specs they saved,
-make every committed cell's command again (so that a rerun resumes, and `--reuse` copies,
-exactly those cells), and the report built now is the committed report.md with new sections
-and lines added, nothing of it changed or dropped."""
+registered specs (pinned to the exact gravity and the original's PPO their cells ran with) are
+the specs they saved, make every committed cell's command again (so that a rerun resumes, and
+`--reuse` copies, exactly those cells), size every run at the env steps it ran, and the report
+built now is the committed report.md with new sections and lines added, nothing of it changed
+or dropped."""
 
 import shlex
 from pathlib import Path
@@ -12,14 +13,19 @@ import pytest
 from oscar.experiments.analysis.report import build_report
 from oscar.experiments.analysis.results import Results
 from oscar.experiments.scheduler.griddir import prepare
-from oscar.experiments.scheduler.kinds import command
+from oscar.experiments.scheduler.kinds import command, env_steps
 from oscar.experiments.scheduler.reuse import normalized_command
 from oscar.experiments.specs import get_spec, spec_to_dict
+from oscar.rl.config import PPOConfig
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results"
 GRIDS = sorted(p.parent.name for p in RESULTS.glob("*/grid.json"))
 NEW_SECTIONS = ("## Per episode", "## Convergence")
-NEW_LINES = ("- the torque baselines' gravity compensation: ", "cells_not_converged = ")
+NEW_LINES = (
+    "- the torque baselines' gravity compensation: ",
+    "- train runs on the `original` recipe",
+    "cells_not_converged = ",
+)
 
 
 def test_the_committed_grids_are_found():
@@ -50,8 +56,9 @@ def test_the_registered_spec_makes_the_committed_cells_again(name):
             continue
         mine = command(cell, spec, res.grid, threads=1, resume=False).shell()
         recorded = r["command"]
-        assert normalized_command(recorded, Path(_recorded_root(recorded, cell.run))) == (
-            normalized_command(mine, res.grid.root)
+        root = Path(_recorded_root(recorded, cell.run))
+        assert normalized_command(recorded, root, res.spec.recipe) == (
+            normalized_command(mine, res.grid.root, spec.recipe)
         ), cell.id
         checked += 1
     assert checked == len(res.results) > 0
@@ -61,6 +68,49 @@ def test_the_registered_spec_makes_the_committed_cells_again(name):
         c = gravity[0]
         argv = command(c, spec, res.grid, threads=1, resume=False).argv
         assert argv[argv.index("--baseline-gravity") + 1] == "exact"
+
+
+@pytest.mark.parametrize("name", GRIDS)
+def test_the_committed_grids_train_runs_take_the_original_ppo_they_ran_with(name, monkeypatch):
+    """Saved before specs had a recipe, when `--preset quick` trained on the original's PPO: the
+    saved spec reads the `original` recipe, the registered spec has it, each train command
+    passes it, and `oscar train` parses that command into the original's PPO (what the
+    recorded command, without it, gave then)."""
+    from oscar.cli import main
+
+    res = Results(RESULTS / name)
+    assert "recipe" not in res.data["spec"] and res.data["spec"]["preset"] == "quick"
+    spec = get_spec(res.spec.name)
+    assert res.spec.recipe == spec.recipe == "original"
+    got = []
+    monkeypatch.setattr("oscar.rl.runner.train", lambda cfg: got.append(cfg))
+    train = next(c for c in res.cells if c.kind == "train" and c.id in res.results)
+    argv = command(train, spec, res.grid, threads=1, resume=False).argv
+    assert argv[argv.index("--recipe") + 1] == "original"
+    main(list(argv))
+    (cfg,) = got
+    assert cfg.ppo == PPOConfig()  # 32 steps per env, lr 3e-4, discount 0.99, no entropy
+    ran = res.results[train.id]
+    assert cfg.iterations == ran["iterations"]
+    assert (
+        cfg.num_envs * cfg.ppo.num_steps_per_env * cfg.iterations == (ran["curve"][-1]["env_steps"])
+    )
+
+
+@pytest.mark.parametrize("name", GRIDS)
+def test_the_scheduler_sizes_each_committed_run_at_the_env_steps_it_ran(name):
+    """Each run cell's env steps (`env_steps`: envs x iterations x its phase's rollout) are
+    those its training log counted at its last iteration."""
+    res = Results(RESULTS / name)
+    spec = get_spec(res.spec.name)
+    kinds = set()
+    for cell in res.cells:
+        r = res.results.get(cell.id)
+        if r is None or not r.get("curve"):
+            continue
+        assert env_steps(spec, cell) == r["curve"][-1]["env_steps"], cell.id
+        kinds.add(cell.kind)
+    assert {"pretrain", "train"} <= kinds
 
 
 def _sections(text: str) -> list[str]:
@@ -86,3 +136,4 @@ def test_the_committed_report_is_rebuilt_with_only_new_sections(name):
     spec = Results(RESULTS / name).spec
     if any(spec.gravity(v) for v in spec.controllers):  # the torque baselines' gravity is said
         assert "- the torque baselines' gravity compensation: " in text
+    assert "- train runs on the `original` recipe (`oscar.rl.recipes`)" in text  # and the PPO

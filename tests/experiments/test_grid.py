@@ -81,7 +81,8 @@ def test_straight_run_results_and_a_rerun_skips_everything(straight):
     assert all(found.values())
     train = found["trace/osc_nominal/s1/train"]
     assert train["iterations"] == 3 and [p["iteration"] for p in train["curve"]] == [0, 1, 2]
-    assert [p["env_steps"] for p in train["curve"]] == [8 * 32 * i for i in (1, 2, 3)]
+    # the quick preset's task phase: the cpu recipe's 16 steps per env
+    assert [p["env_steps"] for p in train["curve"]] == [8 * 16 * i for i in (1, 2, 3)]
     acc = found["trace/osc_nominal/s1/accuracy-zero_shot"]["accuracy"]
     assert acc["controller"] == "osc_nominal" and acc["states"] == 20 and acc["H_rel_err"] > 0
     outcome = run_grid(SMOKE, straight, RunOptions(workers=2, only=ONLY))

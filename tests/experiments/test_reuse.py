@@ -68,6 +68,54 @@ def test_a_baselines_train_command_recorded_without_its_gravity_reads_as_exact(t
     )
 
 
+def test_a_train_command_recorded_without_a_recipe_reads_as_its_grids_recipe(tmp_path):
+    """A train command without --recipe ran on its grid's spec's recipe: `original` for a grid
+    saved before specs had one (the quick preset's PPO of then), none for a grid of today's
+    quick preset, so the two are not the same command; a command that names its recipe keeps
+    it, and a pretrain command takes none."""
+    old = f"oscar train --controller oscar --preset quick --run-dir {tmp_path}/runs/x --seed 1"
+    pinned = f"{old} --recipe original"
+    cpu = f"{old} --recipe cpu"
+    legacy = normalized_command(old, tmp_path, "original")
+    assert (
+        legacy
+        == normalized_command(pinned, tmp_path)
+        == normalized_command(pinned, tmp_path, "original")
+    )
+    assert legacy[-2:] == ("--recipe", "original")
+    assert normalized_command(old, tmp_path) != legacy  # today's quick preset: another PPO
+    assert normalized_command(cpu, tmp_path, "original")[-2:] == ("--recipe", "cpu")
+    pretrain = f"oscar pretrain --preset quick --run-dir {tmp_path}/runs/p --seed 1"
+    assert normalized_command(pretrain, tmp_path, "original") == normalized_command(
+        pretrain, tmp_path
+    )
+
+
+def test_a_grid_saved_before_specs_had_a_recipe_lends_its_train_cells_to_the_original_recipe(
+    source, tmp_path
+):
+    """Its train cells ran on the original's PPO: a grid of today's quick preset does not take
+    them, a grid of the `original` recipe does."""
+    import shutil
+
+    legacy = tmp_path / "legacy"
+    shutil.copytree(source, legacy)
+    for result in legacy.rglob("result.json"):  # its commands ran in its own directory
+        result.write_text(result.read_text().replace(str(source), str(legacy)))
+    saved = json.loads((legacy / "grid.json").read_text())
+    del saved["spec"]["recipe"]
+    (legacy / "grid.json").write_text(json.dumps(saved))
+    assert (
+        reuse_cells(select(expand(OTHER), ONLY), OTHER, prepare(OTHER, tmp_path / "a"), [legacy])
+        == {}
+    )
+    original = dataclasses.replace(OTHER, recipe="original")
+    grid = prepare(original, tmp_path / "b")
+    assert sorted(reuse_cells(select(expand(original), ONLY), original, grid, [legacy])) == sorted(
+        [TRAIN, ACCURACY]
+    )
+
+
 def test_same_cells_of_another_spec_are_copied_with_their_run_and_give_its_results(
     source, tmp_path
 ):

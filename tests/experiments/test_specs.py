@@ -284,6 +284,21 @@ def test_the_v2_specs_are_the_issues():
         assert env_steps(spec, train) == size.iterations * per_iteration  # the recipe's rollout
 
 
+def test_env_steps_are_each_runs_envs_iterations_and_its_phases_rollout():
+    """A spec without a recipe trains on its preset's task-phase rollout (quick: the cpu
+    recipe's 16 steps per env, paper: the original's 32) and pretrains on the preset's
+    pretraining rollout (32); a finetune run steps 1024 per env; eval cells make no run."""
+    rollouts = {"smoke": 16, "paper": 32, "trace-cpu": 32, "trace-cpu-v2": 16}
+    for name, train_steps in rollouts.items():
+        spec = get_spec(name)
+        cells = {c.kind: c for c in expand(spec)}
+        train, pre, ft = spec.train[cells["train"].task], spec.pretrain, spec.finetune
+        assert env_steps(spec, cells["train"]) == train.num_envs * train.iterations * train_steps
+        assert env_steps(spec, cells["pretrain"]) == pre.num_envs * pre.iterations * 32
+        assert env_steps(spec, cells["finetune"]) == ft.num_envs * ft.iterations * 1024
+        assert env_steps(spec, cells["eval"]) == 0
+
+
 def test_pretrain_cells_pass_the_specs_distribution_as_oscar_pretrain_parses_it(tmp_path):
     """The v2 specs' bases are pretrained on the whole arm, as models/pretrain_arm's COMMAND
     says; the committed -cpu specs pass no distribution (the preset's, what their cells ran)."""
@@ -341,16 +356,19 @@ def _train_args(spec_name: str, variant: str, tmp_path):
 def test_train_commands_give_the_torque_baselines_their_gravity(spec, variant, gravity, tmp_path):
     """As `oscar train` parses them: the paper's gravity for the Table I baselines of the new
     specs, exact for their extra rows and for the committed -cpu grids' baselines (what their
-    cells ran with), no flag for controllers that read their model's gravity."""
+    cells ran with), no flag for controllers that read their model's gravity; the v2 specs'
+    recipe, the committed -cpu grids' original PPO (the quick preset's when they ran), none for
+    the paper spec (its preset's PPO, the original's)."""
     args = _train_args(spec, variant, tmp_path)
     assert args.controller == VARIANTS[variant].controller
     assert args.baseline_gravity == gravity
-    assert args.recipe == ("cpu" if spec.endswith("-v2") else None)
+    recipes = {"trace-cpu-v2": "cpu", "paper": None}
+    assert args.recipe == recipes.get(spec, "original")
 
 
 def test_gravity_recipe_and_legacy_fields_are_checked(monkeypatch):
     data = spec_to_dict(get_spec("trace-cpu"))
-    with pytest.raises(SpecError, match=r"unknown recipe 'gpu'; valid: \['quick', "):
+    with pytest.raises(SpecError, match=r"unknown recipe 'gpu'; valid: \['original', "):
         spec_from_dict({**data, "recipe": "gpu"})
     with pytest.raises(SpecError, match=r"unknown baseline_gravity 'mass'; valid: \['links'"):
         spec_from_dict({**data, "baseline_gravity": "mass"})
@@ -361,3 +379,11 @@ def test_gravity_recipe_and_legacy_fields_are_checked(monkeypatch):
     old = {k: v for k, v in data.items() if k != "baseline_gravity"}
     assert spec_from_dict(old, saved=True).baseline_gravity == "exact"
     assert spec_from_dict(old).baseline_gravity == "links"
+    # and before the recipe field, on the quick preset's PPO of then: the original's
+    old = {k: v for k, v in data.items() if k not in ("baseline_gravity", "recipe")}
+    assert spec_from_dict(old, saved=True).recipe == "original"
+    assert spec_from_dict(old).recipe is None
+    paper = {k: v for k, v in spec_to_dict(get_spec("paper")).items() if k != "recipe"}
+    assert spec_from_dict(paper, saved=True).recipe is None  # the paper preset's PPO: unchanged
+    for name in ("cpu", "original"):
+        assert spec_from_dict({**old, "recipe": name}, saved=True).recipe == name

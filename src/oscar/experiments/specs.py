@@ -54,8 +54,9 @@ class Size:
     num_envs: int
     """Parallel envs."""
     iterations: int
-    """PPO iterations in total (each `num_steps_per_env` steps per env: the preset's 32 or the
-    spec's recipe's in training, 1024 in finetuning)."""
+    """PPO iterations in total (each `num_steps_per_env` steps per env: the spec's recipe's, else
+    the preset's, in training (quick 16, paper 32); the preset's 32 in pretraining; 1024 in
+    finetuning)."""
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,8 @@ class ExperimentSpec:
     accuracy: AccuracySpec | None = field(default_factory=AccuracySpec)
     """The model-accuracy cells (None: none)."""
     preset: Literal["quick", "paper"] = "quick"
-    """The `--preset` of every run (PPO settings; the sizes above override its sizes)."""
+    """The `--preset` of every run (PPO settings: quick the `cpu` recipe's in training and the
+    original's in pretraining, paper the original's; the sizes above override its sizes)."""
     layout: Literal["comparison", "ablation"] = "comparison"
     """comparison: Table I's layout (a column per task); ablation: also Table II's."""
     reference: str = "oscar"
@@ -147,7 +149,9 @@ class ExperimentSpec:
     recipe: str | None = None
     """The `--recipe` of every train run (`oscar.rl.recipes`: its PPO settings; the train
     sizes' num_envs are passed too and replace its env count); None: the preset's PPO. The
-    pretraining keeps the preset's."""
+    pretraining keeps the preset's. A saved quick-preset spec without the field (a grid made
+    before it, when the quick preset trained on the original's PPO) reads "original"
+    (`legacy_values`)."""
     provisional: bool = False
     """The train and finetune sizes are placeholders, not yet the budget measured for the
     grid's question (the report's header says so)."""
@@ -270,6 +274,20 @@ LEGACY_VALUES: dict[str, Any] = {"baseline_gravity": "exact"}
 """`ExperimentSpec` fields whose value in a spec saved before the field existed (a grid's
 grid.json) is not today's default: what that grid's cells ran with."""
 
+LEGACY_QUICK_RECIPE = "original"
+"""The `recipe` of a saved quick-preset spec without the field: its train runs had the quick
+preset's PPO of then, the original's (`oscar.rl.recipes.original_recipe`); the preset now
+trains on the `cpu` recipe. (A paper-preset spec's PPO was and is the original's: None.)"""
+
+
+def legacy_values(data: Mapping[str, Any]) -> dict[str, Any]:
+    """The values of the fields a saved spec lacks that its grid's cells ran with
+    (`LEGACY_VALUES`, and the recipe of a quick-preset spec, `LEGACY_QUICK_RECIPE`)."""
+    out = dict(LEGACY_VALUES)
+    if data.get("preset", "quick") == "quick":
+        out["recipe"] = LEGACY_QUICK_RECIPE
+    return out
+
 
 def spec_from_dict(
     data: Mapping[str, Any], check: bool = True, saved: bool = False
@@ -277,11 +295,11 @@ def spec_from_dict(
     """Inverse of `spec_to_dict`, validated (`check`: also its names and sizes, which imports
     the task registry); unknown fields are a `SpecError` naming the valid ones, not silently
     dropped. `saved`: the spec a grid directory saved, whose missing fields take their
-    `LEGACY_VALUES` value where they have one (else their default, as for any spec)."""
+    `legacy_values` value where they have one (else their default, as for any spec)."""
     if not isinstance(data, Mapping):
         raise SpecError(f"a spec must be a JSON object, got {type(data).__name__}")
     if saved:
-        data = {**LEGACY_VALUES, **data}
+        data = {**legacy_values(data), **data}
     spec = from_dict(ExperimentSpec, data, "spec", SpecError)
     return validate(spec) if check else spec
 
@@ -302,9 +320,10 @@ def spec_diff(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> l
 _CPU_SIZING = """
 
 Sized for a CPU machine: pretraining at the demo's size (128 envs x 80 iterations), 80 (trace)
-or 150 (pour, push) training iterations at 128 envs, far from the paper's 4000-8000 at 2048
-envs; the grid compares the controllers at equal, small budgets (how long its cells take:
-docs/results/notes.md, "Sizes of the -cpu experiment specs")."""
+or 150 (pour, push) training iterations at 128 envs on the original's PPO (the `original`
+recipe, 32 steps per env), far from the paper's 4000-8000 at 2048 envs; the grid compares the
+controllers at equal, small budgets (how long its cells take: docs/results/notes.md, "Sizes of
+the -cpu experiment specs")."""
 
 
 def _doc(factory: Callable[[], ExperimentSpec]) -> str:
@@ -351,6 +370,7 @@ def trace_cpu() -> ExperimentSpec:
         finetune=FinetuneSpec(iterations=8, episodes=8),
         accuracy=AccuracySpec(steps=300, num_envs=4),
         baseline_gravity="exact",  # its committed cells ran before "links" existed
+        recipe=LEGACY_QUICK_RECIPE,  # and on the quick preset's PPO of then, the original's
     )
 
 

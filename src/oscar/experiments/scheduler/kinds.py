@@ -31,11 +31,35 @@ from oscar.experiments.scheduler.commands import (
 )
 from oscar.experiments.scheduler.griddir import GridDir
 from oscar.experiments.specs import ExperimentSpec, Size
-from oscar.rl.config import PPOConfig, finetune_ppo
+from oscar.rl.config import PPOConfig, finetune_ppo, preset
 
 
 def _no_run(spec: ExperimentSpec, cell: Cell) -> Size | None:
     return None
+
+
+def _no_horizon(spec: ExperimentSpec) -> int:
+    return 0
+
+
+def _pretrain_horizon(spec: ExperimentSpec) -> int:
+    """The preset's pretraining rollout (quick and paper: the original's 32)."""
+    return preset(spec.preset, phase="pretrain").ppo.num_steps_per_env
+
+
+def _train_horizon(spec: ExperimentSpec) -> int:
+    """The spec's recipe's rollout, else the preset's task phase's (quick: the `cpu` recipe's
+    16, paper: the original's 32)."""
+    if spec.recipe is not None:
+        from oscar.rl.recipes import get_recipe
+
+        return get_recipe(spec.recipe).ppo.num_steps_per_env
+    return preset(spec.preset, phase="train").ppo.num_steps_per_env
+
+
+def _finetune_horizon(spec: ExperimentSpec) -> int:
+    """The original's finetune rollout (`finetune_ppo`: 1024), whatever the trained run's."""
+    return finetune_ppo(PPOConfig()).num_steps_per_env
 
 
 @dataclass(frozen=True)
@@ -50,8 +74,9 @@ class CellKind:
     """Its result, read from the files its command left (`oscar.experiments.scheduler.collect`)."""
     size: Callable[[ExperimentSpec, Cell], Size | None] = _no_run
     """The envs and iterations of the run it makes (None: it makes none)."""
-    horizon: int = 0
-    """Policy steps per env in one iteration of that run."""
+    horizon: Callable[[ExperimentSpec], int] = _no_horizon
+    """Policy steps per env in one iteration of that run, as the spec's preset (and recipe)
+    give them for the run's phase."""
 
 
 def _pretrain_size(spec: ExperimentSpec, cell: Cell) -> Size | None:
@@ -67,12 +92,10 @@ def _finetune_size(spec: ExperimentSpec, cell: Cell) -> Size | None:
     return None if ft is None else Size(ft.num_envs, ft.iterations)
 
 
-_HORIZON = PPOConfig().num_steps_per_env
-_FINETUNE_HORIZON = finetune_ppo(PPOConfig()).num_steps_per_env
 KINDS: dict[str, CellKind] = {
-    "pretrain": CellKind(True, pretrain_command, collect_run, _pretrain_size, _HORIZON),
-    "train": CellKind(True, train_command, collect_run, _train_size, _HORIZON),
-    "finetune": CellKind(True, finetune_command, collect_run, _finetune_size, _FINETUNE_HORIZON),
+    "pretrain": CellKind(True, pretrain_command, collect_run, _pretrain_size, _pretrain_horizon),
+    "train": CellKind(True, train_command, collect_run, _train_size, _train_horizon),
+    "finetune": CellKind(True, finetune_command, collect_run, _finetune_size, _finetune_horizon),
     "eval": CellKind(False, eval_command, collect_eval),
     "accuracy": CellKind(False, accuracy_command, collect_accuracy),
 }
@@ -117,14 +140,10 @@ def run_size(spec: ExperimentSpec, cell: Cell) -> Size | None:
 
 
 def env_steps(spec: ExperimentSpec, cell: Cell) -> int:
-    """The env steps of training a cell takes (0 for a cell that makes no run); a train run on
-    the spec's recipe steps its rollout length per iteration."""
+    """The env steps of training a cell takes (0 for a cell that makes no run): its envs x
+    iterations x the rollout of its phase (`CellKind.horizon`: a train run on the spec's
+    recipe, else on the preset's task phase; a pretraining run on the preset's pretraining)."""
     size = run_size(spec, cell)
     if size is None:
         return 0
-    horizon = kind(cell).horizon
-    if cell.kind == "train" and spec.recipe is not None:
-        from oscar.rl.recipes import get_recipe
-
-        horizon = get_recipe(spec.recipe).ppo.num_steps_per_env
-    return size.num_envs * size.iterations * horizon
+    return size.num_envs * size.iterations * kind(cell).horizon(spec)

@@ -12,7 +12,10 @@ A cell of this grid is taken from a source grid when
   is replaced by a placeholder and the options that do not change what is computed are dropped
   (`--torch-threads N`, `--resume`); a torque baseline's train command recorded without
   `--baseline-gravity` (before the scheduler passed it) ran with MuJoCo's exact gravity and
-  reads as `--baseline-gravity exact`;
+  reads as `--baseline-gravity exact`; a train command recorded without `--recipe` ran with its
+  grid's spec's recipe (that of a grid saved before the spec had one, when the quick preset
+  trained on the original's PPO: `original`, `oscar.experiments.specs.legacy_values`) and
+  reads as `--recipe` of it;
 - every dependency of the cell is done here and was itself taken from that source (an eval of a
   train run is only taken with that train run);
 - for a cell that owns a run (pretrain, train, finetune), the source still has the run directory
@@ -40,7 +43,7 @@ from oscar.experiments.scheduler.griddir import (
     has_checkpoint,
 )
 from oscar.experiments.scheduler.kinds import command, owns_run
-from oscar.experiments.specs import ExperimentSpec
+from oscar.experiments.specs import ExperimentSpec, spec_from_dict
 from oscar.experiments.variants import reads_baseline_gravity
 from oscar.files import write_json
 
@@ -51,15 +54,18 @@ _IGNORED_FLAGS = {"--torch-threads": 1, "--resume": 0}
 _GRAVITY_FLAG, _LEGACY_GRAVITY = "--baseline-gravity", "exact"
 """A torque baseline's train command without the flag ran before the default became "links"."""
 
+_RECIPE_FLAG = "--recipe"
 
-def normalized_command(shell: str, root: Path) -> tuple[str, ...]:
+
+def normalized_command(shell: str, root: Path, recipe: str | None = None) -> tuple[str, ...]:
     """A cell's command line with the grid directory `root` replaced by `<grid>` and the flags
     of `_IGNORED_FLAGS` dropped; a torque baseline's `train` command with its
-    `--baseline-gravity` last (`_LEGACY_GRAVITY` where it has none)."""
+    `--baseline-gravity` last (`_LEGACY_GRAVITY` where it has none), then its `--recipe`
+    (`recipe`, the recipe of its grid's spec, where it has none: `grid_recipe`)."""
     words = shlex.split(shell.replace(str(root), "<grid>"))
     out: list[str] = []
     skip = 0
-    gravity = None
+    gravity = given_recipe = None
     for i, w in enumerate(words):
         if skip:
             skip -= 1
@@ -67,15 +73,26 @@ def normalized_command(shell: str, root: Path) -> tuple[str, ...]:
             skip = _IGNORED_FLAGS[w]
         elif w == _GRAVITY_FLAG and i + 1 < len(words):
             gravity, skip = words[i + 1], 1
+        elif w == _RECIPE_FLAG and i + 1 < len(words):
+            given_recipe, skip = words[i + 1], 1
         else:
             out.append(w)
-    if out[1:2] == ["train"] and "--controller" in out[:-1]:
+    train = out[1:2] == ["train"] and "--controller" in out[:-1]  # a new train run's
+    if train:
         controller = out[out.index("--controller") + 1]
         if controller in controller_names() and reads_baseline_gravity(controller):
             out += [_GRAVITY_FLAG, gravity or _LEGACY_GRAVITY]
     elif gravity is not None:
         out += [_GRAVITY_FLAG, gravity]
+    if given_recipe is not None or (train and recipe is not None):
+        out += [_RECIPE_FLAG, given_recipe or str(recipe)]
     return tuple(out)
+
+
+def grid_recipe(grid: GridDir) -> str | None:
+    """The recipe of a grid's saved spec (`spec_from_dict(saved=True)`: "original" for a
+    quick-preset grid saved before specs had one)."""
+    return spec_from_dict(grid.read_grid()["spec"], check=False, saved=True).recipe
 
 
 def reuse_cells(
@@ -94,6 +111,7 @@ def reuse_cells(
             raise GridError(f"--reuse {s}: that is the grid being run")
         src.read_grid()  # a GridError if it is not a grid directory
         srcs.append(src)
+    recipes = [grid_recipe(src) for src in srcs]
     origin: dict[str, str] = {}  # cell id -> source root, for every done cell taken from one
     for cell in cells:
         mine = grid.result(cell)
@@ -104,12 +122,13 @@ def reuse_cells(
         wanted = normalized_command(
             command(cell, spec, grid, threads=1, resume=False, placement=placement).shell(),
             grid.root,
+            spec.recipe,
         )
-        for src in srcs:
+        for src, src_recipe in zip(srcs, recipes, strict=True):
             theirs = src.result(cell)
             if theirs is None or any(origin.get(d) != str(src.root) for d in cell.deps):
                 continue
-            if normalized_command(str(theirs.get("command", "")), src.root) != wanted:
+            if normalized_command(str(theirs.get("command", "")), src.root, src_recipe) != wanted:
                 continue
             if owns_run(cell) and not has_checkpoint(src.run_dir(cell)):
                 continue
