@@ -2,8 +2,11 @@
 came from, and trained: each tracks trace's training circles well within what an untrained
 policy does, with the deterministic policy of one full episode."""
 
+import dataclasses
 import hashlib
 import json
+import re
+import shlex
 from pathlib import Path
 
 import pytest
@@ -32,6 +35,37 @@ def test_released_model_is_intact_and_self_contained(name):
     cfg = load_config(folder)
     assert cfg.pretrained is None and cfg.task == "trace"  # needs no other run
     assert (folder / "versions.json").is_file() and (folder / "COMMAND").is_file()
+
+
+def _commands(text: str) -> list[list[str]]:
+    """The `oscar pretrain|train` commands a COMMAND file names, in order (joined by `&&`, or
+    in a "(the same run as: ...)" note), each as its argument list."""
+    return [shlex.split(c)[1:] for c in re.findall(r"oscar (?:pretrain|train) [^&()]*", text)]
+
+
+@pytest.mark.parametrize("name", ("pretrain", "pretrain_arm", *RELEASED))
+def test_each_released_command_makes_the_config_it_was_trained_with(name, tmp_path, monkeypatch):
+    """The COMMAND of each released folder, parsed by today's `oscar`, makes the run's saved
+    config: its PPO (the original's: the released policies name the `original` recipe, the
+    quick preset's PPO when they were trained; pretraining still has it), sizes, task,
+    distribution and dynamics learner."""
+    from oscar.cli import main
+
+    got = []
+    monkeypatch.setattr("oscar.rl.runner.train", lambda cfg: got.append(cfg))
+    monkeypatch.chdir(tmp_path)  # the commands' run directories are not made
+    commands = _commands((MODELS / name / "COMMAND").read_text())
+    assert commands
+    for argv in commands:
+        main(argv)
+    cfg, saved = got[-1], load_config(MODELS / name)
+    assert dataclasses.asdict(cfg.ppo) == dataclasses.asdict(saved.ppo)
+    assert saved.ppo.num_steps_per_env == 32 and saved.ppo.learning_rate == 3e-4
+    for field in ("task", "distribution", "controller", "num_envs", "iterations", "seed", "phase"):
+        assert getattr(cfg, field) == getattr(saved, field), field
+    assert cfg.dynamics == saved.dynamics
+    if name in RELEASED:
+        assert "--recipe original" in (MODELS / name / "COMMAND").read_text()
 
 
 @pytest.mark.parametrize("name", RELEASED)
