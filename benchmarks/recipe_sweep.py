@@ -8,7 +8,7 @@ between them), its JSON written as soon as it finishes:
 
     python benchmarks/recipe_sweep.py run NAME [--base playground] [--set FIELD=VALUE ...]
         [--controller osc] [--seed 1] [--budgets 200k 300k 400k 500k] [--out DIR]
-    python benchmarks/recipe_sweep.py summary [--out DIR] [--headline cpu --baseline quick]
+    python benchmarks/recipe_sweep.py summary [--out DIR] [--headline cpu --baseline original]
 
 `--set` takes a `PPOConfig` field or `num_envs`, the value as JSON (`learning_rate=1e-3`,
 `schedule="fixed"` or `schedule=fixed`, `actor_hidden_dims=[128,64]`, `obs_normalization=false`),
@@ -29,6 +29,11 @@ against minutes), and with `--headline` the issue-22 headline figures of that re
 `..._minutes_to_10mm_vs_<baseline>`: seed 1's minutes to the threshold over the baseline's;
 `..._steps_to_90pct`: the mean over seeds of the training log's steps to 90 % of the
 improvement), each with its reason on a `#` line where it is nan or a bound.
+
+The base recipe `original` was named `quick` while it was the quick preset's PPO: the JSON
+files written then (docs/results/recipe-sweep/results/) say `"base": "quick"`, which the table
+and summary show as `original` (`oscar.rl.recipes.recipe_label`); the runs are matched to a
+recipe by their settings, not their names.
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ import sample_efficiency as se
 
 from oscar.errors import UserError
 from oscar.rl.config import PPOConfig, check_ranges, check_value, quick_preset
-from oscar.rl.recipes import Recipe, apply_recipe, get_recipe, recipe_names
+from oscar.rl.recipes import Recipe, apply_recipe, get_recipe, recipe_label, recipe_names
 
 OUT = Path("docs/results/recipe-sweep")
 """Where the runs' JSON files, the summary and the figure go by default."""
@@ -180,7 +185,7 @@ def table(runs: list[dict[str, Any]], budgets: list[int], threshold: float) -> l
         load = r["load_average"]
         values = " ".join(f"{_at(r, b):>6.3g}" for b in budgets)
         lines.append(
-            f"{r['name']:<16} {r['controller']:<9} {r['seed']:>1} {r['base']:<10} "
+            f"{r['name']:<16} {r['controller']:<9} {r['seed']:>1} {recipe_label(r['base']):<10} "
             f"{describe(r['changes']):<34} {values} {_minutes_at(r, budgets[-1]):>8.2f} "
             f"{r['steps_to_threshold']:>8.4g} {r['minutes_to_threshold']:>6.3g} "
             f"{r['env_steps_per_s']:>7.0f} {load['before'][0]:>4.2f}-{load['after'][0]:<4.2f}"
@@ -306,7 +311,7 @@ def summary(args: argparse.Namespace) -> dict[str, Any]:
                 "name": r["name"],
                 "controller": r["controller"],
                 "seed": r["seed"],
-                "base": r["base"],
+                "base": recipe_label(r["base"]),
                 "changes": r["changes"],
                 "at": {se.steps_label(b["budget"]): b["mean"] for b in r["budgets"]},
                 "minutes": r["minutes"],
@@ -362,7 +367,7 @@ def main(argv: list[str] | None = None) -> None:
         help="the table's budgets (nan where a run has no evaluation there)",
     )
     s.add_argument("--headline", default=None, help="recipe of the headline figures")
-    s.add_argument("--baseline", default="quick")
+    s.add_argument("--baseline", default="original")
     s.add_argument("--figure", default="sweep_curves.png")
     s.add_argument("--figure-names", nargs="*", default=None, help="only the runs of these names")
     s.add_argument("--title", default="recipe sweep: trace, train distribution")

@@ -47,11 +47,16 @@ per-episode values, its training-log curve and its summary) and the figure
 (`sample_efficiency.png`: the metric against env steps and against minutes) go to `--out`; the
 runs' directories to `--runs` (a temporary directory, removed at the end, if not given).
 
-    python benchmarks/sample_efficiency.py --quick       trace, OSC, quick and playground, one
-                                                         seed, 100k-300k steps (a few minutes)
-    python benchmarks/sample_efficiency.py --task trace --controller osc --recipes quick
+    python benchmarks/sample_efficiency.py --quick       trace, OSC, original and playground,
+                                                         one seed, 100k-300k steps (a few
+                                                         minutes)
+    python benchmarks/sample_efficiency.py --task trace --controller osc --recipes original
         playground --seeds 1 2 3 --budgets 250k 500k 1M [--episodes 16] [--threshold 10]
         [--out DIR] [--runs DIR]
+
+The recipe `original` was named `quick` while it was the quick preset's PPO: a JSON written
+then (docs/results/sample-efficiency/) names it so (`oscar.rl.recipes.RENAMED`); its runs
+record their full settings.
 """
 
 from __future__ import annotations
@@ -468,7 +473,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="trace, osc, quick and playground, seed 1, budgets 100k 200k 300k",
+        help="trace, osc, original and playground, seed 1, budgets 100k 200k 300k",
     )
     p.add_argument("--task", default="trace", choices=sorted(HEADLINES))
     p.add_argument("--controller", default="osc", choices=controller_names())
@@ -485,7 +490,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         default=None,
         help="the metric's threshold (default: the task's: trace 10 mm, pour 0.5, push 0.3)",
     )
-    p.add_argument("--baseline", default="quick", help="recipe the minutes are compared with")
+    p.add_argument("--baseline", default="original", help="recipe the minutes are compared with")
     p.add_argument("--headline", default=None, help="recipe of the headline figures (the last)")
     p.add_argument("--out", type=Path, default=Path("outputs/sample-efficiency"))
     p.add_argument(
@@ -496,12 +501,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     )
     args = p.parse_args(argv)
     quick = {
-        "recipes": ["quick", "playground"],
+        "recipes": ["original", "playground"],
         "seeds": [1],
         "budgets": [100_000, 200_000, 300_000],
     }
     default = {
-        "recipes": ["quick", "playground"],
+        "recipes": ["original", "playground"],
         "seeds": [1, 2, 3],
         "budgets": [250_000, 500_000, 1_000_000],
     }

@@ -99,18 +99,36 @@ def test_headlines_are_the_means_and_ratio_of_the_runs_with_each_recipes_setting
     runs = [
         _run(sweep, "cpu", 1, 8.0, 1.5, 4e5, 3e5),
         _run(sweep, "cpu", 2, 10.0, math.nan, math.nan, 4.8e5),
-        _run(sweep, "quick", 1, 30.0, 6.0, 1.6e6, 1e6, last_step=2e6),
+        _run(sweep, "original", 1, 30.0, 6.0, 1.6e6, 1e6, last_step=2e6),
     ]
     runs[-1]["budgets"].append({"budget": 2_000_000, "env_steps": 2_000_000, "mean": 8.0})
-    shorter = _run(sweep, "quick", 1, 30.0, math.nan, math.nan, 4e5)  # seed 1's longer run counts
+    shorter = _run(sweep, "original", 1, 30.0, math.nan, math.nan, 4e5)  # the longer run counts
     runs.insert(0, shorter)
     other = _run(sweep, "cpu", 3, 100.0, 1.0, 1e5, 1e5)
     other["ppo"]["gamma"] = 0.5  # not the cpu recipe's settings: not among its runs
     runs.append(other)
-    heads = sweep.headlines(runs, "trace", "osc", "cpu", "quick")
+    heads = sweep.headlines(runs, "trace", "osc", "cpu", "original")
     assert heads["trace_osc_train_mm_at_500k"][0] == 9.0
-    assert heads["trace_osc_minutes_to_10mm_vs_quick"][0] == 0.25
+    assert heads["trace_osc_minutes_to_10mm_vs_original"][0] == 0.25
     value, note = heads["trace_osc_steps_to_90pct"]
     assert value == 3.9e5 and "lower bound for seeds [2]" in note  # 4.8e5 is in the last 10 %
-    no_quick = sweep.headlines(runs[:2], "trace", "osc", "cpu", "quick")
-    assert math.isnan(no_quick["trace_osc_minutes_to_10mm_vs_quick"][0])
+    no_original = sweep.headlines(runs[:2], "trace", "osc", "cpu", "original")
+    assert math.isnan(no_original["trace_osc_minutes_to_10mm_vs_original"][0])
+
+
+def test_the_committed_sweep_reads_with_quick_runs_labelled_original(sweep, capsys):
+    """The committed runs' JSON files say `"base": "quick"`, the recipe now named `original`:
+    the table labels them so, and the original recipe's settings find them (seed 1's minutes to
+    10 mm as the committed README has them)."""
+    out = BENCHMARKS.parent / "docs" / "results" / "recipe-sweep"
+    runs = sweep.load_runs(out)
+    quick = [r for r in runs if r["base"] == "quick"]
+    assert quick and all(r["ppo"]["num_steps_per_env"] == 32 for r in quick)
+    lines = sweep.table([r for r in runs if r["name"] == "quick"], [500_000], 10.0)
+    assert all(line.split()[3] == "original" for line in lines[1:])
+    mine = sweep.runs_of(runs, "original", "osc")
+    assert [r["seed"] for r in mine] == [1, 2, 3] and all(r["base"] == "quick" for r in mine)
+    note = sweep.headlines(runs, "trace", "osc", "cpu", "original")[
+        "trace_osc_minutes_to_10mm_vs_original"
+    ][1]
+    assert "original 3.17 min (1.467e+06 steps)" in note  # the README's "quick 3.17 min (...)"

@@ -57,7 +57,7 @@ def test_a_tiny_run_reports_the_evaluations_of_its_budgets(bench, tmp_path, caps
     bench.main(
         [
             "--recipes",
-            "quick",
+            "original",
             "playground",
             "--seeds",
             "1",
@@ -81,10 +81,10 @@ def test_a_tiny_run_reports_the_evaluations_of_its_budgets(bench, tmp_path, caps
     assert "trace_osc_steps_to_90pct = " in out
     saved = json.loads((tmp_path / "out" / "sample_efficiency.json").read_text())
     assert (tmp_path / "out" / "sample_efficiency.png").stat().st_size > 10_000
-    quick, play = saved["runs"]
-    assert [b["env_steps"] for b in quick["budgets"]] == [128, 256]  # 4 envs x 32 steps
+    original, play = saved["runs"]
+    assert [b["env_steps"] for b in original["budgets"]] == [128, 256]  # 4 envs x 32 steps
     assert [b["iterations"] for b in play["budgets"]] == [2, 4]  # 4 envs x 16 steps
-    assert play["ppo"]["num_learning_epochs"] == 8 and quick["ppo"]["num_learning_epochs"] == 4
+    assert play["ppo"]["num_learning_epochs"] == 8 and original["ppo"]["num_learning_epochs"] == 4
     run = tmp_path / "runs" / "playground_seed1"
     again = evaluate(
         run,
@@ -99,6 +99,6 @@ def test_a_tiny_run_reports_the_evaluations_of_its_budgets(bench, tmp_path, caps
     assert play["budgets"][-1]["mean"] == again["tracking_error_mm"]["mean"]
     assert saved["headlines"].keys() == {
         "trace_osc_train_mm_at_500k",
-        "trace_osc_minutes_to_10mm_vs_quick",
+        "trace_osc_minutes_to_10mm_vs_original",
         "trace_osc_steps_to_90pct",
     }
