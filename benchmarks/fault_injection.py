@@ -49,12 +49,15 @@ from typing import Any
 import numpy as np
 import torch
 
+from oscar.rl.config import preset
 from oscar.rl.runs import event_scalars
 
 ENVS, ITERATIONS, SAVE_INTERVAL = 16, 4, 2
 """Each run: 16 envs, 4 iterations, checkpoints at iterations 0 and 2 and the last (3)."""
-STEPS, UPDATES = 32, 16
-"""Env steps per iteration's rollout and PPO minibatch steps per update (the quick preset)."""
+_PPO = preset("quick", task="trace").ppo
+STEPS, UPDATES = _PPO.num_steps_per_env, _PPO.num_learning_epochs * _PPO.num_mini_batches
+"""Env steps per iteration's rollout and PPO minibatch steps per update (the quick preset's task
+phase, which the runs train on)."""
 TIMINGS = ("collect_s", "learn_s", "steps_per_s")
 KINDS = ("collection", "update", "checkpoint", "torn")
 TIMEOUT = 600.0

@@ -1,7 +1,7 @@
 """Where the time of one online dynamics step goes, and how exact the derivative methods are.
 
 The OSCAR model (the `oscar` variant: frozen base, multiplicative residual, extrinsics encoder)
-as the quick preset trains it in the task phase: a random 512 of a 2048-sample minibatch,
+as the quick preset trains it in the task phase: a random 512 of a 1024-sample minibatch,
 normalized losses, on one torch thread. Three tables:
 
 - derivative methods (`DynamicsModelConfig.derivatives`) at the env step's batch (256 states):
@@ -34,8 +34,9 @@ import torch
 from oscar.dynamics.learner import DynamicsLearner, LearnerConfig
 from oscar.dynamics.model import DERIVATIVE_METHODS, DynamicsModel, model_variant
 
-MINIBATCH, SAMPLES, ENVS = 2048, 512, 256
-"""PPO minibatch, the learner's subset of it (`QUICK_DYNAMICS_SAMPLES`), envs of an env step."""
+MINIBATCH, SAMPLES, ENVS = 1024, 512, 256
+"""PPO minibatch (the quick preset's task phase: 256 envs x 16 steps / 4), the learner's subset
+of it (`QUICK_DYNAMICS_SAMPLES`), envs of an env step."""
 
 
 def _model(derivatives: str = "tangent", seed: int = 0) -> DynamicsModel:

@@ -1,10 +1,12 @@
 """Time of one PPO training iteration for oscar against osc at the same env count.
 
-Both use the quick preset (horizon 32, 4 epochs x 4 minibatches of 2048 samples) on the trace
-task; the difference is OSCAR's learned model in the rollout (its H, c, g every step) and one
-dynamics learner step per PPO minibatch, on the preset's random 512 of the minibatch's samples.
-A third row times oscar with the dynamics step on all 2048 samples (`--dynamics-samples 0` on
-the command line). Env steps/s is the rollout throughput (samples / collection time). Torch
+Both use the quick preset's task phase (the `cpu` recipe: horizon 16, 4 epochs x 4 minibatches,
+of 1024 samples at 256 envs; printed with the table) on the trace task; the difference is
+OSCAR's learned model in the rollout (its H, c, g every step) and one dynamics learner step per
+PPO minibatch, on the preset's random 512 of the minibatch's samples. A third row times oscar
+with the dynamics step on all the minibatch's samples (`--dynamics-samples 0` on the command
+line). Figures measured before the preset took the `cpu` recipe (docs/results/notes.md) are of
+32-step iterations, 2048-sample minibatches. Env steps/s is the rollout throughput (samples / collection time). Torch
 runs single-threaded by default (`--threads`), as training does.
 
     python benchmarks/train_iteration.py [--quick] [--envs 256] [--pretrained RUN]
@@ -79,7 +81,8 @@ def main() -> None:
         }
         rows[name] = {**mid, "env_steps_per_s": samples / mid["collect_s"]}
     print(
-        f"trace, {args.envs} envs, horizon 32, medians of {n_it} interleaved iterations,"
+        f"trace, {args.envs} envs, horizon {configs['osc'].ppo.num_steps_per_env}, medians of"
+        f" {n_it} interleaved iterations,"
         f" torch threads {torch.get_num_threads()}"
     )
     print(

@@ -1,8 +1,9 @@
 """Does subsampling the online dynamics step cost accuracy? OSCAR's residual at equal steps.
 
-OSCAR trains its dynamics model with one learner step per PPO minibatch. On the quick preset a
-minibatch holds 2048 samples (256 envs x 32 steps / 4), and a step on all of them costs about
-four PPO steps on this CPU. This study isolates the subsampling question from RL noise: the
+OSCAR trains its dynamics model with one learner step per PPO minibatch. On the original's PPO
+at 256 envs (the quick preset's task phase when this study was made; on the `cpu` recipe it
+holds 1024) a minibatch holds 2048 samples (256 envs x 32 steps / 4), and a step on all of them
+costs about four PPO steps on this CPU. This study isolates the subsampling question from RL noise: the
 same frozen base, the same payload data (the Panda with a 0.1-2 kg box at the flange under
 random motion, from `oscar.experiments.studies.delan_panda`), the online learner's settings
 (Adam 1e-4, unnormalized losses, the original's, the Panda's velocity limit), the same number
