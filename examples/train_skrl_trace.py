@@ -9,8 +9,8 @@ It builds `gymnasium.make_vec("oscar/Trace-v0", controller="osc", ...)`
 (`oscar.integrations.gymnasium`), trains skrl's PPO on it for `iterations` rollouts of
 `rollouts` steps per env, then runs the policy's mean action for one episode per env on fresh
 episodes (`reset(seed=seed + 1)`) and prints their tracking error and return. The default
-budget (245,760 env steps) is where `oscar train`'s OSC runs on trace start to track, far from
-converged; the released runs' is 256 envs x 250 iterations. skrl writes its
+budget (245,760 env steps) is where `oscar train --recipe original`'s OSC runs on trace start
+to track, far from converged; the released runs' is 256 envs x 250 iterations. skrl writes its
 TensorBoard events and final checkpoint under `--out` (with the env's reward terms, logged from
 `info["log"]`).
 
@@ -26,9 +26,10 @@ input), resetting finished envs inside `step`. skrl's Gymnasium wrapper would in
 actions into NumPy and flatten the two groups into one observation, handing the critic's
 privileged terms to the policy. The wrapper imports nothing from Isaac Lab.
 
-PPO's settings are `oscar.rl.config.PPOConfig`'s defaults, those of `oscar train` (rollout,
-epochs, minibatches, KL-adaptive learning rate, discount, GAE, clip, ELU actor and critic MLPs,
-running normalization of both inputs), in skrl's terms. skrl's PPO is not rsl_rl's, and two
+PPO's settings are `oscar.rl.config.PPOConfig`'s defaults, the original's, those of `oscar train
+--recipe original` and of the released runs (rollout, epochs, minibatches, KL-adaptive learning
+rate, discount, GAE, clip, ELU actor and critic MLPs, running normalization of both inputs), in
+skrl's terms; `oscar train`'s quick preset trains on the `cpu` recipe instead. skrl's PPO is not rsl_rl's, and two
 choices differ by necessity: a time-out ends the return there and is bootstrapped with the
 value of the observation the env returns, the next episode's first (`time_limit_bootstrap`; the
 env has no final observation, see `TaskVectorEnv`), where rsl_rl uses the value of the step's
