@@ -23,9 +23,10 @@ from oscar.rl.runs import event_scalars
 
 TIMEOUT = 240.0
 """Seconds any one subprocess or wait may take before the test fails."""
-RUN = ["train", "--num-envs", "16", "--iterations", "3"]
-"""The runs of these tests: 16 envs (an episode ends in iteration 2), 3 iterations, the quick
-preset's checkpoint interval (checkpoints at iterations 0 and 2)."""
+RUN = ["train", "--recipe", "original", "--num-envs", "16", "--iterations", "3"]
+"""The runs of these tests: 16 envs of 32 steps per iteration (the original's PPO: an episode
+ends in iteration 2), 3 iterations, the quick preset's checkpoint interval (checkpoints at
+iterations 0 and 2)."""
 TIMINGS = ("collect_s", "learn_s", "steps_per_s")
 """Record fields that measure the machine, not the run."""
 
@@ -279,7 +280,7 @@ def test_a_finetune_resumes_with_oscar_finetune_to_its_own_total(tmp_path, refer
     tune = source / "finetune_finetune"
     main(["finetune", str(source), "--num-envs", "1", "--iterations", "1"])
     capsys.readouterr()
-    main(["finetune", str(source), "--resume"])  # its own total: 1, not the preset's 60
+    main(["finetune", str(source), "--resume"])  # its own total: 1, not the default 20
     assert f"{tune} has done all its 1 iterations: nothing to train" in capsys.readouterr().out
     assert [r["iteration"] for r in records(tune)] == [0]
     with pytest.raises(SystemExit):
