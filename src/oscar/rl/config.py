@@ -303,6 +303,33 @@ def get_field(cfg: Any, path: str) -> Any:
     return cfg
 
 
+# -- the recipes' settings (`oscar.rl.recipes`) and the presets -------------------------------
+PLAYGROUND = {
+    "num_steps_per_env": 16,
+    "num_learning_epochs": 8,
+    "num_mini_batches": 8,
+    "learning_rate": 5e-4,
+    "entropy_coef": 5e-3,
+    "gamma": 0.97,
+}
+"""The PPO fields the `playground` recipe changes from the original's (`PPOConfig`'s defaults):
+MuJoCo Playground's PandaPickCubeCartesian reuse of each sample (8 epochs x 8 minibatches), its
+learning rate and discount, a shorter rollout (its unroll is 10) and an entropy bonus a little
+under its 7.5e-3."""
+
+
+CPU = {**PLAYGROUND, "num_learning_epochs": 4, "num_mini_batches": 4}
+"""The PPO fields the `cpu` recipe sets (the other fields are `PPOConfig`'s defaults, the
+original's): `PLAYGROUND`'s 16 steps per env, learning rate 5e-4, entropy 5e-3 and discount
+0.97 with the original's 4 epochs x 4 minibatches. The recipe sweep's choice
+(docs/results/recipe-sweep/), searched one setting at a time from `PLAYGROUND` on the
+baselines' (OSC, OSC with fixed gains) train tracking error at 500k env steps and wall time:
+half the epochs cost half the update for the same error on both baselines."""
+
+CPU_NUM_ENVS = 256
+"""The `cpu` recipe's env count."""
+
+
 QUICK_DYNAMICS_SAMPLES = 512
 """Samples per online dynamics step of the quick preset (of each PPO minibatch: 1024 samples in
 the task phase, 2048 in pretraining)."""
@@ -317,11 +344,12 @@ def quick_preset(**overrides: Any) -> TrainConfig:
     a pretraining run the original's PPO, 100 iterations.
 
     The task phase (train, and finetune's sizes before `finetune_ppo`) takes the `cpu` recipe
-    (`oscar.rl.recipes.cpu_recipe`, read from there so that the two cannot differ): 256 envs x
-    16 steps per env, 4 epochs x 4 minibatches, lr 5e-4 adaptive at KL 0.016, entropy 5e-3,
-    discount 0.97 (docs/results/recipe-sweep/). It trains OSCAR's residual and encoder with
-    per-joint normalized losses (`DynamicsTrainConfig.normalize_joints`), one step on a random
-    512 of each PPO minibatch (docs/results/notes.md, "Learned-dynamics speed";
+    (`CPU` on `CPU_NUM_ENVS`, the constants `oscar.rl.recipes.cpu_recipe` reads, so that the
+    two cannot differ): 256 envs x 16 steps per env, 4 epochs x 4 minibatches, lr 5e-4
+    adaptive at KL 0.016, entropy 5e-3, discount 0.97 (docs/results/recipe-sweep/). It trains
+    OSCAR's residual and encoder with per-joint normalized losses
+    (`DynamicsTrainConfig.normalize_joints`), one step on a random 512 of each PPO minibatch
+    (docs/results/notes.md, "Learned-dynamics speed";
     `oscar.experiments.studies.dynamics_subsampling`). The recipe's minibatches are 1024
     samples (256 x 16 / 4) where the original's PPO on 256 envs makes 2048, so the online
     learner takes twice as many steps per env step as on the original's PPO (one per
@@ -345,12 +373,9 @@ def quick_preset(**overrides: Any) -> TrainConfig:
             "iterations": QUICK_PRETRAIN_ITERATIONS,
         }
     else:
-        from oscar.rl.recipes import cpu_recipe
-
-        recipe = cpu_recipe()
         defaults = {
-            "num_envs": recipe.num_envs,
-            "ppo": recipe.ppo,
+            "num_envs": CPU_NUM_ENVS,
+            "ppo": PPOConfig(**CPU),
             "iterations": QUICK_ITERATIONS,
             "dynamics": DynamicsTrainConfig(
                 normalize_joints=True, max_samples=QUICK_DYNAMICS_SAMPLES

@@ -22,7 +22,9 @@ line takes `oscar train --recipe NAME` and every PPO setting as `--ppo.<field>`
                  preset's task phase (`oscar.rl.config.quick_preset`) and the `-cpu-v2`
                  experiment specs' recipe
 
-The valid values of every setting are `oscar.rl.config.RANGES`, checked by
+The recipes' settings `PLAYGROUND`, `CPU` and `CPU_NUM_ENVS` are defined in `oscar.rl.config`
+(the quick preset's task phase reads `CPU` there) and exported here. The valid values of every
+setting are `oscar.rl.config.RANGES`, checked by
 `oscar.rl.runner.check_config` before anything is built or written.
 
 rsl_rl 5.5.1's PPO has no value (return) normalization (only RND's intrinsic-reward
@@ -36,7 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from oscar.errors import UserError
-from oscar.rl.config import PPOConfig, TrainConfig
+from oscar.rl.config import CPU, CPU_NUM_ENVS, PLAYGROUND, PPOConfig, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -63,38 +65,12 @@ def original_recipe() -> Recipe:
     return Recipe(num_envs=ORIGINAL_NUM_ENVS, ppo=PPOConfig())
 
 
-PLAYGROUND = {
-    "num_steps_per_env": 16,
-    "num_learning_epochs": 8,
-    "num_mini_batches": 8,
-    "learning_rate": 5e-4,
-    "entropy_coef": 5e-3,
-    "gamma": 0.97,
-}
-"""The PPO fields the `playground` recipe changes from the original's (`PPOConfig`'s defaults):
-MuJoCo Playground's PandaPickCubeCartesian reuse of each sample (8 epochs x 8 minibatches), its
-learning rate and discount, a shorter rollout (its unroll is 10) and an entropy bonus a little
-under its 7.5e-3."""
-
-
 def playground_recipe() -> Recipe:
     """The original's PPO with `PLAYGROUND`'s six fields changed, on 256 envs; everything else
     as the original's (the KL-adaptive schedule at 0.016, lambda 0.95, clip 0.2, value-loss
     weight 1, gradient clip 1, 256-128-64 ELU networks, initial std 1, observation
     normalization), so that it differs from `original` in those six settings alone."""
     return Recipe(num_envs=256, ppo=PPOConfig(**PLAYGROUND))
-
-
-CPU = {**PLAYGROUND, "num_learning_epochs": 4, "num_mini_batches": 4}
-"""The PPO fields the `cpu` recipe sets (the other fields are `PPOConfig`'s defaults, the
-original's): `PLAYGROUND`'s 16 steps per env, learning rate 5e-4, entropy 5e-3 and discount
-0.97 with the original's 4 epochs x 4 minibatches. The recipe sweep's choice
-(docs/results/recipe-sweep/), searched one setting at a time from `PLAYGROUND` on the
-baselines' (OSC, OSC with fixed gains) train tracking error at 500k env steps and wall time:
-half the epochs cost half the update for the same error on both baselines."""
-
-CPU_NUM_ENVS = 256
-"""The `cpu` recipe's env count."""
 
 
 def cpu_recipe() -> Recipe:
