@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from oscar.experiments.variants import reads_baseline_gravity
 from oscar.rl.evaluate import evaluate
 from oscar.rl.runs import RELEASED_MODEL, load_config
 
@@ -48,7 +49,8 @@ def test_each_released_command_makes_the_config_it_was_trained_with(name, tmp_pa
     """The COMMAND of each released folder, parsed by today's `oscar`, makes the run's saved
     config: its PPO (the original's: the released policies name the `original` recipe, the
     quick preset's PPO when they were trained; pretraining still has it), sizes, task,
-    distribution and dynamics learner."""
+    distribution and dynamics learner, and the released OSC's gravity compensation (MuJoCo's
+    exact gravity, `--baseline-gravity exact`, the default when it was trained)."""
     from oscar.cli import main
 
     got = []
@@ -64,6 +66,8 @@ def test_each_released_command_makes_the_config_it_was_trained_with(name, tmp_pa
     for field in ("task", "distribution", "controller", "num_envs", "iterations", "seed", "phase"):
         assert getattr(cfg, field) == getattr(saved, field), field
     assert cfg.dynamics == saved.dynamics
+    if reads_baseline_gravity(saved.controller):  # trained before "links": MuJoCo's exact gravity
+        assert cfg.baseline_gravity == saved.baseline_gravity == "exact"
     if name in RELEASED:
         assert "--recipe original" in (MODELS / name / "COMMAND").read_text()
 
