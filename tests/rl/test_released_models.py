@@ -103,3 +103,53 @@ def test_released_osc_evaluates_to_its_committed_numbers(tmp_path):
         assert result[key]["mean"] == pytest.approx(committed[distribution][key]["mean"], rel=1e-6)
         per_episode = result["per_episode"]["metrics"][key]
         assert sum(per_episode) / 40 == pytest.approx(result[key]["mean"], rel=1e-6)
+
+
+V2_RELEASED = ("trace_v2_osc", "trace_v2_oscar")
+"""Seed 1's OSC and OSCAR of the trace-cpu-v2 grid (the `cpu` recipe, 1.5 M env steps), and
+`trace_v2_pretrain`, the base that grid's OSCAR started from."""
+
+
+@pytest.mark.parametrize("name", (*V2_RELEASED, "trace_v2_pretrain"))
+def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monkeypatch):
+    """Each v2 folder's model matches its checksum and its COMMAND, parsed by today's `oscar`,
+    makes its saved config: the grid's cell command (the `cpu` recipe's PPO for the policies,
+    the original's for the base on the `arm` motion; the paper's link gravity for OSC)."""
+    from oscar.cli import main
+    from oscar.rl.recipes import get_recipe
+
+    folder = MODELS / name
+    release = json.loads((folder / "release.json").read_text())
+    assert (
+        hashlib.sha256((folder / RELEASED_MODEL).read_bytes()).hexdigest()
+        == (release["model_sha256"])
+    )
+    got = []
+    monkeypatch.setattr("oscar.rl.runner.train", lambda cfg: got.append(cfg))
+    monkeypatch.chdir(MODELS.parent)  # --pretrained models/trace_v2_pretrain
+    (argv,) = _commands((folder / "COMMAND").read_text())
+    main(argv)
+    cfg, saved = got[-1], load_config(folder)
+    assert dataclasses.asdict(cfg.ppo) == dataclasses.asdict(saved.ppo)
+    for field in ("task", "distribution", "controller", "num_envs", "iterations", "seed", "phase"):
+        assert getattr(cfg, field) == getattr(saved, field), field
+    assert cfg.dynamics == saved.dynamics
+    if name in V2_RELEASED:
+        cpu = get_recipe("cpu").ppo
+        assert (saved.ppo.num_steps_per_env, saved.ppo.learning_rate) == (
+            cpu.num_steps_per_env,
+            cpu.learning_rate,
+        )
+        assert saved.num_envs * saved.ppo.num_steps_per_env * saved.iterations >= 1_500_000
+    else:
+        assert saved.distribution == "arm" and saved.iterations == 300
+    if reads_baseline_gravity(saved.controller):
+        assert cfg.baseline_gravity == saved.baseline_gravity == "links"
+
+
+@pytest.mark.parametrize("name", V2_RELEASED)
+def test_v2_release_evaluates_as_a_trained_policy(name, tmp_path):
+    result = evaluate(
+        MODELS / name, "train", episodes=1, num_envs=1, eval_file=tmp_path / "eval.json"
+    )
+    assert result["tracking_error_mm"]["mean"] < TRAINED_MM
