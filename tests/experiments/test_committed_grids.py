@@ -71,25 +71,34 @@ def test_the_registered_spec_makes_the_committed_cells_again(name):
 
 
 @pytest.mark.parametrize("name", GRIDS)
-def test_the_committed_grids_train_runs_take_the_original_ppo_they_ran_with(name, monkeypatch):
-    """Saved before specs had a recipe, when `--preset quick` trained on the original's PPO: the
-    saved spec reads the `original` recipe, the registered spec has it, each train command
-    passes it, and `oscar train` parses that command into the original's PPO (what the
-    recorded command, without it, gave then)."""
+def test_the_committed_grids_train_runs_take_the_ppo_they_ran_with(name, monkeypatch):
+    """A grid saved before specs had a recipe, when `--preset quick` trained on the original's
+    PPO, reads the `original` recipe, the registered spec has it, and each train command passes
+    it; a grid saved with a recipe passes that one. `oscar train` parses the command into that
+    recipe's PPO and the sizes the run logged."""
+    import dataclasses
+
     from oscar.cli import main
+    from oscar.rl.recipes import get_recipe
 
     res = Results(RESULTS / name)
-    assert "recipe" not in res.data["spec"] and res.data["spec"]["preset"] == "quick"
+    saved = res.data["spec"]
     spec = get_spec(res.spec.name)
-    assert res.spec.recipe == spec.recipe == "original"
+    if "recipe" not in saved:  # saved before the field: the quick preset's PPO of then
+        assert saved["preset"] == "quick"
+        assert res.spec.recipe == spec.recipe == "original"
+    assert res.spec.recipe == spec.recipe is not None
     got = []
     monkeypatch.setattr("oscar.rl.runner.train", lambda cfg: got.append(cfg))
     train = next(c for c in res.cells if c.kind == "train" and c.id in res.results)
     argv = command(train, spec, res.grid, threads=1, resume=False).argv
-    assert argv[argv.index("--recipe") + 1] == "original"
+    assert argv[argv.index("--recipe") + 1] == spec.recipe
     main(list(argv))
     (cfg,) = got
-    assert cfg.ppo == PPOConfig()  # 32 steps per env, lr 3e-4, discount 0.99, no entropy
+    wanted = dataclasses.replace(get_recipe(spec.recipe).ppo, save_interval=cfg.ppo.save_interval)
+    assert cfg.ppo == wanted
+    if spec.recipe == "original":
+        assert cfg.ppo == PPOConfig()  # 32 steps per env, lr 3e-4, discount 0.99, no entropy
     ran = res.results[train.id]
     assert cfg.iterations == ran["iterations"]
     assert (
@@ -136,4 +145,5 @@ def test_the_committed_report_is_rebuilt_with_only_new_sections(name):
     spec = Results(RESULTS / name).spec
     if any(spec.gravity(v) for v in spec.controllers):  # the torque baselines' gravity is said
         assert "- the torque baselines' gravity compensation: " in text
-    assert "- train runs on the `original` recipe (`oscar.rl.recipes`)" in text  # and the PPO
+    recipe = f"- train runs on the `{spec.recipe}` recipe (`oscar.rl.recipes`)"
+    assert recipe in text  # and the PPO
