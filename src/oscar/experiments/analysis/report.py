@@ -55,7 +55,7 @@ from typing import Any
 from oscar.experiments.analysis.convergence import T_MIN, THRESHOLD
 from oscar.experiments.analysis.episode_tables import episode_sections
 from oscar.experiments.analysis.figures import plot_curves, plot_pretrain
-from oscar.experiments.analysis.results import PHASES, Results, variant_label
+from oscar.experiments.analysis.results import PHASES, Results, spec_phases, variant_label
 from oscar.experiments.analysis.stats import Stat, best_variant, ratio_to_best, reference_ratio
 from oscar.experiments.analysis.tables import (
     ablation_table,
@@ -67,7 +67,6 @@ from oscar.experiments.analysis.tables import (
     sources,
     timing_table,
 )
-from oscar.experiments.specs import ExperimentSpec
 from oscar.files import atomic_write
 from oscar.tasks.registry import task_metric
 
@@ -217,16 +216,6 @@ def _setup(res: Results) -> list[str]:
     return out
 
 
-def report_phases(spec: ExperimentSpec) -> list[str]:
-    """The phases (`PHASES`) whose task-metric tables a grid's report shows, in order: the
-    trained runs' zero-shot and train distributions, the finetune distribution before
-    finetuning (where the spec evaluates the trained runs there) and after."""
-    phases = [p for p in ("zero_shot", "train") if p in spec.eval.distributions]
-    if "finetune" in spec.eval.distributions:
-        phases.append("finetune_start")
-    return phases + (["finetune"] if spec.finetune is not None else [])
-
-
 def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dict[str, Any]]:
     """The report's markdown and its headline figures; figures (PNG) written beside it."""
     res = Results(out)
@@ -234,7 +223,7 @@ def build_report(out: str | os.PathLike, figures: bool = True) -> tuple[str, dic
     root = res.grid.root
     lines = _header(res)
     zero_shot: dict[str, dict[str, Stat | None]] = {}
-    for phase in report_phases(spec):
+    for phase in spec_phases(spec):
         table, stats = metric_table(res, phase)
         if phase == "zero_shot":
             zero_shot = stats

@@ -11,6 +11,7 @@ from oscar.experiments.analysis.episodes import Episodes, episodes_of
 from oscar.experiments.analysis.stats import Curve, Stat, mean_curve, steps_to_fraction
 from oscar.experiments.scheduler.cells import Cell
 from oscar.experiments.scheduler.griddir import open_grid
+from oscar.experiments.specs import ExperimentSpec
 from oscar.experiments.variants import VARIANTS
 from oscar.tasks.registry import task_metric
 
@@ -25,6 +26,16 @@ trained runs, the finetune distribution of the trained runs (where the spec eval
 there: what finetuning starts from) and of the finetuned runs."""
 PHASE_CELLS = {"finetune_start": "eval-finetune", "finetune": "finetune-eval"}
 """Phase -> the name of its evaluation cells, where it is not `eval-<phase>`."""
+
+
+def spec_phases(spec: ExperimentSpec, first: tuple[str, ...] = ("zero_shot", "train")) -> list[str]:
+    """The phases (`PHASES`) a grid's tables show, in order: the trained runs' distributions of
+    `first` that the spec evaluates, the finetune distribution before finetuning (where the
+    spec evaluates the trained runs there) and after (where it finetunes)."""
+    phases = [p for p in first if p in spec.eval.distributions]
+    if "finetune" in spec.eval.distributions:
+        phases.append("finetune_start")
+    return phases + (["finetune"] if spec.finetune is not None else [])
 
 
 class Results:

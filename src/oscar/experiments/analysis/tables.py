@@ -16,7 +16,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 from oscar.experiments.analysis import paper
-from oscar.experiments.analysis.results import PHASES, Results, variant_label
+from oscar.experiments.analysis.results import PHASES, Results, spec_phases, variant_label
 from oscar.experiments.analysis.stats import (
     Stat,
     best_variant,
@@ -151,9 +151,7 @@ def return_table(res: Results) -> list[str]:
     """The deterministic policy's episode return per phase, mean +- std over seeds: a ranking
     where the task metric cannot give one (no controller completing a task at a small budget)."""
     spec = res.spec
-    phases = [p for p in ("train", "zero_shot") if p in spec.eval.distributions]
-    phases += ["finetune_start"] if "finetune" in spec.eval.distributions else []
-    phases += ["finetune"] if spec.finetune else []
+    phases = spec_phases(spec, first=("train", "zero_shot"))
     head = ["task", "controller", *[f"{PHASES[p].removeprefix('the ')} ↑" for p in phases]]
     rows = []
     for t in spec.tasks:
