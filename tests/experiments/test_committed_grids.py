@@ -76,10 +76,8 @@ def test_the_committed_grids_train_runs_take_the_ppo_they_ran_with(name, monkeyp
     PPO, reads the `original` recipe, the registered spec has it, and each train command passes
     it; a grid saved with a recipe passes that one. `oscar train` parses the command into that
     recipe's PPO and the sizes the run logged."""
-    import dataclasses
-
     from oscar.cli import main
-    from oscar.rl.recipes import get_recipe
+    from oscar.rl.recipes import apply_recipe, get_recipe
 
     res = Results(RESULTS / name)
     saved = res.data["spec"]
@@ -95,8 +93,7 @@ def test_the_committed_grids_train_runs_take_the_ppo_they_ran_with(name, monkeyp
     assert argv[argv.index("--recipe") + 1] == spec.recipe
     main(list(argv))
     (cfg,) = got
-    wanted = dataclasses.replace(get_recipe(spec.recipe).ppo, save_interval=cfg.ppo.save_interval)
-    assert cfg.ppo == wanted
+    assert cfg.ppo == apply_recipe(cfg, get_recipe(spec.recipe)).ppo
     if spec.recipe == "original":
         assert cfg.ppo == PPOConfig()  # 32 steps per env, lr 3e-4, discount 0.99, no entropy
     ran = res.results[train.id]

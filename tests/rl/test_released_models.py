@@ -116,7 +116,7 @@ def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monk
     makes its saved config: the grid's cell command (the `cpu` recipe's PPO for the policies,
     the original's for the base on the `arm` motion; the paper's link gravity for OSC)."""
     from oscar.cli import main
-    from oscar.rl.recipes import get_recipe
+    from oscar.rl.recipes import apply_recipe, get_recipe
 
     folder = MODELS / name
     release = json.loads((folder / "release.json").read_text())
@@ -135,11 +135,7 @@ def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monk
         assert getattr(cfg, field) == getattr(saved, field), field
     assert cfg.dynamics == saved.dynamics
     if name in V2_RELEASED:
-        cpu = get_recipe("cpu").ppo
-        assert (saved.ppo.num_steps_per_env, saved.ppo.learning_rate) == (
-            cpu.num_steps_per_env,
-            cpu.learning_rate,
-        )
+        assert saved.ppo == apply_recipe(saved, get_recipe("cpu")).ppo
         assert saved.num_envs * saved.ppo.num_steps_per_env * saved.iterations >= 1_500_000
     else:
         assert saved.distribution == "arm" and saved.iterations == 300
