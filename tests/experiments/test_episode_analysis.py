@@ -14,6 +14,7 @@ from oscar.experiments.analysis.episodes import (
     Episodes,
     Strata,
     explain,
+    paired,
     spearman,
     variance_share,
 )
@@ -115,6 +116,46 @@ def test_the_report_names_the_driving_parameter_and_its_strata(driven):
     assert "The best controller depends on `cup_radius`" in strata
     # OSCAR against the best other per stratum: 10 / 60 on the small cups, 90 / 60 on the large
     assert "= 0.03: 0.17 (against OSC); = 0.04: 0.17 (against OSC); = 0.05: 1.50" in strata
+
+
+def test_oscar_is_paired_with_each_controller_on_the_same_episodes(driven):
+    text, _ = build_report(driven.root, figures=False)
+    section = text.split("## Per episode")[1].split("## Reading")[0]
+    # OSCAR's 60 % against OSC's 10 / 90 % on half the cups each: +10 points every seed, ahead
+    # on the 16 small cups of each seed's 32
+    assert (
+        "| pour (↑) | OSC | 3 | +10.0 ± 0.0 | +10.0, +10.0, +10.0 | 48/96 (50 %) | yes |" in section
+    )
+    jp = next(ln for ln in section.splitlines() if ln.startswith("| pour (↑) | Joint Position |"))
+    assert "| 96/96 (100 %) | yes |" in jp
+    reading = text.split("## Reading")[1].split("##")[0]
+    assert (
+        "On the same 96 episodes (3 seed(s)), OSCAR − OSC = +10.0 ± 0.0 per seed (beyond the "
+        "seeds' spread); OSCAR is better on 48 of 96 episodes." in reading
+    )
+
+
+def test_pairs_skip_seeds_whose_episodes_differ_and_spread_is_told_from_a_difference():
+    x = {"a": np.arange(4.0)}
+
+    def rec(seed, metric, params=x):
+        return Episodes(seed, np.asarray(metric, dtype=float), params)
+
+    ref = [rec(1, [1, 2, 3, 4]), rec(2, [0, 0, 0, 0]), rec(3, [5, 5, 5, 5])]
+    other = [rec(1, [0, 2, 3, 3]), rec(2, [1, 1, 1, 1]), rec(3, [3, 3, 3, 3])]
+    p = paired(ref, other, higher_is_better=True)
+    # per seed: (1 + 0 + 0 + 1) / 4 = 0.5, -1, +2; ref strictly better on 2 + 0 + 4 episodes
+    assert p.seeds == (1, 2, 3) and np.allclose(p.differences, [0.5, -1.0, 2.0])
+    assert (p.wins, p.episodes) == (6, 12)
+    assert p.stat.mean == pytest.approx(0.5) and p.stat.std == pytest.approx(1.5)
+    assert p.beyond_spread is False  # |0.5| < 1.5
+    assert paired(ref, other, higher_is_better=False).wins == 4  # seed 2; ties win for neither
+    # a seed drawn otherwise (another parameter value) is no pair: seeds 1 and 3 remain
+    moved = [other[0], rec(2, [1, 1, 1, 1], {"a": np.arange(4.0) + 1}), other[2]]
+    p = paired(ref, moved, higher_is_better=True)
+    assert p.seeds == (1, 3) and p.beyond_spread is True  # 0.5 and 2: mean 1.25 > std 1.06
+    assert paired(ref[:1], other[:1], True).beyond_spread is None  # one seed: no spread
+    assert paired(ref, [rec(4, [0, 0, 0, 0])], True) is None
 
 
 def test_variance_share_and_rank_correlation_on_closed_forms():

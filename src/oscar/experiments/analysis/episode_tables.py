@@ -6,7 +6,8 @@ their episodes (`oscar.experiments.analysis.episodes` says how each number is co
   quartile bins, Spearman's rho), and the runner-up;
 - where one parameter dominates a controller's metric, Table I's mean within that parameter's
   strata for every controller, the best in each stratum, and what that means for the
-  comparison.
+  comparison;
+- the reference controller against each other one on the same episodes (paired, seed by seed).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from oscar.experiments.analysis.episodes import (
     MIN_EPISODES,
     Strata,
     explain,
+    paired,
     pooled_parameter,
     spread,
     stratum_stats,
@@ -188,6 +190,78 @@ def _strata_reading(
     return out
 
 
+def paired_table(res: Results, phase: str) -> list[str]:
+    """The reference controller against each other one on the episodes both ran, per task: the
+    per-seed difference of the metric (`oscar.experiments.analysis.episodes.Paired`), its mean
+    ± std over seeds, the episodes the reference wins, and whether the difference is beyond the
+    seeds' spread."""
+    spec = res.spec
+    ref = variant_label(spec.reference)
+    rows = []
+    for t in spec.tasks:
+        m = task_metric(t)
+        mine = res.episodes(t, spec.reference, phase)
+        for v in spec.controllers:
+            if v == spec.reference or not mine:
+                continue
+            p = paired(mine, res.episodes(t, v, phase), m.higher_is_better)
+            if p is None:
+                continue
+            per = ", ".join(f"{d:+.1f}" for d in p.differences)
+            beyond = {None: "one seed", True: "yes", False: "no"}[p.beyond_spread]
+            rows.append(
+                f"| {t} ({'↑' if m.higher_is_better else '↓'}) | {variant_label(v)} | "
+                f"{len(p.seeds)} | {p.stat.mean:+.1f} ± {p.stat.std:.1f} | {per} | "
+                f"{p.wins}/{p.episodes} ({100 * p.wins / p.episodes:.0f} %) | {beyond} |"
+            )
+    if not rows:
+        return []
+    head = [
+        "task",
+        "controller",
+        "seeds",
+        f"{ref} − controller (mean ± std over seeds)",
+        "per seed",
+        f"episodes {ref} better",
+        "beyond the seeds' spread",
+    ]
+    return [
+        f"{ref} against each controller on the same episodes: per seed, the mean over its "
+        f"episodes of {ref}'s metric minus the controller's (the tables' unit; where lower is "
+        f"better, ↓, a negative difference is {ref}'s advantage); beyond the seeds' spread "
+        "when |mean| > std over seeds.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+        *rows,
+    ]
+
+
+def paired_verdict(res: Results, task: str, phase: str, other: str) -> str | None:
+    """One sentence on the reference against `other` on the same episodes of a phase (None
+    where they ran none alike)."""
+    m = task_metric(task)
+    spec = res.spec
+    p = paired(
+        res.episodes(task, spec.reference, phase),
+        res.episodes(task, other, phase),
+        m.higher_is_better,
+    )
+    if p is None:
+        return None
+    ref = variant_label(spec.reference)
+    spread_word = {
+        None: "one seed, no spread to compare with",
+        True: "beyond the seeds' spread",
+        False: "within the seeds' spread",
+    }[p.beyond_spread]
+    return (
+        f"On the same {p.episodes} episodes ({len(p.seeds)} seed(s)), {ref} − "
+        f"{variant_label(other)} = {p.stat.mean:+.1f} ± {p.stat.std:.1f} per seed "
+        f"({spread_word}); {ref} is better on {p.wins} of {p.episodes} episodes."
+    )
+
+
 def episode_sections(res: Results) -> list[str]:
     """The per-episode sections of the report (markdown lines)."""
     lines = [
@@ -218,6 +292,9 @@ def episode_sections(res: Results) -> list[str]:
     for phase in phases:
         lines += ["", f"### {PHASES[phase][0].upper()}{PHASES[phase][1:]}", ""]
         lines += spread_table(res, phase)
+        pairs = paired_table(res, phase)
+        if pairs:
+            lines += ["", *pairs]
         table, dominant = explain_table(res, phase)
         if table[0].startswith("|"):
             lines += ["", *table]

@@ -18,6 +18,10 @@ that explains the metric best, and the metric within that parameter's strata.
   and distribution pooled (the same strata for all), and each controller's metric within each:
   a seed's number is its mean over its episodes in the stratum, then mean +- std over seeds as
   Table I's (`oscar.experiments.analysis.stats.Stat`).
+- Paired: a grid's controllers of one seed are evaluated on the same drawn episodes, so the
+  reference controller is compared with each other one episode by episode (`Paired`): the
+  per-seed difference of their metrics, its mean +- std over seeds, and the share of episodes
+  the reference wins.
 """
 
 from __future__ import annotations
@@ -211,3 +215,65 @@ def stratum_stats(records: Sequence[Episodes], strata: Strata) -> list[Stat | No
             if (labels == k).any():
                 per_seed[k].append(float(r.metric[labels == k].mean()))
     return [Stat.of(v) for v in per_seed]
+
+
+def same_episodes(a: Episodes, b: Episodes) -> bool:
+    """Whether two evaluations ran the same episodes: the same count and every parameter drawn
+    alike (a grid's controllers of one seed are evaluated on one draw, `oscar.rl.evaluate`)."""
+    if len(a.metric) != len(b.metric) or set(a.parameters) != set(b.parameters):
+        return False
+    return all(np.array_equal(a.parameters[k], b.parameters[k]) for k in a.parameters)
+
+
+@dataclass(frozen=True)
+class Paired:
+    """A reference controller against another on the episodes both ran, seed by seed.
+
+    With d_e = m_ref,e - m_other,e for each paired episode e of seed s (the metric in the
+    tables' unit), the seed's difference is D_s = mean_e d_e, which is also the difference of
+    the two evaluations' means. The difference is beyond the seeds' spread when
+    |mean_s D_s| > std_s D_s (sample std, n - 1) over two or more seeds."""
+
+    seeds: tuple[int, ...]
+    """The seeds both evaluated on the same episodes."""
+    differences: np.ndarray
+    """(S,) D_s, the reference's metric minus the other's, per seed."""
+    wins: int
+    """Paired episodes on which the reference is strictly better."""
+    episodes: int
+    """Paired episodes in all."""
+
+    @property
+    def stat(self) -> Stat:
+        """Mean +- std over seeds of D_s."""
+        stat = Stat.of(list(self.differences))
+        assert stat is not None  # `paired` builds none without a seed
+        return stat
+
+    @property
+    def beyond_spread(self) -> bool | None:
+        """|mean D| > std D over the seeds; None with one seed (no spread to compare with)."""
+        if len(self.seeds) < 2:
+            return None
+        return abs(self.stat.mean) > self.stat.std
+
+
+def paired(
+    reference: Sequence[Episodes], other: Sequence[Episodes], higher_is_better: bool
+) -> Paired | None:
+    """The reference against the other on the seeds where both ran the same episodes (None
+    where there are none)."""
+    theirs = {r.seed: r for r in other}
+    seeds, diffs, wins, count = [], [], 0, 0
+    for r in sorted(reference, key=lambda e: e.seed):
+        o = theirs.get(r.seed)
+        if o is None or not same_episodes(r, o):
+            continue
+        d = r.metric - o.metric
+        seeds.append(r.seed)
+        diffs.append(float(d.mean()))
+        wins += int((d > 0).sum() if higher_is_better else (d < 0).sum())
+        count += len(d)
+    if not seeds:
+        return None
+    return Paired(tuple(seeds), np.asarray(diffs), wins, count)

@@ -53,7 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from oscar.experiments.analysis.convergence import T_MIN, THRESHOLD
-from oscar.experiments.analysis.episode_tables import episode_sections
+from oscar.experiments.analysis.episode_tables import episode_sections, paired_verdict
 from oscar.experiments.analysis.figures import plot_curves, plot_pretrain
 from oscar.experiments.analysis.results import PHASES, Results, spec_phases, variant_label
 from oscar.experiments.analysis.stats import Stat, best_variant, ratio_to_best, reference_ratio
@@ -111,11 +111,13 @@ def _verdicts(res: Results, zero_shot: Mapping[str, Mapping[str, Stat | None]]) 
         better = ratio_to_best(ref.mean, others[b].mean, m.higher_is_better) < 1
         overlap = abs(ref.mean - others[b].mean) <= ref.std + others[b].std
         name = variant_label(spec.reference)
+        pair = paired_verdict(res, t, "zero_shot", b)
         out.append(
             f"- {t}: {name} {ref.mean:.1f} against the best baseline, {variant_label(b)}, "
             f"{others[b].mean:.1f} ({m.label}): {name} is {'better' if better else 'not better'}"
             + (" (within one std of each other)" if overlap else "")
             + "."
+            + (f" {pair}" if pair else "")
         )
     return out
 
