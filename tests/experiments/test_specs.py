@@ -245,7 +245,7 @@ def test_a_variants_train_flags_give_its_model_variant(name):
 def test_the_v2_specs_are_the_issues():
     """trace: every controller, 3 seeds; pour and push: OSCAR, OSC, osc_nominal, fixed-gain OSC,
     the old grid's best other baseline and the exact-gravity rows of theirs, 3 seeds; the `cpu`
-    recipe at budgets of at least the measured env steps (trace) or the provisional ones, 32
+    recipe at budgets of at least the measured env steps (trace, pour) or the provisional ones, 32
     episodes, finetuning on 4 envs, each seed's base pretrained on the whole arm."""
     from oscar.rl.recipes import get_recipe
 
@@ -266,7 +266,8 @@ def test_the_v2_specs_are_the_issues():
     assert set(pour.controllers) == common | {"joint_position"} and pour.seeds == (1, 2, 3)
     assert set(push.controllers) == common | {"ik"} and push.seeds == (1, 2, 3)
     assert TRAIN_ENV_STEPS["trace"] >= 1_500_000  # OSC's 90 % point, 1.44-1.50 M, rounded up
-    assert PROVISIONAL_TASKS == {"pour", "push"}
+    assert TRAIN_ENV_STEPS["pour"] >= 1_490_000  # 1.45-1.49 M on the seeds that pour
+    assert PROVISIONAL_TASKS == {"push"}
     recipe = get_recipe("cpu")
     per_iteration = recipe.num_envs * recipe.ppo.num_steps_per_env
     for spec in (trace, pour, push):

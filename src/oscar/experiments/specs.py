@@ -461,9 +461,10 @@ def ablation_pour_paper() -> ExperimentSpec:
 TRAIN_ENV_STEPS = {"trace": 1_500_000, "pour": 1_500_000, "push": 2_000_000}
 """Task -> env steps of each train run of the -cpu-v2 specs: OSC's env steps to 90 % of its
 final train level on the `cpu` recipe, rounded up (trace: 1.44-1.50 M over seeds 1-2 of 2 M-step
-runs, docs/results/recipe-sweep/, "OSC to 2 M env steps"); provisional for the tasks in
-`PROVISIONAL_TASKS`, whose runs have not been measured."""
-PROVISIONAL_TASKS = frozenset({"pour", "push"})
+runs, docs/results/recipe-sweep/, "OSC to 2 M env steps"; pour: 1.45-1.49 M over the two seeds of
+three that pour in 3 M-step runs, the same README's "Confirmation on pour"); provisional for the
+tasks in `PROVISIONAL_TASKS`, whose runs have not been measured."""
+PROVISIONAL_TASKS = frozenset({"push"})
 """Tasks whose -cpu-v2 budgets are placeholders: their specs say `provisional`."""
 FINETUNE_ITERATIONS = 24
 """Finetune iterations (each 1024 steps per env, 4 envs) of the -cpu-v2 specs: where OSC's
