@@ -26,8 +26,10 @@ format: $(STAMP)
 	$(PY) -m ruff check --fix src tests benchmarks examples
 
 test: lint
-	# exit code 5 means pytest collected no tests: say so instead of failing obscurely
-	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; exit 0; fi; exit $$rc
+	# one pytest-xdist worker per CPU, each pinned to its own (tests/conftest.py), whole files per
+	# worker so that a module's fixtures are built once; exit code 5 means pytest collected no
+	# tests: say so instead of failing obscurely
+	$(PY) -m pytest -q -n auto --dist loadfile; rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; exit 0; fi; exit $$rc
 
 demo: $(STAMP)
 	rm -rf outputs/quick  # the demo rewrites its own folder

@@ -26,6 +26,7 @@ def pytest_configure(config: pytest.Config) -> None:
     suite has the same switch (its `--optimization_level`). The level is part of Warp's cache
     key, so these kernels are cached beside, not in place of, the -O2 ones of real runs.
     """
+    _pin_xdist_worker()
     level = config.getoption("--warp-optimization-level")
     if level == "default":
         return
@@ -34,3 +35,22 @@ def pytest_configure(config: pytest.Config) -> None:
     except ImportError:  # no gpu extra: the warp tests skip themselves
         return
     warp.config.optimization_level = int(level)
+
+
+def _pin_xdist_worker() -> None:
+    """Under pytest-xdist (`make test` runs `-n auto`), pin worker gwK to the K-th usable CPU.
+
+    Each worker then runs its tests, and the processes they start, on one core of its own: torch
+    sizes its thread pool from the affinity (`oscar.rl.ppo` reads `os.sched_getaffinity`), so two
+    workers do not put four threads on two cores, and a grid test's cells lease that one core.
+    Without xdist (a plain `pytest`), nothing changes."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[int(worker[2:]) % len(cpus)]})
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    import torch
+
+    torch.set_num_threads(1)
