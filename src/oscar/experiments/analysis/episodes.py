@@ -222,7 +222,9 @@ def same_episodes(a: Episodes, b: Episodes) -> bool:
     alike (a grid's controllers of one seed are evaluated on one draw, `oscar.rl.evaluate`)."""
     if len(a.metric) != len(b.metric) or set(a.parameters) != set(b.parameters):
         return False
-    return all(np.array_equal(a.parameters[k], b.parameters[k]) for k in a.parameters)
+    return all(
+        np.array_equal(a.parameters[k], b.parameters[k], equal_nan=True) for k in a.parameters
+    )
 
 
 @dataclass(frozen=True)
