@@ -20,6 +20,7 @@ from oscar.experiments.analysis.episodes import (
     BINS,
     DOMINANT,
     MIN_EPISODES,
+    Paired,
     Strata,
     explain,
     paired,
@@ -190,6 +191,15 @@ def _strata_reading(
     return out
 
 
+def _pair(res: Results, task: str, phase: str, other: str) -> Paired | None:
+    """The grid's reference controller against `other` on a phase's shared episodes."""
+    return paired(
+        res.episodes(task, res.spec.reference, phase),
+        res.episodes(task, other, phase),
+        task_metric(task).higher_is_better,
+    )
+
+
 def paired_table(res: Results, phase: str) -> list[str]:
     """The reference controller against each other one on the episodes both ran, per task: the
     per-seed difference of the metric (`oscar.experiments.analysis.episodes.Paired`), its mean
@@ -200,11 +210,8 @@ def paired_table(res: Results, phase: str) -> list[str]:
     rows = []
     for t in spec.tasks:
         m = task_metric(t)
-        mine = res.episodes(t, spec.reference, phase)
         for v in spec.controllers:
-            if v == spec.reference or not mine:
-                continue
-            p = paired(mine, res.episodes(t, v, phase), m.higher_is_better)
+            p = _pair(res, t, phase, v) if v != spec.reference else None
             if p is None:
                 continue
             per = ", ".join(f"{d:+.1f}" for d in p.differences)
@@ -240,16 +247,10 @@ def paired_table(res: Results, phase: str) -> list[str]:
 def paired_verdict(res: Results, task: str, phase: str, other: str) -> str | None:
     """One sentence on the reference against `other` on the same episodes of a phase (None
     where they ran none alike)."""
-    m = task_metric(task)
-    spec = res.spec
-    p = paired(
-        res.episodes(task, spec.reference, phase),
-        res.episodes(task, other, phase),
-        m.higher_is_better,
-    )
+    p = _pair(res, task, phase, other)
     if p is None:
         return None
-    ref = variant_label(spec.reference)
+    ref = variant_label(res.spec.reference)
     spread_word = {
         None: "one seed, no spread to compare with",
         True: "beyond the seeds' spread",
