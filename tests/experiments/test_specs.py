@@ -389,3 +389,32 @@ def test_gravity_recipe_and_legacy_fields_are_checked(monkeypatch):
     assert spec_from_dict(paper, saved=True).recipe is None  # the paper preset's PPO: unchanged
     for name in ("cpu", "original"):
         assert spec_from_dict({**old, "recipe": name}, saved=True).recipe == name
+
+
+def test_the_longer_finetune_spec_runs_only_pour_cpu_v2s_finetune_cells_again(tmp_path):
+    """pour-cpu-v2-finetune's cells are pour-cpu-v2's for its controllers, every command the same
+    (so `--reuse` of a pour-cpu-v2 grid copies them) except the finetune runs', which train four
+    times as many iterations on the same 4 envs and are evaluated on as many episodes."""
+    from oscar.experiments.scheduler.reuse import normalized_command
+    from oscar.experiments.specs import FINETUNE_ITERATIONS, FINETUNE_LONG_ITERATIONS
+
+    long, base = get_spec("pour-cpu-v2-finetune"), get_spec("pour-cpu-v2")
+    assert FINETUNE_LONG_ITERATIONS == 4 * FINETUNE_ITERATIONS == 4 * base.finetune.iterations
+    assert set(long.controllers) == {"oscar", "osc", "osc_nominal", "osc_fixed", "joint_position"}
+    assert long.finetune.num_envs == base.finetune.num_envs == 4
+    assert long.finetune.episodes == base.finetune.episodes
+    grid = GridDir(tmp_path)
+    theirs = {c.id: c for c in expand(base)}
+    differ = set()
+    for cell in expand(long):
+        assert cell.id in theirs
+        mine, other = (
+            normalized_command(command(c, s, grid, 1, resume=False).shell(), grid.root, s.recipe)
+            for c, s in ((cell, long), (theirs[cell.id], base))
+        )
+        if mine != other:
+            differ.add(cell.kind)
+            argv = list(mine)
+            assert argv[argv.index("--iterations") + 1] == str(FINETUNE_LONG_ITERATIONS)
+            assert list(other)[argv.index("--iterations") + 1] == str(FINETUNE_ITERATIONS)
+    assert differ == {"finetune"}

@@ -474,6 +474,14 @@ PRETRAIN_ARM = Size(256, 300)
 distribution), as `models/pretrain_arm` was trained."""
 V2_RECIPE = "cpu"
 """The recipe the -cpu-v2 specs train with (`oscar.rl.recipes`)."""
+FINETUNE_LONG_ITERATIONS = 96
+"""Finetune iterations of the `-finetune` specs: four times `FINETUNE_ITERATIONS` (393k env
+steps on 4 envs, a tenth of the original's 1000 iterations), since in trace-cpu-v2 some
+controllers' finetune curves (OSCAR's on two seeds of three) were still moving at 24."""
+FINETUNE_LONG_CONTROLLERS = ("joint_position", "osc_fixed", "osc", "oscar", "osc_nominal")
+"""The controllers of pour-cpu-v2's longer finetune: those the convergence issue asks for on pour
+(OSCAR, OSC, osc_nominal, OSC with fixed gains and the old grid's best other baseline), without
+the exact-gravity rows."""
 
 
 def recipe_size(recipe: str, env_steps: int) -> Size:
@@ -570,6 +578,25 @@ def push_cpu_v2() -> ExperimentSpec:
     )
 
 
+def pour_cpu_v2_finetune() -> ExperimentSpec:
+    """pour-cpu-v2's finetune phase four times as long (`FINETUNE_LONG_ITERATIONS`), for the
+    controllers the convergence issue asks for on pour (`FINETUNE_LONG_CONTROLLERS`), 3 seeds;
+    every other cell is pour-cpu-v2's. Run it with `--reuse` of a pour-cpu-v2 grid that still
+    has its run directories: the pretraining, training, evaluation and accuracy cells are
+    copied from it (the same commands), and only the finetune cells and their evaluations run
+    (their commands differ in `--iterations`)."""
+    base = pour_cpu_v2()
+    assert base.finetune is not None
+    return dataclasses.replace(
+        base,
+        name="pour-cpu-v2-finetune",
+        description=_doc(pour_cpu_v2_finetune) + _V2,
+        version=1,
+        controllers=FINETUNE_LONG_CONTROLLERS,
+        finetune=dataclasses.replace(base.finetune, iterations=FINETUNE_LONG_ITERATIONS),
+    )
+
+
 SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "smoke": smoke,
     "trace-cpu": trace_cpu,
@@ -579,6 +606,7 @@ SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "trace-cpu-v2": trace_cpu_v2,
     "pour-cpu-v2": pour_cpu_v2,
     "push-cpu-v2": push_cpu_v2,
+    "pour-cpu-v2-finetune": pour_cpu_v2_finetune,
     "paper": paper,
     "ablation-pour-paper": ablation_pour_paper,
 }
