@@ -105,12 +105,13 @@ def test_released_osc_evaluates_to_its_committed_numbers(tmp_path):
         assert sum(per_episode) / 40 == pytest.approx(result[key]["mean"], rel=1e-6)
 
 
-V2_RELEASED = ("trace_v2_osc", "trace_v2_oscar")
-"""Seed 1's OSC and OSCAR of the trace-cpu-v2 grid (the `cpu` recipe, 1.5 M env steps), and
-`trace_v2_pretrain`, the base that grid's OSCAR started from."""
+V2_RELEASED = ("trace_v2_osc", "trace_v2_oscar", "pour_v2_osc", "pour_v2_oscar")
+"""Seed 1's OSC and OSCAR of the trace-cpu-v2 and pour-cpu-v2 grids (the `cpu` recipe, 1.5 M env
+steps); `trace_v2_pretrain` and `pour_v2_pretrain` are the bases those grids' OSCAR started
+from (the same command, run in two sessions: other bits)."""
 
 
-@pytest.mark.parametrize("name", (*V2_RELEASED, "trace_v2_pretrain"))
+@pytest.mark.parametrize("name", (*V2_RELEASED, "trace_v2_pretrain", "pour_v2_pretrain"))
 def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monkeypatch):
     """Each v2 folder's model matches its checksum and its COMMAND, parsed by today's `oscar`,
     makes its saved config: the grid's cell command (the `cpu` recipe's PPO for the policies,
@@ -126,7 +127,7 @@ def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monk
     )
     got = []
     monkeypatch.setattr("oscar.rl.runner.train", lambda cfg: got.append(cfg))
-    monkeypatch.chdir(MODELS.parent)  # --pretrained models/trace_v2_pretrain
+    monkeypatch.chdir(MODELS.parent)  # --pretrained models/<task>_v2_pretrain
     (argv,) = _commands((folder / "COMMAND").read_text())
     main(argv)
     cfg, saved = got[-1], load_config(folder)
@@ -143,9 +144,36 @@ def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monk
         assert cfg.baseline_gravity == saved.baseline_gravity == "links"
 
 
-@pytest.mark.parametrize("name", V2_RELEASED)
+@pytest.mark.parametrize("name", ("trace_v2_osc", "trace_v2_oscar"))
 def test_v2_release_evaluates_as_a_trained_policy(name, tmp_path):
     result = evaluate(
         MODELS / name, "train", episodes=1, num_envs=1, eval_file=tmp_path / "eval.json"
     )
     assert result["tracking_error_mm"]["mean"] < TRAINED_MM
+
+
+POURS = 0.15
+"""A bound on the fill fraction of a policy that pours, over 8 episodes: an untrained policy
+spills every ball (0); pour-cpu-v2's seed-1 OSC and OSCAR fill 0.26-0.36 of the train balls."""
+
+
+def test_pour_v2_releases_pour_and_only_oscar_pours_the_heavier_zero_shot_balls(tmp_path):
+    """pour-cpu-v2's seed-1 OSC pours on its train distribution; on the zero-shot one (twice the
+    balls at the heaviest train density, a heavier pitcher, joints out of the train ranges) its
+    links-only gravity compensation leaves the payload to the policy and it spills, while OSCAR,
+    whose model is learned on the arm with its payload, still pours (the grid's cells: 1.25 %
+    against 27.5 % over 32 episodes). One batch of 8 episodes each."""
+
+    def fill(name: str, distribution: str) -> float:
+        result = evaluate(
+            MODELS / name,
+            distribution,
+            episodes=8,
+            num_envs=8,
+            eval_file=tmp_path / f"{name}_{distribution}.json",
+        )
+        return result["fill_fraction"]["mean"]
+
+    assert fill("pour_v2_osc", "train") > POURS
+    assert fill("pour_v2_osc", "zero_shot") < POURS / 2
+    assert fill("pour_v2_oscar", "zero_shot") > POURS
