@@ -112,7 +112,7 @@ def test_the_report_names_the_driving_parameter_and_its_strata(driven):
         "| OSCAR | 60.0 ± 0.0 | **60.0 ± 0.0** | **60.0 ± 0.0** | 60.0 ± 0.0 | 60.0 ± 0.0 |"
         in strata
     )
-    assert "`cup_radius` = 0.03 (72 ep.)" in strata  # 8 episodes x 3 seeds x 3 controllers
+    assert "`cup_radius` = 0.03 (24 ep. each)" in strata  # 8 episodes x 3 seeds per controller
     assert "The best controller depends on `cup_radius`" in strata
     # OSCAR against the best other per stratum: 10 / 60 on the small cups, 90 / 60 on the large
     assert "= 0.03: 0.17 (against OSC); = 0.04: 0.17 (against OSC); = 0.05: 1.50" in strata

@@ -116,13 +116,13 @@ def strata_table(res: Results, phase: str, task: str, parameter: str) -> list[st
     if not x.size:
         return []
     strata = Strata.of(parameter, x)
-    labels = strata.assign(x)
+    per_controller = [strata.assign(p) for p in pooled]
     stats = {v: stratum_stats(r, strata) for v, r in records.items() if r}
     head = [
         "controller",
         "all episodes",
         *[
-            f"`{parameter}` {strata.label(k)} ({int((labels == k).sum())} ep.)"
+            f"`{parameter}` {strata.label(k)} ({_episodes_each(per_controller, k)})"
             for k in range(strata.count)
         ],
     ]
@@ -139,6 +139,14 @@ def strata_table(res: Results, phase: str, task: str, parameter: str) -> list[st
             row.append(f"**{cell}**" if s and best[k] == v else cell)
         lines.append("| " + " | ".join(row) + " |")
     return lines + ["", *_strata_reading(res, task, phase, strata, stats)]
+
+
+def _episodes_each(labels: list[np.ndarray], k: int) -> str:
+    """How many episodes each controller has in stratum `k` (its seeds pooled): one count where
+    they agree (the controllers of a seed share their draws), else the range."""
+    counts = sorted({int((lab == k).sum()) for lab in labels})
+    n = str(counts[0]) if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
+    return f"{n} ep. each"
 
 
 def _strata_reading(
