@@ -18,7 +18,9 @@ recipe's env count and PPO settings, the given ones changed; its JSON
 (`DIR/results/<name>__<controller>__seed<seed>.json`) holds the changes, the full settings and
 `sample_efficiency.train_budgets`'s result (each budget's deterministic evaluation on 16
 train-distribution episodes, the training log's curve, the minutes of the iterations, the load
-average).
+average). With `--keep-runs DIR`, a run a killed process left in DIR is continued by the same
+command from its newest checkpoint (one every 50 iterations and at each
+budget's end), the budgets it evaluated read back.
 
 `summary` prints one line per run (the metric at each budget, the minutes to the last budget,
 the env steps and minutes to the threshold, env steps per second, the load average), writes

@@ -45,7 +45,8 @@ _vs_<baseline>` (the first seed's minutes to the threshold, the headline recipe'
 The JSON (`sample_efficiency.json`: the arguments, the machine, every run's budgets, its
 per-episode values, its training-log curve and its summary) and the figure
 (`sample_efficiency.png`: the metric against env steps and against minutes) go to `--out`; the
-runs' directories to `--runs` (a temporary directory, removed at the end, if not given).
+runs' directories to `--runs` (a temporary directory, removed at the end, if not given); a run
+directory a killed process left there is continued by the same command (`train_budgets`).
 
     python benchmarks/sample_efficiency.py --quick       trace, OSC, original and playground,
                                                          one seed, 100k-300k steps (a few
@@ -162,12 +163,41 @@ def interpolate(x: float, xs: np.ndarray, ys: np.ndarray) -> float:
 
 
 # -- one run --------------------------------------------------------------------------------------
+def _check_same_run(run_dir: Path, cfg: Any) -> None:
+    """A UserError unless the run left in `run_dir` is the one `cfg` asks for (its task,
+    controller, seed, env count and PPO settings), before it is continued."""
+    from oscar.errors import UserError
+    from oscar.rl.runs import load_config
+
+    have = load_config(run_dir)
+    fields = ("task", "controller", "seed", "num_envs")
+    differ = [f for f in fields if getattr(have, f) != getattr(cfg, f)]
+    ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items() if k != "save_interval"}
+    saved = {k: v for k, v in dataclasses.asdict(have.ppo).items() if k != "save_interval"}
+    differ += [f"ppo.{k}" for k in ppo if ppo[k] != saved.get(k)]
+    if differ:
+        raise UserError(
+            f"{run_dir} holds another run ({', '.join(differ)} differ): remove it or give "
+            "another --runs / --keep-runs directory"
+        )
+
+
+SAVE_EVERY = 50
+"""Iterations between a run's checkpoints (each budget's last iteration is saved as well)."""
+
+
 def train_budgets(
     args: argparse.Namespace, recipe: str, seed: int, runs: Path, settings: Recipe | None = None
 ) -> dict[str, Any]:
     """Train one run of `recipe` and `seed` budget by budget, evaluating each budget's
     checkpoint; its budgets, training-log curve and summary (module docstring). `settings`, if
-    given, are the run's in place of the registered recipe's (`recipe` then only names it)."""
+    given, are the run's in place of the registered recipe's (`recipe` then only names it).
+
+    A run directory already in `runs` (a process killed before the run's end) is continued: the
+    budgets it evaluated are read back from their evaluation files, and the run resumes from its
+    newest checkpoint (`resume_run`: bit for bit the uninterrupted run on the CPU backend).
+    `wall_minutes` is then this process's share; `minutes`, the iterations' sum, is the run's."""
+    from oscar.files import read_json
     from oscar.rl.evaluate import evaluate
     from oscar.rl.phases import run_config
     from oscar.rl.runner import resume_run, train
@@ -180,10 +210,13 @@ def train_budgets(
         cfg = dataclasses.replace(cfg, num_envs=args.num_envs)
     per_iteration = cfg.num_envs * cfg.ppo.num_steps_per_env
     run_dir = runs / f"{recipe}_seed{seed}"
-    # no checkpoint between budgets: the last iteration of each is saved
+    # a checkpoint every SAVE_EVERY iterations (a killed run loses less) and at each budget's end
     cfg = dataclasses.replace(
-        cfg, run_dir=str(run_dir), ppo=dataclasses.replace(cfg.ppo, save_interval=10**9)
+        cfg, run_dir=str(run_dir), ppo=dataclasses.replace(cfg.ppo, save_interval=SAVE_EVERY)
     )
+    resumed = run_dir.is_dir() and latest_checkpoint(run_dir) is not None
+    if resumed:
+        _check_same_run(run_dir, cfg)
     load_before = os.getloadavg()
     started = time.perf_counter()
     budgets = []
@@ -191,19 +224,27 @@ def train_budgets(
     with open(runs / f"{recipe}_seed{seed}.log", "a") as log, contextlib.redirect_stdout(log):
         for budget in args.budgets:
             iterations = -(-budget // per_iteration)
-            if not budgets:
-                train(dataclasses.replace(cfg, iterations=iterations))
+            eval_file = run_dir / f"eval_{iterations}.json"
+            if (
+                resumed
+                and eval_file.is_file()
+                and (run_dir / f"model_{iterations - 1}.pt").is_file()
+            ):
+                summary = read_json(eval_file)["train"]  # a budget an earlier process finished
             else:
-                resume_run(run_dir, iterations)
-            summary = evaluate(
-                run_dir,
-                "train",
-                episodes=args.episodes,
-                num_envs=min(args.episodes, args.eval_envs),
-                checkpoint=latest_checkpoint(run_dir),
-                eval_file=run_dir / f"eval_{iterations}.json",
-                seed=args.eval_seed,
-            )
+                if budgets or resumed:
+                    resume_run(run_dir, iterations)
+                else:
+                    train(dataclasses.replace(cfg, iterations=iterations))
+                summary = evaluate(
+                    run_dir,
+                    "train",
+                    episodes=args.episodes,
+                    num_envs=min(args.episodes, args.eval_envs),
+                    checkpoint=run_dir / f"model_{iterations - 1}.pt",
+                    eval_file=eval_file,
+                    seed=args.eval_seed,
+                )
             records = read_records(run_dir, iterations)
             budgets.append(
                 {

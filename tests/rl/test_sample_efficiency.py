@@ -102,3 +102,35 @@ def test_a_tiny_run_reports_the_evaluations_of_its_budgets(bench, tmp_path, caps
         "trace_osc_minutes_to_10mm_vs_original",
         "trace_osc_steps_to_90pct",
     }
+
+
+def test_a_killed_run_continues_to_the_uninterrupted_runs_budgets(bench, tmp_path):
+    """A run directory left by a killed process (here: its second budget's checkpoint and
+    evaluation removed, as if killed while training it) is continued by the same call: the first
+    budget read back, the second resumed from the first's checkpoint, and every evaluation the
+    uninterrupted run's, episode for episode; another run's directory is refused, naming what
+    differs."""
+    from oscar.errors import UserError
+
+    args = bench.parse(
+        ["--recipes", "playground", "--seeds", "1", "--budgets", "128", "256"]
+        + ["--num-envs", "4", "--episodes", "2", "--eval-envs", "2"]
+    )
+    whole = bench.train_budgets(args, "playground", 1, tmp_path / "runs")
+    run = tmp_path / "runs" / "playground_seed1"
+    (run / "model_3.pt").unlink()
+    (run / "eval_4.json").unlink()
+    first = (run / "model_1.pt").stat().st_mtime_ns
+    again = bench.train_budgets(args, "playground", 1, tmp_path / "runs")
+    assert (run / "model_1.pt").stat().st_mtime_ns == first  # not trained again
+    log = (tmp_path / "runs" / "playground_seed1.log").read_text()
+    assert "resuming" in log and "after 2 of 4 iterations" in log
+    for before, after in zip(whole["budgets"], again["budgets"], strict=True):
+        assert after["episodes"] == before["episodes"] and after["mean"] == before["mean"]
+    assert again["log"]["value"] == whole["log"]["value"]
+    other = bench.parse(
+        ["--recipes", "playground", "--seeds", "1", "--budgets", "128"]
+        + ["--num-envs", "8", "--episodes", "2", "--eval-envs", "2"]
+    )
+    with pytest.raises(UserError, match="num_envs differ"):
+        bench.train_budgets(other, "playground", 1, tmp_path / "runs")
