@@ -418,3 +418,25 @@ def test_the_longer_finetune_spec_runs_only_pour_cpu_v2s_finetune_cells_again(tm
             assert argv[argv.index("--iterations") + 1] == str(FINETUNE_LONG_ITERATIONS)
             assert list(other)[argv.index("--iterations") + 1] == str(FINETUNE_ITERATIONS)
     assert differ == {"finetune"}
+
+
+def test_the_pour_ablation_takes_pour_cpu_v2s_base_oscar_and_nominal_cells():
+    """ablation-pour-cpu-v2: Table II's six variants and osc_nominal at pour-cpu-v2's sizes,
+    without finetuning; every cell both specs have (the pretraining, `oscar`, `osc_nominal`,
+    their evaluations and accuracy cells) runs pour-cpu-v2's command, so `--reuse` copies it."""
+    from oscar.experiments.scheduler.reuse import normalized_command
+
+    abl, base = get_spec("ablation-pour-cpu-v2"), get_spec("pour-cpu-v2")
+    assert abl.controllers == ABLATIONS + ("osc_nominal",) and abl.finetune is None
+    assert abl.tasks == ("pour",) and abl.seeds == base.seeds and abl.train == base.train
+    grid = GridDir(Path("/grid"))
+    theirs = {c.id: c for c in expand(base)}
+    shared = [c for c in expand(abl) if c.id in theirs]
+    assert {c.variant for c in shared} == {None, "oscar", "osc_nominal"}
+    assert {c.kind for c in shared} == {"pretrain", "train", "eval", "accuracy"}
+    for cell in shared:
+        mine, other = (
+            normalized_command(command(c, s, grid, 1, resume=False).shell(), grid.root, s.recipe)
+            for c, s in ((cell, abl), (theirs[cell.id], base))
+        )
+        assert mine == other, cell.id

@@ -597,6 +597,22 @@ def pour_cpu_v2_finetune() -> ExperimentSpec:
     )
 
 
+def ablation_pour_cpu_v2() -> ExperimentSpec:
+    """OSCAR's six Table II variants on cup pouring, the paper's ablation task (and osc_nominal
+    for reference), 3 seeds, at pour-cpu-v2's sizes, without the finetune phase. Its
+    pretraining, `oscar` and `osc_nominal` cells are pour-cpu-v2's commands: `--reuse` of a
+    pour-cpu-v2 grid that still has its runs copies them."""
+    return dataclasses.replace(
+        pour_cpu_v2(),
+        name="ablation-pour-cpu-v2",
+        description=_doc(ablation_pour_cpu_v2) + _V2,
+        version=1,
+        controllers=ABLATIONS + ("osc_nominal",),
+        finetune=None,
+        layout="ablation",
+    )
+
+
 SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "smoke": smoke,
     "trace-cpu": trace_cpu,
@@ -607,6 +623,7 @@ SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "pour-cpu-v2": pour_cpu_v2,
     "push-cpu-v2": push_cpu_v2,
     "pour-cpu-v2-finetune": pour_cpu_v2_finetune,
+    "ablation-pour-cpu-v2": ablation_pour_cpu_v2,
     "paper": paper,
     "ablation-pour-paper": ablation_pour_paper,
 }
