@@ -407,12 +407,19 @@ def push_cpu() -> ExperimentSpec:
 def ablation_trace_cpu() -> ExperimentSpec:
     """OSCAR's six Table II variants on path tracing (and osc_nominal for reference), 3 seeds,
     at trace-cpu's sizes, without the finetune phase."""
-    base = trace_cpu()
+    return _ablation(
+        trace_cpu(), "ablation-trace-cpu", _doc(ablation_trace_cpu) + _CPU_SIZING, version=2
+    )
+
+
+def _ablation(base: ExperimentSpec, name: str, description: str, version: int) -> ExperimentSpec:
+    """Table II's six variants and osc_nominal (for reference) at `base`'s sizes, without the
+    finetune phase, in Table II's layout."""
     return dataclasses.replace(
         base,
-        name="ablation-trace-cpu",
-        description=_doc(ablation_trace_cpu) + _CPU_SIZING,
-        version=2,
+        name=name,
+        description=description,
+        version=version,
         controllers=ABLATIONS + ("osc_nominal",),
         finetune=None,
         layout="ablation",
@@ -602,14 +609,8 @@ def ablation_pour_cpu_v2() -> ExperimentSpec:
     for reference), 3 seeds, at pour-cpu-v2's sizes, without the finetune phase. Its
     pretraining, `oscar` and `osc_nominal` cells are pour-cpu-v2's commands: `--reuse` of a
     pour-cpu-v2 grid that still has its runs copies them."""
-    return dataclasses.replace(
-        pour_cpu_v2(),
-        name="ablation-pour-cpu-v2",
-        description=_doc(ablation_pour_cpu_v2) + _V2,
-        version=1,
-        controllers=ABLATIONS + ("osc_nominal",),
-        finetune=None,
-        layout="ablation",
+    return _ablation(
+        pour_cpu_v2(), "ablation-pour-cpu-v2", _doc(ablation_pour_cpu_v2) + _V2, version=1
     )
 
 
