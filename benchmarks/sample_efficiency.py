@@ -195,13 +195,14 @@ def train_budgets(
 
     A run directory already in `runs` (a process killed before the run's end) is continued: the
     budgets it evaluated are read back from their evaluation files, and the run resumes from its
-    newest checkpoint (`resume_run`: bit for bit the uninterrupted run on the CPU backend).
+    newest checkpoint, or from its beginning if it has none (`resume_run`: bit for bit the
+    uninterrupted run on the CPU backend).
     `wall_minutes` is then this process's share; `minutes`, the iterations' sum, is the run's."""
     from oscar.files import read_json
     from oscar.rl.evaluate import evaluate
     from oscar.rl.phases import run_config
     from oscar.rl.runner import resume_run, train
-    from oscar.rl.runs import latest_checkpoint, read_records
+    from oscar.rl.runs import CONFIG_FILE, read_records
 
     key, higher, _ = headline_metric(args.task)
     cfg = run_config("quick", args.task, controller=args.controller, seed=seed, logger="none")
@@ -214,7 +215,7 @@ def train_budgets(
     cfg = dataclasses.replace(
         cfg, run_dir=str(run_dir), ppo=dataclasses.replace(cfg.ppo, save_interval=SAVE_EVERY)
     )
-    resumed = run_dir.is_dir() and latest_checkpoint(run_dir) is not None
+    resumed = (run_dir / CONFIG_FILE).is_file()  # with a checkpoint or not: resume_run starts it
     if resumed:
         _check_same_run(run_dir, cfg)
     load_before = os.getloadavg()

@@ -108,8 +108,8 @@ def test_a_killed_run_continues_to_the_uninterrupted_runs_budgets(bench, tmp_pat
     """A run directory left by a killed process (here: its second budget's checkpoint and
     evaluation removed, as if killed while training it) is continued by the same call: the first
     budget read back, the second resumed from the first's checkpoint, and every evaluation the
-    uninterrupted run's, episode for episode; another run's directory is refused, naming what
-    differs."""
+    uninterrupted run's, episode for episode; one killed before its first checkpoint starts
+    again from its beginning; another run's directory is refused, naming what differs."""
     from oscar.errors import UserError
 
     args = bench.parse(
@@ -128,6 +128,10 @@ def test_a_killed_run_continues_to_the_uninterrupted_runs_budgets(bench, tmp_pat
     for before, after in zip(whole["budgets"], again["budgets"], strict=True):
         assert after["episodes"] == before["episodes"] and after["mean"] == before["mean"]
     assert again["log"]["value"] == whole["log"]["value"]
+    for left in [*run.glob("model_*.pt"), *run.glob("eval_*.json")]:  # killed before any save
+        left.unlink()
+    anew = bench.train_budgets(args, "playground", 1, tmp_path / "runs")
+    assert [b["episodes"] for b in anew["budgets"]] == [b["episodes"] for b in whole["budgets"]]
     other = bench.parse(
         ["--recipes", "playground", "--seeds", "1", "--budgets", "128"]
         + ["--num-envs", "8", "--episodes", "2", "--eval-envs", "2"]
