@@ -391,11 +391,18 @@ def test_gravity_recipe_and_legacy_fields_are_checked(monkeypatch):
         assert spec_from_dict({**old, "recipe": name}, saved=True).recipe == name
 
 
+def _reused_as(cell, spec, grid) -> tuple[str, ...]:
+    """A cell's command as `--reuse` compares it (`normalized_command`)."""
+    from oscar.experiments.scheduler.reuse import normalized_command
+
+    shell = command(cell, spec, grid, 1, resume=False).shell()
+    return normalized_command(shell, grid.root, spec.recipe)
+
+
 def test_the_longer_finetune_spec_runs_only_pour_cpu_v2s_finetune_cells_again(tmp_path):
     """pour-cpu-v2-finetune's cells are pour-cpu-v2's for its controllers, every command the same
     (so `--reuse` of a pour-cpu-v2 grid copies them) except the finetune runs', which train four
     times as many iterations on the same 4 envs and are evaluated on as many episodes."""
-    from oscar.experiments.scheduler.reuse import normalized_command
     from oscar.experiments.specs import FINETUNE_ITERATIONS, FINETUNE_LONG_ITERATIONS
 
     long, base = get_spec("pour-cpu-v2-finetune"), get_spec("pour-cpu-v2")
@@ -408,10 +415,7 @@ def test_the_longer_finetune_spec_runs_only_pour_cpu_v2s_finetune_cells_again(tm
     differ = set()
     for cell in expand(long):
         assert cell.id in theirs
-        mine, other = (
-            normalized_command(command(c, s, grid, 1, resume=False).shell(), grid.root, s.recipe)
-            for c, s in ((cell, long), (theirs[cell.id], base))
-        )
+        mine, other = _reused_as(cell, long, grid), _reused_as(theirs[cell.id], base, grid)
         if mine != other:
             differ.add(cell.kind)
             argv = list(mine)
@@ -424,8 +428,6 @@ def test_the_pour_ablation_takes_pour_cpu_v2s_base_oscar_and_nominal_cells():
     """ablation-pour-cpu-v2: Table II's six variants and osc_nominal at pour-cpu-v2's sizes,
     without finetuning; every cell both specs have (the pretraining, `oscar`, `osc_nominal`,
     their evaluations and accuracy cells) runs pour-cpu-v2's command, so `--reuse` copies it."""
-    from oscar.experiments.scheduler.reuse import normalized_command
-
     abl, base = get_spec("ablation-pour-cpu-v2"), get_spec("pour-cpu-v2")
     assert abl.controllers == ABLATIONS + ("osc_nominal",) and abl.finetune is None
     assert abl.tasks == ("pour",) and abl.seeds == base.seeds and abl.train == base.train
@@ -435,8 +437,4 @@ def test_the_pour_ablation_takes_pour_cpu_v2s_base_oscar_and_nominal_cells():
     assert {c.variant for c in shared} == {None, "oscar", "osc_nominal"}
     assert {c.kind for c in shared} == {"pretrain", "train", "eval", "accuracy"}
     for cell in shared:
-        mine, other = (
-            normalized_command(command(c, s, grid, 1, resume=False).shell(), grid.root, s.recipe)
-            for c, s in ((cell, abl), (theirs[cell.id], base))
-        )
-        assert mine == other, cell.id
+        assert _reused_as(cell, abl, grid) == _reused_as(theirs[cell.id], base, grid), cell.id
