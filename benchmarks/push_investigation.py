@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from oscar.rl.rsl_rl_compat import mean_entropy
+from oscar.rl.runs import VERSIONS_FILE
 from oscar.tasks import EnvConfig, make_env
 from oscar.tasks.push import PushEnv, PushExpert
 from oscar.tasks.push.scene import PRESS_SENSOR
@@ -126,24 +128,20 @@ def curves(runs: list[str], out: Path) -> None:
     for spec in runs:
         path, _, label = spec.partition("=")
         records = json.loads((Path(path) / "metrics.json").read_text())
+        rsl_rl = json.loads((Path(path) / VERSIONS_FILE).read_text())["rsl_rl"]
+        for r in records:  # the std of H, whichever sign the run's rsl_rl logged it with
+            r["action std"] = action_std(mean_entropy(r["loss/entropy"], rsl_rl))
         label = label or Path(path).name
         it = [r["iteration"] for r in records]
         for ax, key in zip(axes.flat, panels, strict=True):
-            if key == "action std":
-                y = [action_std(r["loss/entropy"]) for r in records]
-            else:
-                y = [r.get(key, float("nan")) for r in records]
+            y = [r.get(key, float("nan")) for r in records]
             ax.plot(it, y, label=label, lw=1.2)
         first, last = records[0], records[-1]
         print(f"{label}: {len(records)} iterations, {last['env_steps']:.3g} env steps")
-        for key in panels[:-1]:
+        for key in panels:
             a, b = first.get(key, float("nan")), last.get(key, float("nan"))
             tail = np.mean([r.get(key, float("nan")) for r in records[-10:]])
             print(f"  {key:>18}: first {a:8.4f}  last {b:8.4f}  mean of the last 10 {tail:8.4f}")
-        print(
-            f"  {'action std':>18}: first {action_std(first['loss/entropy']):.3f}"
-            f"  last {action_std(last['loss/entropy']):.3f}"
-        )
     for ax, key in zip(axes.flat, panels, strict=True):
         ax.set_title(key, fontsize=10)
         ax.grid(alpha=0.3)

@@ -3,6 +3,7 @@ pyproject.toml requires; the records' returns are those of the episodes the env 
 here from its own rewards and dones); the logger's state has one layout, round-trips into a new
 runner, and a resumed runner's next iteration is the one after those done."""
 
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -13,6 +14,7 @@ import torch
 from oscar.errors import UserError
 from oscar.rl import rsl_rl_compat
 from oscar.rl.config import PPOConfig, TrainConfig
+from oscar.rl.rsl_rl_compat import mean_entropy
 from oscar.rl.runner import build_run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -91,3 +93,28 @@ def test_records_hold_the_returns_of_the_episodes_the_env_ended(tmp_path):
     rsl_rl_compat.set_iterations_done(twin, 2)
     twin.learn(1)
     assert [r["iteration"] for r in twin.records] == [2]
+
+
+def test_mean_entropy_reads_each_releases_sign_of_the_logged_entropy():
+    """A unit Gaussian in 18 dims has H = 18 (1/2) ln(2 pi e) = 25.54 nats: 5.5 logs H, 6.x
+    the entropy loss -H; both give H back."""
+    h = torch.distributions.Normal(torch.zeros(18), torch.ones(18)).entropy().sum().item()
+    assert h == pytest.approx(18 * 0.5 * math.log(2 * math.pi * math.e))
+    assert mean_entropy(h, "5.5.1") == pytest.approx(h)
+    assert mean_entropy(-h, "6.1.0") == pytest.approx(h)
+    assert mean_entropy(-h, "6.0.0rc1") == pytest.approx(h)
+
+
+def test_a_records_logged_entropy_is_the_installed_releases_policy_entropy(tmp_path):
+    """The installed rsl_rl's `loss/entropy`, read by `mean_entropy`, is the entropy of the
+    policy's Gaussian: sum ln(sigma) + (dims/2) ln(2 pi e) at the std it had (set to 0.5)."""
+    runner = runner_with_a_writer(tmp_path)
+    model = getattr(runner.alg, "actor", None) or runner.alg.policy
+    std = next(p for n, p in model.named_parameters() if "std" in n)
+    with torch.no_grad():
+        std.fill_(0.5)
+    dims = std.numel()
+    runner.learn(1)
+    h = mean_entropy(runner.records[0]["loss/entropy"], rsl_rl_compat.installed_version())
+    expected = dims * (math.log(0.5) + 0.5 * math.log(2 * math.pi * math.e))
+    assert h == pytest.approx(expected, abs=0.05 * dims)

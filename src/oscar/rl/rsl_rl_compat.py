@@ -82,6 +82,13 @@ def _since_6() -> bool:
     return _release(installed_version()) >= (6,)
 
 
+def mean_entropy(logged: float, version: str) -> float:
+    """The policy's mean entropy H (nats, summed over the action's dims) from a record's
+    `loss/entropy` as rsl_rl `version` logged it (a run's versions.json): 5.5 logs H itself,
+    6.x the entropy loss -H (the module docstring)."""
+    return -logged if _release(version) >= (6,) else logged
+
+
 def loss_dict(result: dict[str, float] | tuple[dict[str, float], dict[str, float]]) -> dict:
     """The losses of what `PPO.update` returns (the dict itself, which a caller may extend)."""
     return result if isinstance(result, dict) else result[0]
