@@ -129,7 +129,7 @@ def curves(runs: list[str], out: Path) -> None:
         path, _, label = spec.partition("=")
         records = json.loads((Path(path) / "metrics.json").read_text())
         rsl_rl = json.loads((Path(path) / VERSIONS_FILE).read_text())["rsl_rl"]
-        for r in records:  # the std of H, whichever sign the run's rsl_rl logged it with
+        for r in records:  # the std whose entropy the run's rsl_rl logged
             r["action std"] = action_std(mean_entropy(r["loss/entropy"], rsl_rl))
         label = label or Path(path).name
         it = [r["iteration"] for r in records]

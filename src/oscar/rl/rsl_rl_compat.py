@@ -78,15 +78,16 @@ def check_version(version: str | None = None) -> None:
         )
 
 
-def _since_6() -> bool:
-    return _release(installed_version()) >= (6,)
+def _since_6(version: str | None = None) -> bool:
+    """Whether `version` (None: the installed rsl-rl-lib's) is a 6.x release."""
+    return _release(installed_version() if version is None else version) >= (6,)
 
 
 def mean_entropy(logged: float, version: str) -> float:
     """The policy's mean entropy H (nats, summed over the action's dims) from a record's
     `loss/entropy` as rsl_rl `version` logged it (a run's versions.json): 5.5 logs H itself,
     6.x the entropy loss -H (the module docstring)."""
-    return -logged if _release(version) >= (6,) else logged
+    return -logged if _since_6(version) else logged
 
 
 def loss_dict(result: dict[str, float] | tuple[dict[str, float], dict[str, float]]) -> dict:
