@@ -243,10 +243,10 @@ def test_a_variants_train_flags_give_its_model_variant(name):
 
 
 def test_the_v2_specs_are_the_issues():
-    """trace: every controller, 3 seeds; pour and push: OSCAR, OSC, osc_nominal, fixed-gain OSC,
-    the old grid's best other baseline and the exact-gravity rows of theirs, 3 seeds; the `cpu`
-    recipe at budgets of at least the measured env steps (trace, pour) or the provisional ones, 32
-    episodes, finetuning on 4 envs, each seed's base pretrained on the whole arm."""
+    """trace: every controller, 3 seeds; pour and push: OSCAR, OSC, osc_nominal, fixed-gain OSC
+    and the old grid's best other baseline, 3 seeds, pour also the exact-gravity rows of theirs;
+    the `cpu` recipe at budgets of at least OSC's measured env steps to 90 %, 32 episodes,
+    finetuning on 4 envs, each seed's base pretrained on the whole arm."""
     from oscar.rl.recipes import get_recipe
 
     trace, pour, push = (get_spec(f"{t}-cpu-v2") for t in ("trace", "pour", "push"))
@@ -264,10 +264,12 @@ def test_the_v2_specs_are_the_issues():
         "osc_exact_gravity",
     }
     assert set(pour.controllers) == common | {"joint_position"} and pour.seeds == (1, 2, 3)
-    assert set(push.controllers) == common | {"ik"} and push.seeds == (1, 2, 3)
+    assert set(push.controllers) == common - set(EXACT_GRAVITY_ROWS) | {"ik"}
+    assert push.seeds == (1, 2, 3)
     assert TRAIN_ENV_STEPS["trace"] >= 1_500_000  # OSC's 90 % point, 1.44-1.50 M, rounded up
     assert TRAIN_ENV_STEPS["pour"] >= 1_490_000  # 1.45-1.49 M on the seeds that pour
-    assert PROVISIONAL_TASKS == {"push"}
+    assert TRAIN_ENV_STEPS["push"] >= 6_860_000  # 5.30, 9.25 and 6.03 M on the 3 seeds
+    assert PROVISIONAL_TASKS == set()
     recipe = get_recipe("cpu")
     per_iteration = recipe.num_envs * recipe.ppo.num_steps_per_env
     for spec in (trace, pour, push):

@@ -465,13 +465,15 @@ def ablation_pour_paper() -> ExperimentSpec:
     )
 
 
-TRAIN_ENV_STEPS = {"trace": 1_500_000, "pour": 1_500_000, "push": 2_000_000}
+TRAIN_ENV_STEPS = {"trace": 1_500_000, "pour": 1_500_000, "push": 7_000_000}
 """Task -> env steps of each train run of the -cpu-v2 specs: OSC's env steps to 90 % of its
 final train level on the `cpu` recipe, rounded up (trace: 1.44-1.50 M over seeds 1-2 of 2 M-step
 runs, docs/results/recipe-sweep/, "OSC to 2 M env steps"; pour: 1.45-1.49 M over the two seeds of
-three that pour in 3 M-step runs, the same README's "Confirmation on pour"); provisional for the
-tasks in `PROVISIONAL_TASKS`, whose runs have not been measured."""
-PROVISIONAL_TASKS = frozenset({"push"})
+three that pour in 3 M-step runs, the same README's "Confirmation on pour"; push: 6.86 M, the
+mean over 3 seeds of 10 M-step runs of the training log's completed fraction, a level that stays
+below 0.04, the same README's "Confirmation on push"); provisional for the tasks in
+`PROVISIONAL_TASKS`, whose runs have not been measured."""
+PROVISIONAL_TASKS: frozenset[str] = frozenset()
 """Tasks whose -cpu-v2 budgets are placeholders: their specs say `provisional`."""
 FINETUNE_ITERATIONS = 24
 """Finetune iterations (each 1024 steps per env, 4 envs) of the -cpu-v2 specs: where OSC's
@@ -563,22 +565,15 @@ def pour_cpu_v2() -> ExperimentSpec:
 
 def push_cpu_v2() -> ExperimentSpec:
     """Puck pushing at convergence: OSCAR against OSC, OSC with fixed gains, IK (the best other
-    baseline of push-cpu), osc_nominal and the OSC baselines with exact gravity, 3 seeds, as
-    trace-cpu-v2 otherwise."""
+    baseline of push-cpu) and osc_nominal, 3 seeds, as trace-cpu-v2 otherwise. Without the
+    exact-gravity rows: at push's 7 M env steps per train cell, two more rows would take the grid
+    past its 7 hours on two cores."""
     return dataclasses.replace(
         trace_cpu_v2(),
         name="push-cpu-v2",
         description=_doc(push_cpu_v2) + _V2,
         tasks=("push",),
-        controllers=(
-            "ik",
-            "osc_fixed",
-            "osc",
-            "oscar",
-            "osc_nominal",
-            "osc_fixed_exact_gravity",
-            "osc_exact_gravity",
-        ),
+        controllers=("ik", "osc_fixed", "osc", "oscar", "osc_nominal"),
         seeds=(1, 2, 3),
         train={"push": recipe_size(V2_RECIPE, TRAIN_ENV_STEPS["push"])},
         provisional="push" in PROVISIONAL_TASKS,
