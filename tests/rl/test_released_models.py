@@ -105,13 +105,24 @@ def test_released_osc_evaluates_to_its_committed_numbers(tmp_path):
         assert sum(per_episode) / 40 == pytest.approx(result[key]["mean"], rel=1e-6)
 
 
-V2_RELEASED = ("trace_v2_osc", "trace_v2_oscar", "pour_v2_osc", "pour_v2_oscar")
-"""Seed 1's OSC and OSCAR of the trace-cpu-v2 and pour-cpu-v2 grids (the `cpu` recipe, 1.5 M env
-steps); `trace_v2_pretrain` and `pour_v2_pretrain` are the bases those grids' OSCAR started
-from (the same command, run in two sessions: other bits)."""
+V2_RELEASED = (
+    "trace_v2_osc",
+    "trace_v2_oscar",
+    "pour_v2_osc",
+    "pour_v2_oscar",
+    "push_v2_osc",
+    "push_v2_oscar",
+)
+"""Seed 1's OSC and OSCAR of the trace-cpu-v2, pour-cpu-v2 and push-cpu-v2 grids (the `cpu`
+recipe, 1.5 M env steps on trace and pour, 7 M on push); `<task>_v2_pretrain` are the bases
+those grids' OSCAR started from (the same command, run in three sessions: other bits). The push
+policies are checked for their files and commands only: they reach the puck and do not push it
+(docs/results/push-investigation.md, section 6), and their return over a few episodes does not
+tell them from an untrained policy (8 train episodes: OSCAR 28, the initial policy 18)."""
+V2_BASES = ("trace_v2_pretrain", "pour_v2_pretrain", "push_v2_pretrain")
 
 
-@pytest.mark.parametrize("name", (*V2_RELEASED, "trace_v2_pretrain", "pour_v2_pretrain"))
+@pytest.mark.parametrize("name", (*V2_RELEASED, *V2_BASES))
 def test_v2_releases_are_intact_and_their_commands_make_their_configs(name, monkeypatch):
     """Each v2 folder's model matches its checksum and its COMMAND, parsed by today's `oscar`,
     makes its saved config: the grid's cell command (the `cpu` recipe's PPO for the policies,
