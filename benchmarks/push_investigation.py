@@ -11,11 +11,16 @@ Three measurements, each a subcommand:
              the episode metrics and the policy's action std, one figure;
     rollout  a trained run's deterministic policy on the train distribution for one episode
              per env: where the weight is relative to the puck, what it touches, how far the
-             puck moves; frames of env 0 as one PNG strip.
+             puck moves; frames of env 0 as one PNG strip;
+    gravity  a model-reading run's (OSCAR's, osc_nominal's) gravity g_hat(q) against MuJoCo's
+             g(q) at its deterministic policy's step-start states, split by whether the weight
+             was pressing on something (> 0.25 N at the state): the weight's contacts are the
+             task's own, so the learner trains on those samples (`oscar.dynamics.sample`).
 
     python benchmarks/push_investigation.py replay [--envs 16] [--sigmas 0 0.1 0.3 0.6 1] [--squash]
     python benchmarks/push_investigation.py curves RUN[=LABEL] ... --out terms.png
     python benchmarks/push_investigation.py rollout RUN [--envs 8] [--frames PNG]
+    python benchmarks/push_investigation.py gravity RUN [--envs 8]
 
 Each prints a table, then `key = value` lines.
 """
@@ -243,6 +248,46 @@ def rollout(run: str, envs: int, frames: Path | None, frame_steps: list[int]) ->
         print(f"frames = {frames}")
 
 
+def gravity(run: str, envs: int) -> None:
+    """Mean over joints of |g_hat_j(q) - g_j(q)| (N m), the accuracy cells' `gravity_err_nm`,
+    over one episode per env, split by the weight's contact at the step's start state."""
+    from oscar.rl.evaluate import inference_policy
+    from oscar.rl.runner import build_run
+    from oscar.rl.runs import latest_checkpoint, load_config
+
+    cfg = load_config(run)
+    torch.manual_seed(cfg.seed)
+    setup = build_run(cfg, num_envs=envs, distribution="train")
+    env: PushEnv = setup.env
+    if env.dynamics is None:
+        raise SystemExit(f"{run} is a {cfg.controller} run: its controller reads no model")
+    policy = inference_policy(setup, cfg, latest_checkpoint(run))
+    be, model = env.backend, env.dynamics
+    err, touching, g_norm = [], [], []
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(env.max_episode_length - 1):
+            model.condition(env.history.window)
+            g_hat, g = model.gravity(be.q.clone()), be.gravity
+            err.append((g_hat - g).abs().mean(-1))
+            g_norm.append(g.abs().mean(-1))
+            touching.append(be.contact_force("weight").norm(dim=-1) > 0.25)
+            obs, _, _, _ = env.step(policy(obs))
+    e, c, gn = torch.stack(err).double(), torch.stack(touching), torch.stack(g_norm).double()
+    print(f"{run} ({cfg.controller}): deterministic policy, train, {envs} episodes")
+    print("| states | share | gravity error (N m) | mean |g| (N m) |")
+    print("|---|---|---|---|")
+    for name, mask in (("all", torch.ones_like(c)), ("weight touching", c), ("weight free", ~c)):
+        n = int(mask.sum())
+        share = n / mask.numel()
+        mean = float(e[mask].mean()) if n else float("nan")
+        g_mean = float(gn[mask].mean()) if n else float("nan")
+        print(f"| {name} | {share:.2f} | {mean:.2f} | {g_mean:.2f} |")
+    print(f"push_gravity_err_nm = {float(e.mean()):.3f}")
+    print(f"push_gravity_err_touching_nm = {float(e[c].mean()) if c.any() else math.nan:.3f}")
+    print(f"push_gravity_err_free_nm = {float(e[~c].mean()) if (~c).any() else math.nan:.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -259,13 +304,18 @@ def main() -> None:
     p.add_argument("--envs", type=int, default=8, help="episodes (one per env)")
     p.add_argument("--frames", type=Path, default=None, help="a PNG strip of env 0's episode")
     p.add_argument("--frame-steps", type=int, nargs="+", default=[0, 100, 200, 299])
+    p = sub.add_parser("gravity", help="a learned model's gravity, the weight touching or not")
+    p.add_argument("run", help="the run directory (oscar or osc_nominal)")
+    p.add_argument("--envs", type=int, default=8, help="episodes (one per env)")
     args = parser.parse_args()
     if args.command == "replay":
         replay(args.envs, args.sigmas, args.seed, args.squash)
     elif args.command == "curves":
         curves(args.runs, args.out)
-    else:
+    elif args.command == "rollout":
         rollout(args.run, args.envs, args.frames, args.frame_steps)
+    else:
+        gravity(args.run, args.envs)
 
 
 if __name__ == "__main__":
