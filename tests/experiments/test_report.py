@@ -281,6 +281,43 @@ def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
     }
 
 
+def test_summary_adds_a_second_grids_extra_rows_of_a_task_without_replacing_any(tmp_path):
+    """Two comparison grids of one task (push, the later one with an exact-gravity row): each
+    row comes from the first grid given that ran its controller, so the second adds its extra
+    row and its OSC, run in both, does not replace the first's; the header names the rows."""
+    from oscar.experiments.analysis.summary import summary
+
+    first = prepare(
+        _spec(name="a", tasks=("push",), train={"push": Size(4, 2)}, controllers=("osc", "oscar")),
+        tmp_path / "a",
+    )
+    extra = prepare(
+        _spec(
+            name="b",
+            tasks=("push",),
+            train={"push": Size(4, 2)},
+            controllers=("osc", "osc_exact_gravity"),
+            reference="osc",  # a grid of extra rows has no OSCAR
+        ),
+        tmp_path / "b",
+    )
+    for seed in SEEDS:
+        for grid, ctrl, v in (
+            (first, "osc", 0.10),
+            (first, "oscar", 0.30),
+            (extra, "osc", 0.90),
+            (extra, "osc_exact_gravity", 0.20),
+        ):
+            _result(grid, f"push/{ctrl}/s{seed}/eval-zero_shot", **_eval("completed", v))
+    text, heads = summary([tmp_path / "a", tmp_path / "b"])
+    table = text.split("## zero-shot")[1].split("## the train")[0]
+    assert "| OSC | 10.0 ± 0.0 | 46.5 ± 5.3 |" in table  # the first grid's, not 90
+    assert "| OSC (exact gravity) | 20.0 ± 0.0 | – |" in table
+    assert "| OSCAR | **30.0 ± 0.0** | 76.0 ± 14.2 |" in table
+    assert "- push, the rows osc_exact_gravity: `" in text
+    assert heads == {"push_oscar_vs_best_baseline_zero_shot": round(20 / 30, 3)}
+
+
 def test_return_table_ranks_controllers_where_the_task_metric_is_zero(tmp_path):
     """Push with nothing completed: the metric ties at 0, the returns (mean ± std over seeds,
     best in bold) still rank the controllers."""

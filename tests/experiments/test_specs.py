@@ -43,8 +43,9 @@ def test_the_issues_specs_are_registered_and_valid():
         assert name in names
     for name in names:
         spec = get_spec(name)
-        assert spec.name == name and "osc_nominal" in spec.controllers  # the beyond-paper baseline
-        assert spec.reference in spec.controllers and spec.seeds
+        assert spec.name == name and spec.reference in spec.controllers and spec.seeds
+        if not set(spec.controllers) <= set(EXACT_GRAVITY_ROWS):  # a grid of extra rows
+            assert "osc_nominal" in spec.controllers  # the beyond-paper baseline
     assert set(PAPER_CONTROLLERS) <= set(get_spec("trace-cpu").controllers)
     assert set(get_spec("paper").tasks) == {"trace", "pour", "push"}
     assert get_spec("ablation-trace-cpu").controllers[: len(ABLATIONS)] == ABLATIONS
@@ -354,6 +355,8 @@ def _train_args(spec_name: str, variant: str, tmp_path):
         ("trace-cpu", "osc", "exact"),
         ("pour-cpu", "osc", "exact"),
         ("push-cpu", "osc", "exact"),
+        ("push-cpu-v2-exact-gravity", "osc_exact_gravity", "exact"),
+        ("push-cpu-v2-exact-gravity", "osc_fixed_exact_gravity", "exact"),
         ("paper", "osc", "links"),
     ],
 )
@@ -366,7 +369,7 @@ def test_train_commands_give_the_torque_baselines_their_gravity(spec, variant, g
     args = _train_args(spec, variant, tmp_path)
     assert args.controller == VARIANTS[variant].controller
     assert args.baseline_gravity == gravity
-    recipes = {"trace-cpu-v2": "cpu", "paper": None}
+    recipes = {"trace-cpu-v2": "cpu", "push-cpu-v2-exact-gravity": "cpu", "paper": None}
     assert args.recipe == recipes.get(spec, "original")
 
 
@@ -399,6 +402,24 @@ def _reused_as(cell, spec, grid) -> tuple[str, ...]:
 
     shell = command(cell, spec, grid, 1, resume=False).shell()
     return normalized_command(shell, grid.root, spec.recipe)
+
+
+def test_push_v2s_extra_rows_are_its_cells_for_the_exact_gravity_baselines(tmp_path):
+    """push-cpu-v2-exact-gravity: the two exact-gravity torque baselines push-cpu-v2 left out,
+    with its seeds, budget, evaluations and finetuning and no pretraining (neither reads a
+    model); each of its cells is the cell push-cpu-v2 would have for that controller."""
+    extra, base = get_spec("push-cpu-v2-exact-gravity"), get_spec("push-cpu-v2")
+    assert set(extra.controllers) == set(EXACT_GRAVITY_ROWS) - {"joint_torque_exact_gravity"}
+    assert extra.tasks == base.tasks and extra.seeds == base.seeds and extra.train == base.train
+    assert (extra.eval, extra.finetune, extra.recipe) == (base.eval, base.finetune, base.recipe)
+    cells = expand(extra)
+    assert {c.kind for c in cells} == {"train", "eval", "finetune"}
+    with_rows = dataclasses.replace(base, controllers=base.controllers + extra.controllers)
+    theirs = {c.id: c for c in expand(with_rows)}
+    grid = GridDir(tmp_path)
+    for cell in cells:
+        mine = command(cell, extra, grid, threads=1, resume=False).argv
+        assert mine == command(theirs[cell.id], with_rows, grid, threads=1, resume=False).argv
 
 
 def test_the_longer_finetune_spec_runs_only_pour_cpu_v2s_finetune_cells_again(tmp_path):

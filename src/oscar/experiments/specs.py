@@ -580,6 +580,22 @@ def push_cpu_v2() -> ExperimentSpec:
     )
 
 
+def push_cpu_v2_exact_gravity() -> ExperimentSpec:
+    """push-cpu-v2's extra rows, the ones it left out for time: fixed-gain OSC and OSC with
+    MuJoCo's exact gravity (the weight included), 3 seeds, at push-cpu-v2's sizes (no
+    pretraining: neither reads a model). `oscar experiment summary --grids ... PUSH_V2 THIS`
+    adds them to Table I's push column, every other row staying push-cpu-v2's. It has no
+    OSCAR, so its own report's reference is exact-gravity OSC."""
+    return dataclasses.replace(
+        push_cpu_v2(),
+        name="push-cpu-v2-exact-gravity",
+        description=_doc(push_cpu_v2_exact_gravity) + _V2,
+        version=1,
+        controllers=("osc_fixed_exact_gravity", "osc_exact_gravity"),
+        reference="osc_exact_gravity",
+    )
+
+
 def pour_cpu_v2_finetune() -> ExperimentSpec:
     """pour-cpu-v2's finetune phase four times as long (`FINETUNE_LONG_ITERATIONS`), for the
     controllers the convergence issue asks for on pour (`FINETUNE_LONG_CONTROLLERS`), 3 seeds;
@@ -618,6 +634,7 @@ SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "trace-cpu-v2": trace_cpu_v2,
     "pour-cpu-v2": pour_cpu_v2,
     "push-cpu-v2": push_cpu_v2,
+    "push-cpu-v2-exact-gravity": push_cpu_v2_exact_gravity,
     "pour-cpu-v2-finetune": pour_cpu_v2_finetune,
     "ablation-pour-cpu-v2": ablation_pour_cpu_v2,
     "paper": paper,

@@ -6,8 +6,9 @@ side by side: a row per controller of the grids that give a column (the paper's 
 others; "–" where a grid did not run a controller), the zero-shot and the train distribution,
 the paper's numbers beside ours, the best in bold and the "Δ over the best baseline" row, as
 `oscar.experiments.analysis.tables.table_i` computes them for one grid. A task run by several
-grids is read from the first comparison grid given (an ablation grid only where no comparison
-grid has the task).
+grids takes each controller's row from the first comparison grid given that ran it (an ablation
+grid only where no comparison grid has the task): a second grid adds the rows the first lacks
+(extra rows of the same task, such as exact-gravity baselines run later), never replaces one.
 
 It ends with `T_oscar_vs_best_baseline_zero_shot = value` per task (below 1: OSCAR is better).
 """
@@ -21,19 +22,23 @@ from typing import Any
 from oscar.experiments.analysis.paper import TABLE_I_ROWS
 from oscar.experiments.analysis.results import Results
 from oscar.experiments.analysis.stats import reference_ratio
-from oscar.experiments.analysis.tables import table_i
+from oscar.experiments.analysis.tables import row_grid, table_i
 from oscar.experiments.scheduler.cells import GridError
 from oscar.tasks.registry import task_metric
 
 
-def columns(grids: Sequence[Results]) -> dict[str, Results]:
-    """Task -> the grid its column is read from (module docstring)."""
-    out: dict[str, Results] = {}
-    for layout in ("comparison", "ablation"):
-        for res in grids:
-            if res.spec.layout == layout:
-                for t in res.spec.tasks:
-                    out.setdefault(t, res)
+def columns(grids: Sequence[Results]) -> dict[str, list[Results]]:
+    """Task -> the grids its column is read from, in order (module docstring)."""
+    out: dict[str, list[Results]] = {}
+    for res in grids:
+        if res.spec.layout == "comparison":
+            for t in res.spec.tasks:
+                out.setdefault(t, []).append(res)
+    for res in grids:
+        if res.spec.layout == "ablation":
+            for t in res.spec.tasks:
+                if t not in out:
+                    out[t] = [res]
     return out
 
 
@@ -44,21 +49,27 @@ def summary(dirs: Sequence[str | os.PathLike]) -> tuple[str, dict[str, Any]]:
     grids = [Results(d) for d in dirs]
     cols = columns(grids)
     reference = grids[0].spec.reference
-    seen = [v for res in cols.values() for v in res.spec.controllers]  # grids with a column
+    seen = [v for col in cols.values() for res in col for v in res.spec.controllers]
     controllers = [v for v in TABLE_I_ROWS if v in seen]
     controllers += [v for v in dict.fromkeys(seen) if v not in controllers]
     lines = [
         "# Table I across grids",
         "",
-        "Each task's column comes from one grid (mean ± std over its seeds, the seed count "
-        "where fewer are done); the paper's numbers are its Table I (zero-shot).",
+        "Each task's column comes from the grids listed for it, each row from the first of "
+        "them that ran its controller (mean ± std over that grid's seeds, the seed count where "
+        "fewer are done); the paper's numbers are its Table I (zero-shot).",
         "",
     ]
-    lines += [
-        f"- {t}: `{os.path.relpath(res.grid.root)}` ({res.spec.name}, version "
-        f"{res.spec.version}, {len(res.results)} of {len(res.cells)} cells done)"
-        for t, res in cols.items()
-    ]
+    for t, col in cols.items():
+        for i, res in enumerate(col):
+            rows = [v for v in controllers if row_grid(col, v) is res and i > 0]
+            what = t
+            if i:
+                what += f", the rows {', '.join(rows)}" if rows else ", no rows (listed before)"
+            lines.append(
+                f"- {what}: `{os.path.relpath(res.grid.root)}` ({res.spec.name}, version "
+                f"{res.spec.version}, {len(res.results)} of {len(res.cells)} cells done)"
+            )
     heads: dict[str, Any] = {}
     for phase, title in (("zero_shot", "zero-shot"), ("train", "the train distribution")):
         table, stats = table_i(cols, controllers, reference, phase)

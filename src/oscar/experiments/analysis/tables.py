@@ -49,17 +49,27 @@ def _delta(stats: Mapping[str, Stat | None], reference: str, higher_is_better: b
 def metric_table(res: Results, phase: str) -> Table:
     """Table I's layout for a phase (markdown lines) and the numbers: task -> variant -> stat."""
     spec = res.spec
-    return table_i({t: res for t in spec.tasks}, spec.controllers, spec.reference, phase)
+    return table_i({t: [res] for t in spec.tasks}, spec.controllers, spec.reference, phase)
+
+
+def row_grid(grids: Sequence[Results], variant: str) -> Results:
+    """Of a task column's grids, the one a controller's row is read from: the first that ran
+    it (the first grid where none did, whose cells then give "–")."""
+    return next((g for g in grids if variant in g.spec.controllers), grids[0])
 
 
 def table_i(
-    columns: Mapping[str, Results], controllers: Sequence[str], reference: str, phase: str
+    columns: Mapping[str, Sequence[Results]],
+    controllers: Sequence[str],
+    reference: str,
+    phase: str,
 ) -> Table:
-    """Table I's layout for a phase, a column per task read from its grid (`columns`: task ->
-    grid), a row per controller (those a grid did not run show "–"); markdown lines and the
-    numbers: task -> variant -> stat."""
+    """Table I's layout for a phase, a column per task read from its grids (`columns`: task ->
+    grids, each row from the first that ran its controller: `row_grid`), a row per controller
+    (those no grid ran show "–"); markdown lines and the numbers: task -> variant -> stat."""
     tasks = list(columns)
-    stats = {t: {v: columns[t].metric(t, v, phase)[0] for v in controllers} for t in tasks}
+    src = {t: {v: row_grid(columns[t], v) for v in controllers} for t in tasks}
+    stats = {t: {v: src[t][v].metric(t, v, phase)[0] for v in controllers} for t in tasks}
     paper_column = phase == "zero_shot"
     head = ["controller"]
     for t in tasks:
@@ -75,13 +85,13 @@ def table_i(
         row = [variant_label(v)]
         for t in tasks:
             s = stats[t][v]
-            cell = s.text(1, len(columns[t].spec.seeds)) if s else "–"
+            cell = s.text(1, len(src[t][v].spec.seeds)) if s else "–"
             row.append(f"**{cell}**" if s and best[t] == v else cell)
             if paper_column:
                 p = paper.TABLE_I.get(t, {}).get(v)
                 row.append(f"{p[0]:.1f} ± {p[1]:.1f}" if p else "–")
             if phase == "finetune":
-                steps = columns[t].finetune_steps_to_90(t, v)
+                steps = src[t][v].finetune_steps_to_90(t, v)
                 row.append(f"{steps / 1e3:.0f} k" if steps is not None else "–")
         lines.append("| " + " | ".join(row) + " |")
     row = ["Δ over the best baseline"]
