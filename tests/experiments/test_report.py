@@ -3,6 +3,7 @@ Delta, the finetune's env steps to 90 %, Table II, the model accuracy, the headl
 and failed cells."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -237,29 +238,19 @@ def test_report_of_a_grid_directory_that_is_not_one(tmp_path):
     assert not (tmp_path / "report.md").exists()
 
 
+def _task_grid(tmp_path: Path, name: str, task: str, controllers: tuple, **kw):
+    """A one-task fixture grid in tmp_path/name (train size 4 x 2)."""
+    spec = _spec(name=name, tasks=(task,), train={task: Size(4, 2)}, controllers=controllers, **kw)
+    return prepare(spec, tmp_path / name)
+
+
 def test_summary_puts_each_grids_task_in_its_own_column(tmp_path):
     """Two one-task grids side by side: each column from its grid, a controller one grid did
     not run shows "–", the best and Δ per column, and the headline ratio per task."""
     from oscar.experiments.analysis.summary import summary
 
-    trace = prepare(
-        _spec(
-            name="t",
-            tasks=("trace",),
-            train={"trace": Size(4, 2)},
-            controllers=("osc", "oscar", "osc_nominal"),
-        ),
-        tmp_path / "t",
-    )
-    pour = prepare(
-        _spec(
-            name="p",
-            tasks=("pour",),
-            train={"pour": Size(4, 2)},
-            controllers=("joint_position", "osc", "oscar"),
-        ),
-        tmp_path / "p",
-    )
+    trace = _task_grid(tmp_path, "t", "trace", ("osc", "oscar", "osc_nominal"))
+    pour = _task_grid(tmp_path, "p", "pour", ("joint_position", "osc", "oscar"))
     for seed, (osc, oscar, nominal) in zip(
         SEEDS, [(30, 20, 40), (32, 21, 42), (34, 22, 44)], strict=True
     ):
@@ -287,20 +278,9 @@ def test_summary_adds_a_second_grids_extra_rows_of_a_task_without_replacing_any(
     row and its OSC, run in both, does not replace the first's; the header names the rows."""
     from oscar.experiments.analysis.summary import summary
 
-    first = prepare(
-        _spec(name="a", tasks=("push",), train={"push": Size(4, 2)}, controllers=("osc", "oscar")),
-        tmp_path / "a",
-    )
-    extra = prepare(
-        _spec(
-            name="b",
-            tasks=("push",),
-            train={"push": Size(4, 2)},
-            controllers=("osc", "osc_exact_gravity"),
-            reference="osc",  # a grid of extra rows has no OSCAR
-        ),
-        tmp_path / "b",
-    )
+    first = _task_grid(tmp_path, "a", "push", ("osc", "oscar"))
+    # a grid of extra rows has no OSCAR
+    extra = _task_grid(tmp_path, "b", "push", ("osc", "osc_exact_gravity"), reference="osc")
     for seed in SEEDS:
         for grid, ctrl, v in (
             (first, "osc", 0.10),
