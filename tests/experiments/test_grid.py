@@ -270,3 +270,47 @@ def test_ray_cells_ask_for_gpus_the_cluster_must_have(tmp_path):
     with pytest.raises(GridError, match="asks for 1 GPU but the Ray cluster has 0"):
         run_grid(SMOKE, out, RunOptions(executor="ray", workers=1, only=ONLY, gpus_per_cell=1))
     assert not list(out.glob("cells/*"))
+
+
+def test_the_local_executor_finishes_a_run_s_cells_before_starting_the_next_training(
+    tmp_path, monkeypatch
+):
+    """Two workers, a grid of two train runs each with its evaluations, and a third training: a
+    cell starts only when a worker is free, the first ready one in the grid's order, so the
+    first training's evaluations run before the third training starts (a pool queue in
+    submission order would start every training first). The cells are timed fakes of
+    `execute`: the order is the executor's, not the cells'."""
+    from oscar.experiments.scheduler import local
+    from oscar.experiments.scheduler.cells import Cell
+    from oscar.experiments.scheduler.options import Work
+
+    def cell(cid: str, *deps: str) -> Cell:
+        return Cell(cid, "eval" if "eval" in cid else "train", 1, deps=deps)
+
+    todo = [
+        cell("a/train"),
+        cell("a/eval-train", "a/train"),
+        cell("a/eval-zero_shot", "a/train"),
+        cell("b/train"),
+        cell("b/eval-train", "b/train"),
+        cell("c/train"),
+    ]
+    lengths = {"a/train": 0.05, "b/train": 0.3, "c/train": 0.05}  # s; evaluations 0.05
+    started: list[str] = []
+    lock = threading.Lock()
+
+    def fake_execute(c, *args):
+        with lock:
+            started.append(c.id)
+        time.sleep(lengths.get(c.id, 0.05))
+        return {"id": c.id, "status": "done", "wall_s": 0.0}
+
+    monkeypatch.setattr(local, "execute", fake_execute)
+    opts = RunOptions(workers=2, refresh_s=0.01)
+    info = {"events": []}
+    work = Work(todo, SMOKE, GridDir(tmp_path), opts, info, todo, lambda *a: None)
+    outcome = local.run_local(work, workers=2, cpus=1)
+    assert sorted(outcome["done"]) == sorted(c.id for c in todo) and not outcome["failed"]
+    assert started[:2] == ["a/train", "b/train"]  # both workers busy, in the grid's order
+    # a finishes while b trains: a's evaluations take the free worker before c's training
+    assert started.index("a/eval-zero_shot") < started.index("c/train")

@@ -1,6 +1,12 @@
 """The local executor: K cells at a time on this machine, each in its own process, in
 dependency order. Each cell holds its cores (`oscar.experiments.scheduler.cores`) and runs torch
-on as many threads, so K cells never oversubscribe the machine."""
+on as many threads, so K cells never oversubscribe the machine.
+
+A cell is started only when a worker is free, and then the first ready cell of `Work.todo`'s
+order (the grid's: a train cell, then its evaluations and finetuning, then the next
+controller's), so that the evaluations of a finished run start before the next long training
+does: a grid stopped midway has whole controllers done rather than trainings without their
+results, whose runs a restart without the run directories would have to make again."""
 
 from __future__ import annotations
 
@@ -38,7 +44,7 @@ def run_local(work: Work, workers: int, cpus: int) -> dict[str, Any]:
                         bad.add(cid)
                         blocked.append(cid)
                         record_event(info, {"id": cid, "status": "blocked", "needs": failed_deps})
-                    elif all(d in done for d in deps):
+                    elif len(futures) < workers and all(d in done for d in deps):
                         del pending[cid]
                         futures[
                             pool.submit(
