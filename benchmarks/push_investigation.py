@@ -161,17 +161,24 @@ def curves(runs: list[str], out: Path) -> None:
 
 
 # -- rollout ------------------------------------------------------------------------------------
-def rollout(run: str, envs: int, frames: Path | None, frame_steps: list[int]) -> None:
+def trained(run: str, envs: int):
+    """A trained run's config, its push env of `envs` train-distribution episodes (seeded by
+    the run's seed) and its deterministic policy: what `rollout` and `gravity` run."""
     from oscar.rl.evaluate import inference_policy
     from oscar.rl.runner import build_run
     from oscar.rl.runs import latest_checkpoint, load_config
-    from oscar.sim.render import VideoRecorder, caption, side_by_side
 
     cfg = load_config(run)
     torch.manual_seed(cfg.seed)
     setup = build_run(cfg, num_envs=envs, distribution="train")
     env: PushEnv = setup.env
-    policy = inference_policy(setup, cfg, latest_checkpoint(run))
+    return cfg, env, inference_policy(setup, cfg, latest_checkpoint(run))
+
+
+def rollout(run: str, envs: int, frames: Path | None, frame_steps: list[int]) -> None:
+    from oscar.sim.render import VideoRecorder, caption, side_by_side
+
+    _, env, policy = trained(run, envs)
     be = env.backend
     recorder = None
     if frames is not None:
@@ -251,17 +258,9 @@ def rollout(run: str, envs: int, frames: Path | None, frame_steps: list[int]) ->
 def gravity(run: str, envs: int) -> None:
     """Mean over joints of |g_hat_j(q) - g_j(q)| (N m), the accuracy cells' `gravity_err_nm`,
     over one episode per env, split by the weight's contact at the step's start state."""
-    from oscar.rl.evaluate import inference_policy
-    from oscar.rl.runner import build_run
-    from oscar.rl.runs import latest_checkpoint, load_config
-
-    cfg = load_config(run)
-    torch.manual_seed(cfg.seed)
-    setup = build_run(cfg, num_envs=envs, distribution="train")
-    env: PushEnv = setup.env
+    cfg, env, policy = trained(run, envs)
     if env.dynamics is None:
         raise SystemExit(f"{run} is a {cfg.controller} run: its controller reads no model")
-    policy = inference_policy(setup, cfg, latest_checkpoint(run))
     be, model = env.backend, env.dynamics
     err, touching, g_norm = [], [], []
     obs = env.get_observations()
@@ -277,15 +276,19 @@ def gravity(run: str, envs: int) -> None:
     print(f"{run} ({cfg.controller}): deterministic policy, train, {envs} episodes")
     print("| states | share | gravity error (N m) | mean |g| (N m) |")
     print("|---|---|---|---|")
-    for name, mask in (("all", torch.ones_like(c)), ("weight touching", c), ("weight free", ~c)):
+    heads = {}
+    for name, key, mask in (
+        ("all", "", torch.ones_like(c)),
+        ("weight touching", "_touching", c),
+        ("weight free", "_free", ~c),
+    ):
         n = int(mask.sum())
-        share = n / mask.numel()
-        mean = float(e[mask].mean()) if n else float("nan")
-        g_mean = float(gn[mask].mean()) if n else float("nan")
-        print(f"| {name} | {share:.2f} | {mean:.2f} | {g_mean:.2f} |")
-    print(f"push_gravity_err_nm = {float(e.mean()):.3f}")
-    print(f"push_gravity_err_touching_nm = {float(e[c].mean()) if c.any() else math.nan:.3f}")
-    print(f"push_gravity_err_free_nm = {float(e[~c].mean()) if (~c).any() else math.nan:.3f}")
+        mean = float(e[mask].mean()) if n else math.nan
+        g_mean = float(gn[mask].mean()) if n else math.nan
+        print(f"| {name} | {n / mask.numel():.2f} | {mean:.2f} | {g_mean:.2f} |")
+        heads[f"push_gravity_err{key}_nm"] = mean
+    for key, value in heads.items():
+        print(f"{key} = {value:.3f}")
 
 
 def main() -> None:

@@ -62,9 +62,9 @@ def summary(dirs: Sequence[str | os.PathLike]) -> tuple[str, dict[str, Any]]:
     ]
     for t, col in cols.items():
         for i, res in enumerate(col):
-            rows = [v for v in controllers if row_grid(col, v) is res and i > 0]
             what = t
-            if i:
+            if i:  # a later grid: the rows it gives
+                rows = [v for v in controllers if row_grid(col, v) is res]
                 what += f", the rows {', '.join(rows)}" if rows else ", no rows (listed before)"
             lines.append(
                 f"- {what}: `{os.path.relpath(res.grid.root)}` ({res.spec.name}, version "
