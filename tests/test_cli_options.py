@@ -10,11 +10,13 @@ import typing
 
 import pytest
 
-from oscar.cli import SET_BY_COMMAND, PretrainArgs, TrainArgs, main
+from oscar.cli import RUN_OPTIONS, SET_BY_COMMAND, TRAIN_OPTIONS, PretrainArgs, TrainArgs, main
 from oscar.options import field_docstrings, given, resolve, spellings
 from oscar.rl.config import RANGES, TrainConfig, config_fields, preset
 
 COMMANDS = {"train": TrainArgs, "pretrain": PretrainArgs}
+FLAGS = {o.path for o in (*TRAIN_OPTIONS.values(), *RUN_OPTIONS.values()) if o.flag}
+"""The fields given as a --x/--no-x pair."""
 CHOICES = {  # str fields: a valid value that no preset has
     "task": "push",
     "controller": "oscar",
@@ -52,7 +54,7 @@ def _argv(command, values, run_dir):
     argv, names = [command], spellings(COMMANDS[command])
     for path, value in values.items():
         option = names[path].split(",")[0]
-        if isinstance(value, bool) and path in ("dynamics.extrinsics", "dynamics.freeze_base"):
+        if isinstance(value, bool) and path in FLAGS:
             argv.append(option if value else option.replace("--", "--no-", 1))
         elif isinstance(value, tuple):
             argv += [option, *map(str, value)]

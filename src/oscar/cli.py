@@ -150,6 +150,7 @@ TRAIN_OPTIONS: dict[str, Option] = {
     "extrinsics": Option("dynamics.extrinsics", flag=True),
     "freeze_base": Option("dynamics.freeze_base", flag=True),
     "baseline_gravity": Option("baseline_gravity", "(default: links)"),
+    "mask_payload_contacts": Option("mask_payload_contacts", flag=True),
 }
 """The options of `oscar train` beside `RUN_OPTIONS`."""
 

@@ -461,3 +461,26 @@ def test_the_pour_ablation_takes_pour_cpu_v2s_base_oscar_and_nominal_cells():
     assert {c.kind for c in shared} == {"pretrain", "train", "eval", "accuracy"}
     for cell in shared:
         assert _reused_as(cell, abl, grid) == _reused_as(theirs[cell.id], base, grid), cell.id
+
+
+def test_the_payload_masked_push_grid_takes_push_cpu_v2s_base_and_oscar_cells():
+    """push-cpu-v2-payload-masked: OSCAR with the payload-contact mask beside push-cpu-v2's
+    OSCAR and osc_nominal, at its sizes; every cell of theirs both have runs push-cpu-v2's command (so `--reuse`
+    copies it), and the masked variant's train command is OSCAR's with the one flag added."""
+    masked, base = get_spec("push-cpu-v2-payload-masked"), get_spec("push-cpu-v2")
+    assert masked.controllers == ("osc_nominal", "oscar", "oscar_payload_masked")
+    assert masked.reference == "oscar_payload_masked"
+    assert (masked.train, masked.eval, masked.finetune) == (base.train, base.eval, base.finetune)
+    grid = GridDir(Path("/grid"))
+    theirs = {c.id: c for c in expand(base)}
+    cells = expand(masked)
+    shared = [c for c in cells if c.id in theirs]
+    assert {c.variant for c in shared} == {None, "oscar", "osc_nominal"}
+    for cell in shared:
+        assert _reused_as(cell, masked, grid) == _reused_as(theirs[cell.id], base, grid), cell.id
+    ids = {c.id: c for c in cells}
+    mine = list(_reused_as(ids["push/oscar_payload_masked/s1/train"], masked, grid))
+    other = list(_reused_as(ids["push/oscar/s1/train"], masked, grid))
+    assert mine.count("--mask-payload-contacts") == 1
+    mine.remove("--mask-payload-contacts")
+    assert [a.replace("oscar_payload_masked", "oscar") for a in mine] == other

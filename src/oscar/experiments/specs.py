@@ -596,6 +596,23 @@ def push_cpu_v2_exact_gravity() -> ExperimentSpec:
     )
 
 
+def push_cpu_v2_payload_masked() -> ExperimentSpec:
+    """OSCAR on push learning without the samples in which the weight touched the static world
+    (`oscar_payload_masked`), beside push-cpu-v2's OSCAR and osc_nominal, 3 seeds, at
+    push-cpu-v2's sizes: does leaving out the steps in which the surface's push is in the applied torque keep the learned
+    gravity near MuJoCo's (push-cpu-v2's OSCAR learns one 8-20 times as wrong as the nominal
+    model's), and what does it do to the task? Its pretraining, `oscar` and `osc_nominal` cells
+    are push-cpu-v2's commands: `--reuse` of a push-cpu-v2 grid copies them."""
+    return dataclasses.replace(
+        push_cpu_v2(),
+        name="push-cpu-v2-payload-masked",
+        description=_doc(push_cpu_v2_payload_masked) + _V2,
+        version=1,
+        controllers=("osc_nominal", "oscar", "oscar_payload_masked"),
+        reference="oscar_payload_masked",
+    )
+
+
 def pour_cpu_v2_finetune() -> ExperimentSpec:
     """pour-cpu-v2's finetune phase four times as long (`FINETUNE_LONG_ITERATIONS`), for the
     controllers the convergence issue asks for on pour (`FINETUNE_LONG_CONTROLLERS`), 3 seeds;
@@ -635,6 +652,7 @@ SPECS: dict[str, Callable[[], ExperimentSpec]] = {
     "pour-cpu-v2": pour_cpu_v2,
     "push-cpu-v2": push_cpu_v2,
     "push-cpu-v2-exact-gravity": push_cpu_v2_exact_gravity,
+    "push-cpu-v2-payload-masked": push_cpu_v2_payload_masked,
     "pour-cpu-v2-finetune": pour_cpu_v2_finetune,
     "ablation-pour-cpu-v2": ablation_pour_cpu_v2,
     "paper": paper,

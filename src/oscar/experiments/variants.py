@@ -45,11 +45,14 @@ class Variant:
     """For a torque baseline (`reads_baseline_gravity`), the gravity it compensates whatever the
     spec's `baseline_gravity` (`oscar.controllers.GravityModel`): the exact-gravity rows; None:
     the spec's."""
+    mask_payload_contacts: bool = False
+    """For OSCAR, leave out of its model learning the samples in which the payload touched the
+    static world (`oscar train --mask-payload-contacts`); not in the paper."""
 
     def train_args(self) -> list[str]:
         """The `oscar train` flags of the variant beyond --controller (none for baselines): the
         model variant's switches that are not the flags' defaults (the extrinsics only with a
-        residual, which they feed)."""
+        residual, which they feed), and the payload-contact mask where it is set."""
         if self.model_variant is None:
             return []
         m = MODEL_VARIANTS[self.model_variant]
@@ -58,6 +61,8 @@ class Variant:
             args.append("--no-extrinsics")
         if not m.freeze_base:
             args.append("--no-freeze-base")
+        if self.mask_payload_contacts:
+            args.append("--mask-payload-contacts")
         return args
 
 
@@ -100,12 +105,21 @@ VARIANTS: dict[str, Variant] = {
     "oscar_base_finetune": _oscar("No residual + finetune pretrain", "no_residual_finetune"),
     "oscar_base_frozen": _oscar("No residual + freeze pretrain", "no_residual_freeze"),
     "oscar_base_scratch": _oscar("No residual + no pretrain", "no_residual_freeze", False),
+    "oscar_payload_masked": Variant(
+        "oscar",
+        "OSCAR (payload contacts masked)",
+        pretrained=True,
+        model_variant="oscar",
+        model="learned",
+        mask_payload_contacts=True,
+    ),
 }
 """Variant name -> variant. The paper's seven controllers under their registry names (the
 torque baselines at the spec's `baseline_gravity`), osc_nominal (OSC on the Panda's nominal
 model, not in the paper), the torque baselines with MuJoCo's exact gravity (`*_exact_gravity`,
-not in the paper: a stronger baseline than its), and OSCAR's five Table II ablations (oscar
-itself is the sixth row)."""
+not in the paper: a stronger baseline than its), OSCAR's five Table II ablations (oscar
+itself is the sixth row), and OSCAR learning without the samples in which its payload touched
+the static world (`oscar_payload_masked`, not in the paper)."""
 
 PAPER_CONTROLLERS = TABLE_I_ROWS
 """Table I's seven controllers, in its row order (`oscar.experiments.analysis.paper`)."""

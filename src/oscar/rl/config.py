@@ -188,6 +188,14 @@ class TrainConfig:
     or MuJoCo's exact gravity of the arm and all it carries (a stronger baseline; the extra
     rows). Other controllers ignore it. Configs saved before this field load with "exact", what
     they were trained with (`LEGACY_VALUES`)."""
+    mask_payload_contacts: bool = False
+    """Leave out of OSCAR's model learning the samples of steps in which a payload (the
+    pitcher, the pusher weight) touched the static world, as those in which an arm link did
+    (`oscar.tasks.base.EnvConfig.flag_payload_contacts`; the learner's `mask_constrained`
+    drops flagged samples). False, as the original: it learns from them, where the surface's
+    push is in the applied torque (what that does to the learned gravity on push:
+    docs/results/push-cpu-v2/README.md, point 3). Controllers without a learned model ignore
+    it; configs saved before this field load with False."""
 
 
 # -- valid values ------------------------------------------------------------------------------

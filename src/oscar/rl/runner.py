@@ -323,6 +323,7 @@ def build_run(
         device=str(device),
         baseline_gravity=cfg.baseline_gravity,
         sample_state=sample_state,
+        flag_payload_contacts=cfg.mask_payload_contacts,
     )
     env = make_env(
         cfg.task,

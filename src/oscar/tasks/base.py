@@ -130,6 +130,14 @@ class EnvConfig:
     difference of qd over the step, its mean acceleration, which belongs to the midpoint (to
     second order in the step) rather than to the end, half a step later (docs/results/notes.md,
     "What limits the base's H error")."""
+    flag_payload_contacts: bool = False
+    """Count the scene's payloads (`Scene.payload_bodies`: the pitcher, the pusher weight) as
+    the arm's for the dynamics samples' `arm_world_contact` flag, so that a step in which a
+    payload touched the static world (the table, a platform, a tile) is flagged like one in
+    which a link did: the surface's force is then in the applied torque, and no rigid-body
+    model of the arm and its payload contains it. False: the payloads' contacts are the task's
+    own and flag nothing (`oscar.sim.scene.validity_bodies`), as the original learns from every
+    sample. Only which samples are flagged depends on it, not the physics."""
 
 
 @dataclass
@@ -160,7 +168,8 @@ class Scene:
     """Bodies whose contact forces the task reads."""
     payload_bodies: tuple[str, ...] = ()
     """Bodies welded to the arm that belong to the task (the pitcher, the pusher weight): their
-    contacts do not flag the dynamics samples (`oscar.sim.scene.validity_bodies`)."""
+    contacts do not flag the dynamics samples (`oscar.sim.scene.validity_bodies`) unless the
+    env's `EnvConfig.flag_payload_contacts` says so."""
 
 
 def env_device(cfg: EnvConfig) -> torch.device:
@@ -269,7 +278,7 @@ class TaskEnv(VecEnv, abc.ABC):
             device=dev,
             ee_site=scene.ee_site,
             contact_bodies=scene.contact_bodies,
-            payload_bodies=scene.payload_bodies,
+            payload_bodies=() if cfg.flag_payload_contacts else scene.payload_bodies,
             home_qpos=np.asarray(task.default_qpos),
             nthread=cfg.nthread,
         )
