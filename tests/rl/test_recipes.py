@@ -89,6 +89,7 @@ QUICK_PRETRAIN = {
     "video_every": 0,
     "logger": "tensorboard",
     "baseline_gravity": "links",
+    "mask_payload_contacts": False,
 }
 """`oscar pretrain --preset quick`'s config as it was before the preset's task phase took the
 `cpu` recipe, field by field: what models/pretrain and models/pretrain_arm were trained with."""

@@ -600,7 +600,7 @@ def push_cpu_v2_payload_masked() -> ExperimentSpec:
     """OSCAR on push learning without the samples in which the weight touched the static world
     (`oscar_payload_masked`), beside push-cpu-v2's OSCAR and osc_nominal, 3 seeds, at
     push-cpu-v2's sizes: does leaving out the steps in which the surface's push is in the
-    applied torque keep the learned gravity near MuJoCo's (push-cpu-v2's OSCAR learns one 8-25
+    applied torque keep the learned gravity near MuJoCo's (push-cpu-v2's OSCAR learns one 8-24
     times as far from it as the nominal model's), and what does it do to the task? Its
     pretraining, `oscar` and `osc_nominal` cells are push-cpu-v2's commands: `--reuse` of a
     push-cpu-v2 grid copies them."""
