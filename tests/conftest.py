@@ -54,3 +54,28 @@ def _pin_xdist_worker() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def tiny_train():
+    """`oscar train` (the CLI's `main`) of `controller` for 1 iteration on 2 envs into `run_dir`,
+    with the extra `flags`: a run directory whose config the test then reads."""
+    from oscar.cli import main
+
+    def run(run_dir, controller: str = "oscar", *flags: str) -> None:
+        main(
+            [
+                "train",
+                "--controller",
+                controller,
+                "--num-envs",
+                "2",
+                "--iterations",
+                "1",
+                "--run-dir",
+                str(run_dir),
+                *flags,
+            ]
+        )
+
+    return run

@@ -100,7 +100,7 @@ def test_bad_choices_name_the_valid_ones():
         ctrl.control(state)
 
 
-def test_oscar_train_takes_baseline_gravity_and_a_resume_keeps_it(tmp_path, capsys):
+def test_oscar_train_takes_baseline_gravity_and_a_resume_keeps_it(tmp_path, capsys, tiny_train):
     """`oscar train --baseline-gravity exact` trains with it (saved in the config, built into
     the env's controller); links without it; a resume refuses the other choice."""
     from oscar.cli import main
@@ -108,20 +108,7 @@ def test_oscar_train_takes_baseline_gravity_and_a_resume_keeps_it(tmp_path, caps
 
     for flags, expected in (([], "links"), (["--baseline-gravity", "exact"], "exact")):
         run = tmp_path / expected
-        main(
-            [
-                "train",
-                "--controller",
-                "joint_torque",
-                "--num-envs",
-                "2",
-                "--iterations",
-                "1",
-                "--run-dir",
-                str(run),
-                *flags,
-            ]
-        )
+        tiny_train(run, "joint_torque", *flags)
         cfg = load_config(run)
         assert cfg.baseline_gravity == expected
         assert build_run(cfg, num_envs=2).env.controller.config.gravity == expected

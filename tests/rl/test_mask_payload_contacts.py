@@ -18,28 +18,13 @@ def test_off_by_default_and_in_configs_saved_before_the_field():
     assert load_config("models/push_v2_oscar").mask_payload_contacts is False
 
 
-def test_oscar_train_takes_the_flag_into_the_env_and_a_resume_keeps_it(tmp_path):
+def test_oscar_train_takes_the_flag_into_the_env_and_a_resume_keeps_it(tmp_path, tiny_train):
     from oscar.cli import main
     from oscar.rl.runner import build_run
 
     for flags, expected in (([], False), (["--mask-payload-contacts"], True)):
         run = tmp_path / str(expected)
-        main(
-            [
-                "train",
-                "--task",
-                "push",
-                "--controller",
-                "oscar",
-                "--num-envs",
-                "2",
-                "--iterations",
-                "1",
-                "--run-dir",
-                str(run),
-                *flags,
-            ]
-        )
+        tiny_train(run, "oscar", "--task", "push", *flags)
         cfg = load_config(run)
         assert cfg.mask_payload_contacts is expected
         assert build_run(cfg, num_envs=2).env.cfg.flag_payload_contacts is expected

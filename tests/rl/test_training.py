@@ -144,10 +144,11 @@ def test_cli_reports_user_errors_in_one_line(tmp_path, capsys):
     assert "(--dynamics-samples, 0 for all) must be an integer >= 1" in capsys.readouterr().err
 
 
-def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(tmp_path):
+def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(
+    tmp_path, tiny_train
+):
     """The quick preset subsamples the task phase's dynamics steps; --dynamics-samples 0 takes
     the whole minibatch; the residual switches edit the preset's config, not a fresh one."""
-    from oscar.cli import main
 
     quick = preset("quick", phase="train").dynamics
     assert (quick.max_samples, quick.normalize_joints) == (512, True)
@@ -170,20 +171,7 @@ def test_cli_keeps_the_presets_dynamics_settings_and_overrides_them_on_request(t
         ),
     ):
         run = tmp_path / f"r{len(flags)}"
-        main(
-            [
-                "train",
-                "--controller",
-                "oscar",
-                "--num-envs",
-                "2",
-                "--iterations",
-                "1",
-                "--run-dir",
-                str(run),
-                *flags,
-            ]
-        )
+        tiny_train(run, "oscar", *flags)
         d = load_config(run).dynamics
         assert (d.max_samples, d.normalize_joints, d.residual) == expected
 
