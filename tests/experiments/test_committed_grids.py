@@ -116,7 +116,8 @@ def test_the_scheduler_sizes_each_committed_run_at_the_env_steps_it_ran(name):
             continue
         assert env_steps(spec, cell) == r["curve"][-1]["env_steps"], cell.id
         kinds.add(cell.kind)
-    assert {"pretrain", "train"} <= kinds
+    pretrains = {"pretrain"} & {c.kind for c in res.cells}  # none where no variant is pretrained
+    assert pretrains | {"train"} <= kinds
 
 
 def _sections(text: str) -> list[str]:
